@@ -1,0 +1,287 @@
+"""Intersection predicates and BVH queries.
+
+Broad phase: the float32 BVH of a ``wp.Mesh`` with padded boxes. Decision: orientation tests in
+float64 on float64 copies of the vertex positions, closed (touching counts as intersecting), so a
+"clear" answer is conservative.
+
+Shared vertices: when both sides come from one mesh (cage self-intersection) an edge is not tested
+against a triangle that shares one of its vertices; two triangles sharing a vertex or an edge can then
+only intersect through an edge that shares nothing with the other, which is tested.
+"""
+
+import warp as wp
+
+# ---------------------------------------------------------------------------------------------
+# Predicates
+# ---------------------------------------------------------------------------------------------
+
+
+@wp.func
+def _orient(a: wp.vec3d, b: wp.vec3d, c: wp.vec3d, d: wp.vec3d) -> wp.float64:
+    """Six times the signed volume of the tetrahedron (a, b, c, d)."""
+    return wp.dot(a - d, wp.cross(b - d, c - d))
+
+
+@wp.func
+def _orient2(a: wp.vec2d, b: wp.vec2d, c: wp.vec2d) -> wp.float64:
+    return (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0])
+
+
+@wp.func
+def _drop_axis(p: wp.vec3d, axis: int) -> wp.vec2d:
+    if axis == 0:
+        return wp.vec2d(p[1], p[2])
+    if axis == 1:
+        return wp.vec2d(p[0], p[2])
+    return wp.vec2d(p[0], p[1])
+
+
+@wp.func
+def _segments_meet_2d(p: wp.vec2d, q: wp.vec2d, a: wp.vec2d, b: wp.vec2d) -> bool:
+    zero = wp.float64(0.0)
+    d1 = _orient2(a, b, p)
+    d2 = _orient2(a, b, q)
+    d3 = _orient2(p, q, a)
+    d4 = _orient2(p, q, b)
+    if ((d1 > zero and d2 > zero) or (d1 < zero and d2 < zero)) or ((d3 > zero and d4 > zero) or (d3 < zero and d4 < zero)):
+        return False
+    if d1 == zero and d2 == zero and d3 == zero and d4 == zero:
+        # collinear: overlap of the 1D intervals on the longer axis
+        ax = 0
+        if wp.abs(q[1] - p[1]) + wp.abs(b[1] - a[1]) > wp.abs(q[0] - p[0]) + wp.abs(b[0] - a[0]):
+            ax = 1
+        return wp.max(wp.min(p[ax], q[ax]), wp.min(a[ax], b[ax])) <= wp.min(wp.max(p[ax], q[ax]), wp.max(a[ax], b[ax]))
+    return True
+
+
+@wp.func
+def _point_in_triangle_2d(p: wp.vec2d, a: wp.vec2d, b: wp.vec2d, c: wp.vec2d) -> bool:
+    zero = wp.float64(0.0)
+    s1 = _orient2(a, b, p)
+    s2 = _orient2(b, c, p)
+    s3 = _orient2(c, a, p)
+    return (s1 >= zero and s2 >= zero and s3 >= zero) or (s1 <= zero and s2 <= zero and s3 <= zero)
+
+
+@wp.func
+def _coplanar_segment_hits_triangle(p: wp.vec3d, q: wp.vec3d, a: wp.vec3d, b: wp.vec3d, c: wp.vec3d) -> bool:
+    n = wp.cross(b - a, c - a)
+    axis = 2
+    if wp.abs(n[0]) >= wp.abs(n[1]) and wp.abs(n[0]) >= wp.abs(n[2]):
+        axis = 0
+    elif wp.abs(n[1]) >= wp.abs(n[2]):
+        axis = 1
+    p2 = _drop_axis(p, axis)
+    q2 = _drop_axis(q, axis)
+    a2 = _drop_axis(a, axis)
+    b2 = _drop_axis(b, axis)
+    c2 = _drop_axis(c, axis)
+    if _point_in_triangle_2d(p2, a2, b2, c2):
+        return True
+    return _segments_meet_2d(p2, q2, a2, b2) or _segments_meet_2d(p2, q2, b2, c2) or _segments_meet_2d(p2, q2, c2, a2)
+
+
+@wp.func
+def segment_hits_triangle(p: wp.vec3d, q: wp.vec3d, a: wp.vec3d, b: wp.vec3d, c: wp.vec3d) -> bool:
+    """Closed segment [p, q] against closed triangle (a, b, c); touching counts."""
+    zero = wp.float64(0.0)
+    s1 = _orient(p, a, b, c)
+    s2 = _orient(q, a, b, c)
+    if (s1 > zero and s2 > zero) or (s1 < zero and s2 < zero):
+        return False
+    if s1 == zero and s2 == zero:
+        return _coplanar_segment_hits_triangle(p, q, a, b, c)
+    t1 = _orient(p, q, a, b)
+    t2 = _orient(p, q, b, c)
+    t3 = _orient(p, q, c, a)
+    return (t1 >= zero and t2 >= zero and t3 >= zero) or (t1 <= zero and t2 <= zero and t3 <= zero)
+
+
+@wp.func
+def _shares(i: int, j: int, t: wp.vec3i) -> bool:
+    return i == t[0] or i == t[1] or i == t[2] or j == t[0] or j == t[1] or j == t[2]
+
+
+@wp.func
+def triangles_intersect(
+    a0: wp.vec3d, a1: wp.vec3d, a2: wp.vec3d, ia: wp.vec3i,
+    b0: wp.vec3d, b1: wp.vec3d, b2: wp.vec3d, ib: wp.vec3i,
+    skip_shared: int,
+) -> bool:
+    """Closed triangle-triangle test as six edge-triangle tests.
+
+    With ``skip_shared`` set, an edge is skipped against a triangle it shares a vertex id with;
+    ids are ignored otherwise.
+    """
+    if skip_shared == 0 or not _shares(ia[0], ia[1], ib):
+        if segment_hits_triangle(a0, a1, b0, b1, b2):
+            return True
+    if skip_shared == 0 or not _shares(ia[1], ia[2], ib):
+        if segment_hits_triangle(a1, a2, b0, b1, b2):
+            return True
+    if skip_shared == 0 or not _shares(ia[2], ia[0], ib):
+        if segment_hits_triangle(a2, a0, b0, b1, b2):
+            return True
+    if skip_shared == 0 or not _shares(ib[0], ib[1], ia):
+        if segment_hits_triangle(b0, b1, a0, a1, a2):
+            return True
+    if skip_shared == 0 or not _shares(ib[1], ib[2], ia):
+        if segment_hits_triangle(b1, b2, a0, a1, a2):
+            return True
+    if skip_shared == 0 or not _shares(ib[2], ib[0], ia):
+        if segment_hits_triangle(b2, b0, a0, a1, a2):
+            return True
+    return False
+
+
+@wp.func
+def _box_low(a: wp.vec3d, b: wp.vec3d, c: wp.vec3d, pad: float) -> wp.vec3:
+    lo = wp.min(wp.min(a, b), c)
+    return wp.vec3(float(lo[0]) - pad, float(lo[1]) - pad, float(lo[2]) - pad)
+
+
+@wp.func
+def _box_high(a: wp.vec3d, b: wp.vec3d, c: wp.vec3d, pad: float) -> wp.vec3:
+    hi = wp.max(wp.max(a, b), c)
+    return wp.vec3(float(hi[0]) + pad, float(hi[1]) + pad, float(hi[2]) + pad)
+
+
+@wp.func
+def triangle_hits_mesh(
+    mesh: wp.uint64,
+    points: wp.array(dtype=wp.vec3d),
+    tris: wp.array(dtype=wp.vec3i),
+    owner: wp.array(dtype=wp.int32),
+    self_owner: int,
+    a: wp.vec3d, b: wp.vec3d, c: wp.vec3d, ids: wp.vec3i,
+    skip_shared: int,
+    pad: float,
+) -> int:
+    """Index of a mesh face that the triangle (a, b, c) intersects, or -1.
+
+    Faces whose ``owner`` equals ``self_owner`` (>= 0) are ignored: they are being replaced.
+    """
+    query = wp.mesh_query_aabb(mesh, _box_low(a, b, c, pad), _box_high(a, b, c, pad))
+    face = int(0)
+    while wp.mesh_query_next(query, face):
+        if self_owner >= 0 and owner[face] == self_owner:
+            continue
+        t = tris[face]
+        if triangles_intersect(a, b, c, ids, points[t[0]], points[t[1]], points[t[2]], t, skip_shared):
+            return face
+    return -1
+
+
+# ---------------------------------------------------------------------------------------------
+# Kernels
+# ---------------------------------------------------------------------------------------------
+
+
+@wp.kernel
+def faces_vs_mesh(
+    mesh: wp.uint64,
+    mesh_points: wp.array(dtype=wp.vec3d),
+    mesh_tris: wp.array(dtype=wp.vec3i),
+    points: wp.array(dtype=wp.vec3d),
+    tris: wp.array(dtype=wp.vec3i),
+    which: wp.array(dtype=wp.int32),
+    skip_shared: int,
+    pad: float,
+    out_face: wp.array(dtype=wp.int32),
+):
+    """For faces ``tris[which[i]]``: the index of a face of ``mesh`` it intersects, or -1."""
+    i = wp.tid()
+    f = which[i]
+    t = tris[f]
+    out_face[i] = triangle_hits_mesh(
+        mesh, mesh_points, mesh_tris, which, -1,
+        points[t[0]], points[t[1]], points[t[2]], t, skip_shared, pad,
+    )
+
+
+@wp.kernel
+def segments_vs_mesh(
+    mesh: wp.uint64,
+    mesh_points: wp.array(dtype=wp.vec3d),
+    mesh_tris: wp.array(dtype=wp.vec3i),
+    points: wp.array(dtype=wp.vec3d),
+    segments: wp.array(dtype=wp.vec2i),
+    pad: float,
+    out_face: wp.array(dtype=wp.int32),
+):
+    """For segments between ``points``: a face of ``mesh`` that the segment crosses, or -1."""
+    i = wp.tid()
+    s = segments[i]
+    p = points[s[0]]
+    q = points[s[1]]
+    query = wp.mesh_query_aabb(mesh, _box_low(p, q, p, pad), _box_high(p, q, p, pad))
+    face = int(0)
+    out_face[i] = -1
+    while wp.mesh_query_next(query, face):
+        t = mesh_tris[face]
+        if segment_hits_triangle(p, q, mesh_points[t[0]], mesh_points[t[1]], mesh_points[t[2]]):
+            out_face[i] = face
+            return
+
+
+@wp.kernel
+def evaluate_fans(
+    model: wp.uint64,
+    model_points: wp.array(dtype=wp.vec3d),
+    model_tris: wp.array(dtype=wp.vec3i),
+    cage: wp.uint64,
+    cage_points: wp.array(dtype=wp.vec3d),
+    cage_tris: wp.array(dtype=wp.vec3i),
+    face_owner: wp.array(dtype=wp.int32),
+    apex_start: wp.array(dtype=wp.vec3d),
+    apex_dirs: wp.array(dtype=wp.vec3d),
+    apex_step: wp.array(dtype=wp.float64),
+    apex_id: wp.array(dtype=wp.int32),
+    fan_offsets: wp.array(dtype=wp.int32),
+    fan_pairs: wp.array(dtype=wp.vec2i),
+    fan_outer_normal: wp.array(dtype=wp.vec3d),
+    num_dirs: int,
+    num_steps: int,
+    pad: float,
+    out_model_hits: wp.array(dtype=wp.int32),
+    out_bad_area: wp.array(dtype=wp.float64),
+    out_self_hits: wp.array(dtype=wp.int32),
+    out_folds: wp.array(dtype=wp.int32),
+):
+    """Test every candidate apex position of every fan against the model and the cage.
+
+    A fan ``s`` is the triangles ``(x, y, apex)`` for its pairs ``fan_pairs[fan_offsets[s]:...]``;
+    candidate ``(s, d, k)`` puts the apex at ``apex_start[i] + (k + 1) * apex_step[s] * apex_dirs[i]``
+    with ``i = s * num_dirs + d``. Outputs per candidate: fan triangles hitting the model and their
+    area, triangles hitting the rest of the cage, and triangles folded over their outer neighbour
+    (or degenerate).
+    """
+    c = wp.tid()
+    s = c // (num_dirs * num_steps)
+    d = (c // num_steps) % num_dirs
+    k = c % num_steps
+    i = s * num_dirs + d
+    apex = apex_start[i] + apex_dirs[i] * (wp.float64(k + 1) * apex_step[s])
+    model_hits = int(0)
+    bad_area = wp.float64(0.0)
+    self_hits = int(0)
+    folds = int(0)
+    for j in range(fan_offsets[s], fan_offsets[s + 1]):
+        pair = fan_pairs[j]
+        x = cage_points[pair[0]]
+        y = cage_points[pair[1]]
+        ids = wp.vec3i(pair[0], pair[1], apex_id[s])
+        normal = wp.cross(y - x, apex - x)
+        length = wp.length(normal)
+        edge = wp.length(y - x) + wp.length(apex - x) + wp.length(apex - y)
+        if length <= wp.float64(1.0e-12) * edge * edge or wp.dot(normal, fan_outer_normal[j]) <= wp.float64(-0.95) * length:
+            folds += 1
+        if triangle_hits_mesh(model, model_points, model_tris, face_owner, -1, x, y, apex, ids, 0, pad) >= 0:
+            model_hits += 1
+            bad_area += wp.float64(0.5) * length
+        if triangle_hits_mesh(cage, cage_points, cage_tris, face_owner, s, x, y, apex, ids, 1, pad) >= 0:
+            self_hits += 1
+    out_model_hits[c] = model_hits
+    out_bad_area[c] = bad_area
+    out_self_hits[c] = self_hits
+    out_folds[c] = folds

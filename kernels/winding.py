@@ -1,0 +1,71 @@
+"""Generalized winding numbers and closest-point queries.
+
+The exact winding number sums the signed solid angles of all triangles (Van Oosterom and Strackee,
+1983) in float64; it decides enclosure. The BVH-accelerated variant of ``wp.Mesh`` (fast winding
+numbers, dipole approximation) classifies cage vertices against the model inside the loop.
+"""
+
+import warp as wp
+
+
+@wp.func
+def _solid_angle(p: wp.vec3d, a: wp.vec3d, b: wp.vec3d, c: wp.vec3d) -> wp.float64:
+    x = a - p
+    y = b - p
+    z = c - p
+    lx = wp.length(x)
+    ly = wp.length(y)
+    lz = wp.length(z)
+    numerator = wp.dot(x, wp.cross(y, z))
+    denominator = lx * ly * lz + wp.dot(x, y) * lz + wp.dot(y, z) * lx + wp.dot(z, x) * ly
+    return wp.float64(2.0) * wp.atan2(numerator, denominator)
+
+
+@wp.kernel
+def winding_numbers(
+    points: wp.array(dtype=wp.vec3d),
+    mesh_points: wp.array(dtype=wp.vec3d),
+    mesh_tris: wp.array(dtype=wp.vec3i),
+    out_winding: wp.array(dtype=wp.float64),
+):
+    """Exact generalized winding number of each point with respect to the whole mesh."""
+    i = wp.tid()
+    p = points[i]
+    total = wp.float64(0.0)
+    for f in range(mesh_tris.shape[0]):
+        t = mesh_tris[f]
+        total += _solid_angle(p, mesh_points[t[0]], mesh_points[t[1]], mesh_points[t[2]])
+    out_winding[i] = total / (wp.float64(4.0) * wp.float64(wp.pi))
+
+
+@wp.kernel
+def nearest_points(
+    mesh: wp.uint64,
+    points: wp.array(dtype=wp.vec3d),
+    max_dist: float,
+    with_sign: int,
+    out_nearest: wp.array(dtype=wp.vec3d),
+    out_normal: wp.array(dtype=wp.vec3d),
+    out_inside: wp.array(dtype=wp.int32),
+):
+    """Closest point on ``mesh`` and its face normal, and (with ``with_sign``) whether the point is
+    inside by the BVH winding number (the mesh needs ``support_winding_number=True``)."""
+    i = wp.tid()
+    p64 = points[i]
+    p = wp.vec3(float(p64[0]), float(p64[1]), float(p64[2]))
+    inside = int(0)
+    if with_sign != 0:
+        query = wp.mesh_query_point_sign_winding_number(mesh, p, max_dist)
+        if query.sign < 0.0:
+            inside = 1
+    else:
+        query = wp.mesh_query_point_no_sign(mesh, p, max_dist)
+    out_inside[i] = inside
+    if query.result:
+        q = wp.mesh_eval_position(mesh, query.face, query.u, query.v)
+        n = wp.mesh_eval_face_normal(mesh, query.face)
+        out_nearest[i] = wp.vec3d(wp.float64(q[0]), wp.float64(q[1]), wp.float64(q[2]))
+        out_normal[i] = wp.vec3d(wp.float64(n[0]), wp.float64(n[1]), wp.float64(n[2]))
+    else:
+        out_nearest[i] = p64
+        out_normal[i] = wp.vec3d(wp.float64(0.0), wp.float64(0.0), wp.float64(0.0))

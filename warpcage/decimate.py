@@ -1,0 +1,73 @@
+"""Step 1: the initial cage, by pymeshlab's quadric edge collapse.
+
+pymeshlab is imported only here, and only when decimation runs, so the rest of the package works
+without it (a caller can bring their own ``initial_cage``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .mesh import InputError
+
+
+def euler_characteristic(F: np.ndarray) -> int:
+    """V - E + F over the vertices that faces reference."""
+    edges = np.unique(np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1), axis=0)
+    return len(np.unique(F)) - len(edges) + len(F)
+
+
+def target_faces(F: np.ndarray, vertices: int | None = None, faces: int | None = None) -> int:
+    """Face count to decimate to, from a vertex or a face target.
+
+    On a closed mesh ``F = 2 (V - chi)``, so a vertex target maps to faces through the Euler
+    characteristic ``chi`` of the input (which decimation with topology preservation keeps).
+    """
+    if (vertices is None) == (faces is None):
+        raise InputError("give exactly one cage size: vertices or faces")
+    if faces is not None:
+        if int(faces) < 4:
+            raise InputError(f"a cage needs at least 4 faces; asked for {faces}")
+        return int(faces)
+    if int(vertices) < 4:
+        raise InputError(f"a cage needs at least 4 vertices; asked for {vertices}")
+    return max(4, 2 * (int(vertices) - euler_characteristic(F)))
+
+
+def decimate(V: np.ndarray, F: np.ndarray, target_face_count: int) -> tuple[np.ndarray, np.ndarray]:
+    """Quadric edge collapse of ``(V, F)`` to about ``target_face_count`` faces.
+
+    Every filter parameter is passed on every call: pymeshlab otherwise reuses the value last passed
+    in the same process. Topology is preserved: without it, small cages of thin models come out
+    non-watertight and self-intersecting.
+
+    Returns
+    -------
+    V : (n, 3) float64 array
+    F : (m, 3) int64 array
+    """
+    if target_face_count >= len(F):
+        return np.asarray(V, dtype=np.float64), np.asarray(F, dtype=np.int64)
+    try:
+        import pymeshlab
+    except ImportError:
+        raise InputError("decimation needs pymeshlab (pip install pymeshlab), or pass an initial cage") from None
+    ms = pymeshlab.MeshSet()
+    ms.add_mesh(pymeshlab.Mesh(vertex_matrix=np.asarray(V, dtype=np.float64), face_matrix=np.asarray(F, dtype=np.int32)))
+    ms.meshing_decimation_quadric_edge_collapse(
+        targetfacenum=int(target_face_count),
+        targetperc=0.0,
+        qualitythr=0.3,
+        preserveboundary=False,
+        boundaryweight=1.0,
+        preservenormal=True,
+        preservetopology=True,
+        optimalplacement=True,
+        planarquadric=False,
+        planarweight=0.001,
+        qualityweight=False,
+        autoclean=True,
+        selected=False,
+    )
+    out = ms.current_mesh()
+    return np.asarray(out.vertex_matrix(), dtype=np.float64), np.asarray(out.face_matrix(), dtype=np.int64)

@@ -1,0 +1,272 @@
+"""Reading, validation and clean-up of triangle meshes ``(V, F)``, and atomic writing.
+
+Every problem with an input is raised as :class:`InputError` with a one-line message; the CLI turns
+it into exit code 2. Nothing here touches Warp: this is the host-side entry and exit of the pipeline.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from dataclasses import dataclass, field
+
+import numpy as np
+
+WRITE_FORMATS = (".obj", ".ply", ".stl", ".off")
+
+
+class InputError(ValueError):
+    """A bad input file, array or option. The message is one line, fit for a user."""
+
+
+@dataclass
+class CleanupRecord:
+    """What :func:`clean_mesh` changed, for the report."""
+
+    input_vertices: int = 0
+    input_faces: int = 0
+    merged_vertices: int = 0
+    unreferenced_vertices: int = 0
+    degenerate_faces: int = 0
+    duplicate_faces: int = 0
+    reoriented: bool = False
+    extra: dict = field(default_factory=dict)
+
+    def as_dict(self) -> dict:
+        return {
+            "input_vertices": self.input_vertices,
+            "input_faces": self.input_faces,
+            "merged_vertices": self.merged_vertices,
+            "unreferenced_vertices_removed": self.unreferenced_vertices,
+            "degenerate_faces_removed": self.degenerate_faces,
+            "duplicate_faces_removed": self.duplicate_faces,
+            "reoriented": self.reoriented,
+            **self.extra,
+        }
+
+
+def load_mesh(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
+    """Read a triangle mesh from any format trimesh reads; polygons are triangulated.
+
+    Parameters
+    ----------
+    path : str or PathLike
+        Mesh file (OBJ, PLY, STL, OFF, GLB, ...). Scenes are flattened into one mesh.
+
+    Returns
+    -------
+    V : (n, 3) float64 array
+    F : (m, 3) int64 array
+
+    Raises
+    ------
+    InputError
+        Missing, unreadable or empty file, or a file without triangles.
+    """
+    import trimesh
+
+    path = os.fspath(path)
+    if not os.path.exists(path):
+        raise InputError(f"input file not found: {path}")
+    if os.path.isdir(path):
+        raise InputError(f"input is a directory, not a mesh file: {path}")
+    if not os.access(path, os.R_OK):
+        raise InputError(f"input file is not readable: {path}")
+    if os.path.getsize(path) == 0:
+        raise InputError(f"input file is empty: {path}")
+    try:
+        # process=False: the clean-up below is ours, so that it is counted in the report.
+        loaded = trimesh.load(path, process=False, force="mesh")
+    except Exception as exc:  # trimesh raises many types for unreadable data
+        reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise InputError(f"could not read a mesh from {path}: {reason}") from None
+    if not isinstance(loaded, trimesh.Trimesh):
+        raise InputError(f"{path} holds no triangle mesh (points or lines only?)")
+    V = np.asarray(loaded.vertices, dtype=np.float64)
+    F = np.asarray(loaded.faces, dtype=np.int64)
+    if F.size == 0:
+        raise InputError(f"{path} has no faces (a point cloud is not a mesh)")
+    return V, F.reshape(-1, 3)
+
+
+def check_arrays(V, F) -> tuple[np.ndarray, np.ndarray]:
+    """Validate user arrays and return them as float64 ``(n, 3)`` and int64 ``(m, 3)``.
+
+    Raises
+    ------
+    InputError
+        Wrong shapes, no faces, non-finite coordinates, out-of-range or negative indices.
+    """
+    V = np.asarray(V, dtype=np.float64)
+    F = np.asarray(F)
+    if V.ndim != 2 or V.shape[1] != 3 or len(V) == 0:
+        raise InputError(f"V must be an (n, 3) array of vertex positions, got shape {V.shape}")
+    if F.size == 0:
+        raise InputError("the mesh has no faces")
+    if F.ndim != 2 or F.shape[1] != 3:
+        raise InputError(f"F must be an (m, 3) array of triangle indices, got shape {F.shape}")
+    if not np.issubdtype(F.dtype, np.integer):
+        if not np.all(np.isfinite(F)) or np.any(F != np.round(F)):
+            raise InputError("face indices must be integers")
+    F = F.astype(np.int64)
+    bad = ~np.isfinite(V).all(axis=1)
+    if bad.any():
+        raise InputError(f"{int(bad.sum())} vertices have non-finite (NaN or infinite) coordinates")
+    if F.min() < 0 or F.max() >= len(V):
+        raise InputError(
+            f"face indices out of range: found {int(F.min())}..{int(F.max())} with {len(V)} vertices"
+        )
+    return V, F
+
+
+def bbox_diagonal(V: np.ndarray) -> float:
+    """Length of the axis-aligned bounding-box diagonal of ``V`` (n, 3)."""
+    return float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
+
+
+def clean_mesh(V, F) -> tuple[np.ndarray, np.ndarray, CleanupRecord]:
+    """Merge duplicate vertices, drop degenerate and duplicate faces, orient closed inputs outward.
+
+    Parameters
+    ----------
+    V : (n, 3) array
+    F : (m, 3) int array
+
+    Returns
+    -------
+    V : (n', 3) float64 array, only referenced vertices
+    F : (m', 3) int64 array
+    record : CleanupRecord
+
+    Raises
+    ------
+    InputError
+        For invalid arrays, or when nothing with a non-zero area is left, or the mesh is flat.
+    """
+    V, F = check_arrays(V, F)
+    record = CleanupRecord(input_vertices=len(V), input_faces=len(F))
+
+    # Exact duplicates only: welding by a tolerance would change the geometry we must enclose.
+    unique_V, inverse = np.unique(V, axis=0, return_inverse=True)
+    inverse = inverse.reshape(-1)
+    record.merged_vertices = len(V) - len(unique_V)
+    F = inverse[F]
+    V = unique_V
+
+    diag = bbox_diagonal(V)
+    if diag == 0.0:
+        raise InputError("all vertices coincide: the mesh has no extent")
+    topo_degenerate = (F[:, 0] == F[:, 1]) | (F[:, 1] == F[:, 2]) | (F[:, 2] == F[:, 0])
+    area2 = np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
+    degenerate = topo_degenerate | (area2 <= 1e-14 * diag * diag)
+    record.degenerate_faces = int(degenerate.sum())
+    F = F[~degenerate]
+    if len(F) == 0:
+        raise InputError("every face is degenerate (zero area)")
+
+    # Duplicate faces: same vertex set, whatever the orientation. Keep the first.
+    _, first = np.unique(np.sort(F, axis=1), axis=0, return_index=True)
+    first.sort()
+    record.duplicate_faces = len(F) - len(first)
+    F = F[first]
+
+    used = np.zeros(len(V), dtype=bool)
+    used[F.reshape(-1)] = True
+    record.unreferenced_vertices = int((~used).sum())
+    remap = np.cumsum(used) - 1
+    V = V[used]
+    F = remap[F]
+
+    extent = V.max(axis=0) - V.min(axis=0)
+    if np.min(extent) <= 1e-9 * diag and _is_planar(V):
+        raise InputError("the mesh is flat (2D): a cage needs a volume to enclose")
+
+    if _is_closed(F) and signed_volume(V, F) < 0.0:
+        F = F[:, ::-1].copy()
+        record.reoriented = True
+    return V, F, record
+
+
+def _is_planar(V: np.ndarray) -> bool:
+    centered = V - V.mean(axis=0)
+    singular = np.linalg.svd(centered, compute_uv=False)
+    return bool(singular[-1] <= 1e-9 * max(singular[0], 1e-300))
+
+
+def _is_closed(F: np.ndarray) -> bool:
+    """Every undirected edge has exactly two faces and every directed edge appears once."""
+    directed = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
+    undirected = np.sort(directed, axis=1)
+    _, counts = np.unique(undirected, axis=0, return_counts=True)
+    if not np.all(counts == 2):
+        return False
+    _, dcounts = np.unique(directed, axis=0, return_counts=True)
+    return bool(np.all(dcounts == 1))
+
+
+def signed_volume(V: np.ndarray, F: np.ndarray) -> float:
+    """Signed volume enclosed by a closed, consistently oriented mesh (positive: outward)."""
+    a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
+    return float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0)
+
+
+def save_mesh(path: str | os.PathLike, V, F) -> None:
+    """Write ``(V, F)`` atomically, format chosen by the extension (.obj, .ply, .stl, .off).
+
+    The mesh goes to a temporary file in the target folder, which is then renamed over ``path``:
+    a failure never leaves a partial file, and never clobbers an existing one.
+
+    Raises
+    ------
+    InputError
+        Unknown extension, or the folder does not exist or is not writable.
+    """
+    import trimesh
+
+    path = os.fspath(path)
+    ext = os.path.splitext(path)[1].lower()
+    if ext not in WRITE_FORMATS:
+        raise InputError(f"unknown output format '{ext}': use one of {', '.join(WRITE_FORMATS)}")
+    check_output_path(path)
+    folder = os.path.dirname(os.path.abspath(path))
+    mesh = trimesh.Trimesh(np.asarray(V, dtype=np.float64), np.asarray(F, dtype=np.int64), process=False)
+    fd, tmp = tempfile.mkstemp(prefix=".warpcage-", suffix=ext, dir=folder)
+    try:
+        with os.fdopen(fd, "wb") as handle:
+            # digits=17 keeps OBJ/OFF coordinates exact, so the written cage is the verified one.
+            kwargs = {"digits": 17} if ext in (".obj", ".off") else {}
+            handle.write(_as_bytes(mesh.export(file_type=ext[1:], **kwargs)))
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def check_output_path(path: str | os.PathLike, input_path: str | os.PathLike | None = None) -> None:
+    """Fail early, before any work, if ``path`` cannot be written.
+
+    Raises
+    ------
+    InputError
+        Unknown extension, missing or unwritable folder, a directory at ``path``, or ``path`` equal
+        to the input.
+    """
+    path = os.fspath(path)
+    ext = os.path.splitext(path)[1].lower()
+    if ext not in WRITE_FORMATS:
+        raise InputError(f"unknown output format '{ext or path}': use one of {', '.join(WRITE_FORMATS)}")
+    if os.path.isdir(path):
+        raise InputError(f"output path is a directory: {path}")
+    folder = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(folder):
+        raise InputError(f"output folder does not exist: {folder}")
+    if not os.access(folder, os.W_OK):
+        raise InputError(f"output folder is not writable: {folder}")
+    if input_path is not None and os.path.exists(path):
+        if os.path.samefile(path, os.fspath(input_path)):
+            raise InputError("output path is the input file: refusing to overwrite the model")
+
+
+def _as_bytes(data) -> bytes:
+    return data.encode("utf-8") if isinstance(data, str) else bytes(data)

@@ -1,0 +1,80 @@
+"""Step 2: push every initial-cage vertex out along its normal (Toth and Kunkli, Eq. 4.2).
+
+The distance of vertex ``v`` is ``|v - v_a|``, where ``v_a`` is the mean over its faces of the face
+points ``w1 m_e1 + w2 m_e2 + w3 c + w4 v``; the weights set how loose the cage is.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import warp as wp
+
+from .kernels.offset import offset_vertices
+from .mesh import InputError
+from .topology import vertex_face_csr
+from .device import int_array, vec3d_array, vec3i_array
+
+WEIGHT_PRESETS = {
+    "tight": (0.25, 0.25, 0.25, 0.25),
+    "loose": (0.02, 0.02, 0.95, 0.01),
+}
+
+
+def parse_weights(weights) -> tuple[float, float, float, float]:
+    """Weights ``(w1, w2, w3, w4)`` from a preset name, a ``"a,b,c,d"`` string or four numbers.
+
+    Raises
+    ------
+    InputError
+        Unknown preset, not four numbers, negative or non-finite values, or a sum other than 1.
+    """
+    if isinstance(weights, str):
+        if weights in WEIGHT_PRESETS:
+            return WEIGHT_PRESETS[weights]
+        try:
+            weights = [float(x) for x in weights.split(",")]
+        except ValueError:
+            presets = ", ".join(WEIGHT_PRESETS)
+            raise InputError(f"weights must be a preset ({presets}) or four numbers a,b,c,d; got '{weights}'") from None
+    values = np.asarray(weights, dtype=np.float64).reshape(-1)
+    if values.size != 4:
+        raise InputError(f"weights need four numbers w1,w2,w3,w4; got {values.size}")
+    if not np.all(np.isfinite(values)) or np.any(values < 0):
+        raise InputError("weights must be finite and non-negative")
+    if abs(values.sum() - 1.0) > 1e-6:
+        raise InputError(f"weights must sum to 1; they sum to {values.sum():.6g}")
+    return tuple(float(x) for x in values)
+
+
+def offset_cage(V: np.ndarray, F: np.ndarray, weights=(0.25, 0.25, 0.25, 0.25)) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Offset each vertex of the initial cage along its area-weighted unit normal.
+
+    Parameters
+    ----------
+    V : (n, 3) float array
+        Initial cage vertices.
+    F : (m, 3) int array
+        Initial cage faces, counter-clockwise seen from outside.
+    weights : tuple of four floats
+        ``(w1, w2, w3, w4)`` of the face points: edge midpoints, centroid, vertex.
+
+    Returns
+    -------
+    V_out : (n, 3) float64 array, offset positions
+    normals : (n, 3) float64 array, unit vertex normals
+    distance : (n,) float64 array, ``|v - v_a|`` per vertex
+    """
+    w = parse_weights(weights)
+    n = len(V)
+    offsets, incident = vertex_face_csr(np.asarray(F), n)
+    points = vec3d_array(V)
+    normals = wp.empty(n, dtype=wp.vec3d)
+    distance = wp.empty(n, dtype=wp.float64)
+    out = wp.empty(n, dtype=wp.vec3d)
+    wp.launch(
+        offset_vertices,
+        dim=n,
+        inputs=[points, vec3i_array(F), int_array(offsets), int_array(incident), wp.vec4d(*w)],
+        outputs=[normals, distance, out],
+    )
+    return out.numpy(), normals.numpy(), distance.numpy()

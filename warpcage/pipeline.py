@@ -1,0 +1,175 @@
+"""``generate_cage``: load -> decimate -> offset -> resolve -> verify, and the report."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import warp as wp
+
+from .decimate import decimate, target_faces
+from .device import as_numpy_F, as_numpy_V, device_mesh, resolve_device, vec3d_array, vec3i_array
+from .mesh import InputError, bbox_diagonal, clean_mesh
+from .offset import offset_cage, parse_weights
+from .report import Report
+from .resolve import ResolveOptions, resolve_intersections
+from .verify import verify_cage
+
+MAX_REPORTED_LOCATIONS = 200
+
+
+@dataclass
+class CageResult:
+    """A cage and what was done to make it.
+
+    V : (n, 3) cage vertices, float64 numpy, or ``wp.array(dtype=wp.vec3d)`` on the run's device
+        when the model was given as ``wp.array``
+    F : (m, 3) cage faces, int numpy, or ``wp.array(dtype=wp.vec3i)`` likewise
+    valid : bool, every check of :mod:`warpcage.verify` passed
+    report : Report
+    """
+
+    V: object
+    F: object
+    valid: bool
+    report: Report
+
+    def numpy(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(V, F)`` as numpy arrays, whatever they are held as."""
+        return as_numpy_V(self.V), as_numpy_F(self.F).astype(np.int64)
+
+
+def generate_cage(
+    V,
+    F,
+    *,
+    vertices: int | None = None,
+    faces: int | None = None,
+    weights="tight",
+    max_steps: int = 16,
+    max_iterations: int = 300,
+    max_growth: float = 8.0,
+    time_limit: float | None = None,
+    device: str | None = None,
+    initial_cage=None,
+    progress=None,
+) -> CageResult:
+    """Build a cage around the triangle mesh ``(V, F)``.
+
+    Parameters
+    ----------
+    V : (n, 3) float array or ``wp.array`` of ``wp.vec3``/``wp.vec3d``
+        Model vertices.
+    F : (m, 3) int array, or flat ``wp.array`` of ``wp.int32`` (length 3m)
+        Model triangles.
+    vertices, faces : int, optional
+        Target size of the initial cage, in vertices or in faces (not both). Default 500 vertices.
+    weights : "tight", "loose" or four numbers
+        Face-point weights ``(w1, w2, w3, w4)`` of step 2; they set how far the cage sits.
+    max_steps : int
+        Push steps tried per local correction in step 3.
+    max_iterations, max_growth, time_limit
+        Budgets of step 3: iterations, cage faces as a multiple of the initial cage's, seconds.
+    device : str, optional
+        Warp device (``"cpu"``, ``"cuda:0"``); default CUDA when present.
+    initial_cage : (V0, F0), optional
+        A coarse closed mesh to start from instead of decimating the model.
+    progress : callable(str), optional
+        Told one line per stage and per iteration of step 3.
+
+    Returns
+    -------
+    CageResult
+
+    Raises
+    ------
+    InputError
+        Bad arrays or options (the CLI turns it into exit code 2).
+    """
+    seconds = {}
+    tic = time.perf_counter()
+    say = progress or (lambda message: None)
+    device = resolve_device(device)
+    device_input = isinstance(V, wp.array)
+    w = parse_weights(weights)
+    if max_steps < 1:
+        raise InputError(f"max_steps must be at least 1; got {max_steps}")
+    if vertices is None and faces is None and initial_cage is None:
+        vertices = 500
+    options = {"vertices": vertices, "faces": faces, "weights": list(w), "max_steps": max_steps,
+               "max_iterations": max_iterations, "max_growth": max_growth, "time_limit": time_limit}
+    report = Report(options=options, device=device, warp_version=wp.config.version)
+
+    model_V, model_F, cleanup = clean_mesh(as_numpy_V(V), as_numpy_F(F))
+    report.input = {"vertices": len(model_V), "faces": len(model_F), "bbox_diagonal": bbox_diagonal(model_V),
+                    **cleanup.as_dict()}
+    seconds["load"] = time.perf_counter() - tic
+
+    tic = time.perf_counter()
+    if initial_cage is not None:
+        cage_V, cage_F, _ = clean_mesh(as_numpy_V(initial_cage[0]), as_numpy_F(initial_cage[1]))
+        report.initial_cage = {"source": "given", "target": None}
+    else:
+        target = target_faces(model_F, vertices, faces)
+        if target > len(model_F):
+            raise InputError(f"target of {target} cage faces exceeds the model's {len(model_F)} faces")
+        say(f"decimating {len(model_F)} faces to about {target}")
+        cage_V, cage_F = decimate(model_V, model_F, target)
+        report.initial_cage = {"source": "quadric edge collapse", "target": vertices if vertices is not None else faces,
+                               "target_kind": "vertices" if vertices is not None else "faces",
+                               "target_faces": target}
+    report.initial_cage.update(vertices=len(cage_V), faces=len(cage_F))
+    seconds["decimate"] = time.perf_counter() - tic
+
+    with wp.ScopedDevice(device):
+        tic = time.perf_counter()
+        cage_V, _, offset_distance = offset_cage(cage_V, cage_F, w)
+        report.initial_cage["mean_offset"] = float(offset_distance.mean() / bbox_diagonal(model_V))
+        seconds["offset"] = time.perf_counter() - tic
+
+        tic = time.perf_counter()
+        model = device_mesh(model_V, model_F, winding=True)
+        seconds["bvh"] = time.perf_counter() - tic
+
+        tic = time.perf_counter()
+        say(f"resolving intersections of a {len(cage_V)}-vertex cage")
+        cage_V, cage_F, resolved = resolve_intersections(
+            cage_V, cage_F, model,
+            ResolveOptions(max_steps=max_steps, max_iterations=max_iterations, max_growth=max_growth,
+                           time_limit=None if time_limit is None else max(0.0, time_limit - sum(seconds.values()))),
+            progress=say,
+        )
+        report.resolve = resolved.as_dict()
+        seconds["resolve"] = time.perf_counter() - tic
+
+        tic = time.perf_counter()
+        say("verifying")
+        check = verify_cage(cage_V, cage_F, model_V, model_F, model)
+        seconds["verify"] = time.perf_counter() - tic
+        out_V, out_F = (vec3d_array(cage_V), vec3i_array(cage_F)) if device_input else (cage_V, cage_F)
+
+    report.valid = check.valid
+    report.checks = check.counts
+    report.checks["winding_method"] = check.details["winding_method"]
+    report.distances = check.distances
+    report.final_cage = {"vertices": len(cage_V), "faces": len(cage_F)}
+    report.seconds = {k: round(v, 4) for k, v in seconds.items()}
+    report.seconds["total"] = round(sum(seconds.values()), 4)
+    if check.valid:
+        report.status = "valid"
+    else:
+        report.status = f"step 3 stopped ({resolved.stopped}); verification found " + ", ".join(check.problems())
+        report.remaining = _locations(cage_V, cage_F, model_V, check.details)
+    return CageResult(out_V, out_F, check.valid, report)
+
+
+def _locations(V, F, model_V, details) -> dict:
+    """Where the problems are: face indices and centroids, vertex indices and positions (capped)."""
+    out = {}
+    for key in ("intersecting_faces", "self_intersecting_faces"):
+        idx = details[key][:MAX_REPORTED_LOCATIONS]
+        out[key] = {"count": len(details[key]), "faces": idx, "centroids": V[F[idx]].mean(axis=1)}
+    idx = details["outside_vertices"][:MAX_REPORTED_LOCATIONS]
+    out["model_vertices_outside"] = {"count": len(details["outside_vertices"]), "vertices": idx, "positions": model_V[idx]}
+    return out

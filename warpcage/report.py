@@ -1,0 +1,89 @@
+"""The report: the single record of what a run did, and its JSON form."""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass
+class Report:
+    """What a run did. All distances are relative to the model's bounding-box diagonal."""
+
+    valid: bool = False
+    status: str = ""  # "valid", or which stage gave up and why
+    options: dict = field(default_factory=dict)
+    input: dict = field(default_factory=dict)  # counts of the model and its clean-up
+    initial_cage: dict = field(default_factory=dict)  # vertices, faces, target, source
+    final_cage: dict = field(default_factory=dict)
+    resolve: dict = field(default_factory=dict)  # iterations, splits, moves, stop reason
+    checks: dict = field(default_factory=dict)  # count of each problem found by verification
+    distances: dict = field(default_factory=dict)
+    remaining: dict = field(default_factory=dict)  # where the problems are, if any
+    seconds: dict = field(default_factory=dict)  # per stage
+    device: str = ""
+    warp_version: str = ""
+
+    def as_dict(self) -> dict:
+        return _plain(dict(self.__dict__))
+
+    def to_json(self) -> str:
+        return json.dumps(self.as_dict(), indent=2, sort_keys=False)
+
+    def write(self, path: str | os.PathLike) -> None:
+        """Write the JSON atomically."""
+        path = os.fspath(path)
+        folder = os.path.dirname(os.path.abspath(path))
+        fd, tmp = tempfile.mkstemp(prefix=".warpcage-", suffix=".json", dir=folder)
+        try:
+            with os.fdopen(fd, "w") as handle:
+                handle.write(self.to_json() + "\n")
+            os.replace(tmp, path)
+        except BaseException:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+            raise
+
+    def summary(self) -> str:
+        """A few lines for the terminal."""
+        fc = self.final_cage
+        lines = [
+            f"{'valid cage' if self.valid else 'NO VALID CAGE'}: {fc.get('vertices', 0)} vertices, "
+            f"{fc.get('faces', 0)} faces (asked {self.initial_cage.get('target', '-')}, initial "
+            f"{self.initial_cage.get('vertices', 0)} vertices / {self.initial_cage.get('faces', 0)} faces)",
+        ]
+        r = self.resolve
+        if r:
+            lines.append(
+                f"step 3: {r.get('iterations', 0)} iterations, {r.get('edge_splits', 0)} edge splits, "
+                f"{r.get('face_splits', 0)} face splits, {r.get('vertex_moves', 0)} vertex moves"
+            )
+        if self.distances:
+            d = self.distances
+            lines.append(
+                f"distance model->cage max {d['model_to_cage_max']:.4f}, mean {d['model_to_cage_mean']:.4f} "
+                f"(of bbox diagonal)"
+            )
+        total = sum(v for k, v in self.seconds.items() if k != "total")
+        lines.append("time " + ", ".join(f"{k} {v:.2f}s" for k, v in self.seconds.items()) + f" on {self.device}")
+        del total
+        if not self.valid:
+            lines.append(f"failed: {self.status}")
+        return "\n".join(lines)
+
+
+def _plain(value):
+    """JSON-ready copy: numpy scalars and arrays become Python numbers and lists."""
+    if isinstance(value, dict):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return _plain(value.tolist())
+    if isinstance(value, np.generic):
+        return value.item()
+    return value

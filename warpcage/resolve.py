@@ -1,0 +1,416 @@
+"""Step 3: remove the intersections of the cage with the model, locally and iteratively.
+
+Each iteration:
+
+1. *detect* what is wrong, re-testing only faces and vertices that changed: cage faces that
+   intersect the model (against the model's static BVH) and cage vertices inside the model;
+2. *classify*: a bad face with a cage edge crossing the model is the paper's edge case (split the
+   edge's two faces into four), one only pierced by the model is the face case (split it into
+   three); a vertex inside the model, or the vertices of a face whose split failed, get a move;
+3. *choose* fans that share no vertex (a Luby independent set, vectorised), so their edits commute;
+4. *evaluate* every candidate apex position of every fan in one kernel launch: ``max_steps`` steps
+   along up to three directions (the fan's normal as in the paper, away from the nearest model
+   point, and their mean), against the model and the rest of the cage;
+5. *apply* the first candidate that is clear, or the one that shrinks the intersecting area most;
+   fans whose new faces meet another edit of the same iteration are undone.
+
+It stops when nothing is left, when an iteration changes nothing, or at the user's budgets (
+iterations, cage growth, time).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import warp as wp
+
+from .device import DeviceMesh, device_mesh, int_array, vec3d_array, vec3i_array
+from .kernels.intersect import evaluate_fans, faces_vs_mesh, segments_vs_mesh
+from .kernels.winding import nearest_points
+from .topology import (
+    Fans,
+    HalfEdges,
+    apply_fans,
+    concat_fans,
+    edge_split_fans,
+    face_normals,
+    face_split_fans,
+    unique_edges,
+    vertex_move_fans,
+)
+
+NUM_DIRECTIONS = 4
+MAX_FAILURES = 6  # failed attempts after which a face stops being retried
+
+
+@dataclass
+class ResolveOptions:
+    """Budgets and step settings of step 3.
+
+    max_steps : push steps tried per correction (each a quarter of the fan's mean edge length).
+    max_iterations : iterations of detect / choose / apply.
+    max_growth : stop when the cage has this many times its initial faces.
+    time_limit : seconds, or None.
+    """
+
+    max_steps: int = 16
+    max_iterations: int = 300
+    max_growth: float = 8.0
+    time_limit: float | None = None
+
+
+@dataclass
+class ResolveRecord:
+    iterations: int = 0
+    edge_splits: int = 0
+    face_splits: int = 0
+    vertex_moves: int = 0
+    partial_corrections: int = 0
+    undone: int = 0
+    stopped: str = ""
+    remaining_faces: int = 0
+    remaining_self_intersections: int = 0
+    remaining_inside_vertices: int = 0
+    initial_bad_faces: int = -1
+    initial_inside_vertices: int = -1
+    initial_self_intersections: int = -1
+    seconds: dict = field(default_factory=lambda: {"detect": 0.0, "evaluate": 0.0, "apply": 0.0})
+
+    def as_dict(self) -> dict:
+        return dict(self.__dict__)
+
+
+def faces_hitting(target: DeviceMesh, V: np.ndarray, F: np.ndarray, which: np.ndarray, skip_shared: bool = False,
+                  points: wp.array | None = None, tris: wp.array | None = None) -> np.ndarray:
+    """For faces ``F[which]``: index of a face of ``target`` each intersects, or -1."""
+    which = np.asarray(which, dtype=np.int64)
+    out = wp.empty(len(which), dtype=wp.int32)
+    if len(which):
+        wp.launch(
+            faces_vs_mesh,
+            dim=len(which),
+            inputs=[target.id, target.points, target.tris,
+                    points if points is not None else vec3d_array(V),
+                    tris if tris is not None else vec3i_array(F),
+                    int_array(which), int(skip_shared), target.pad],
+            outputs=[out],
+        )
+    return out.numpy().astype(np.int64)
+
+
+def segments_hitting(target: DeviceMesh, V: np.ndarray, segments: np.ndarray) -> np.ndarray:
+    """For segments ``(k, 2)`` between vertices of ``V``: a face of ``target`` crossed, or -1."""
+    out = wp.empty(len(segments), dtype=wp.int32)
+    if len(segments):
+        wp.launch(
+            segments_vs_mesh,
+            dim=len(segments),
+            inputs=[target.id, target.points, target.tris, vec3d_array(V),
+                    wp.array(np.ascontiguousarray(segments, dtype=np.int32), dtype=wp.vec2i), target.pad],
+            outputs=[out],
+        )
+    return out.numpy().astype(np.int64)
+
+
+def nearest_on(target: DeviceMesh, points: np.ndarray, with_sign: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Closest points ``(k, 3)``, their face normals ``(k, 3)`` and inside flags ``(k,)``."""
+    k = len(points)
+    nearest = wp.empty(k, dtype=wp.vec3d)
+    normal = wp.empty(k, dtype=wp.vec3d)
+    inside = wp.empty(k, dtype=wp.int32)
+    if k:
+        wp.launch(nearest_points, dim=k, inputs=[target.id, vec3d_array(points), 1.0e30, int(with_sign)],
+                  outputs=[nearest, normal, inside])
+    return nearest.numpy(), normal.numpy(), inside.numpy().astype(bool)
+
+
+def resolve_intersections(V, F, model: DeviceMesh, options: ResolveOptions | None = None, progress=None):
+    """Make the cage ``(V, F)`` free of intersections with ``model`` by local splits and moves.
+
+    Parameters
+    ----------
+    V : (n, 3) float array, offset cage vertices
+    F : (m, 3) int array, cage faces (closed, outward)
+    model : DeviceMesh built with ``winding=True``
+    options : ResolveOptions
+    progress : callable(str) or None, told one line per iteration
+
+    Returns
+    -------
+    V : (n', 3) float64 array
+    F : (m', 3) int64 array
+    record : ResolveRecord
+    """
+    options = options or ResolveOptions()
+    record = ResolveRecord()
+    V = np.asarray(V, dtype=np.float64).copy()
+    F = np.asarray(F, dtype=np.int64).copy()
+    t_begin = time.perf_counter()
+    face_limit = int(options.max_growth * len(F))
+
+    tic = time.perf_counter()
+    face_hit = faces_hitting(model, V, F, np.arange(len(F)))
+    self_hit = _self_hits(V, F, np.arange(len(F)))
+    inside = nearest_on(model, V, with_sign=True)[2]
+    failures = np.zeros(len(F), dtype=np.int64)
+    record.seconds["detect"] += time.perf_counter() - tic
+    record.initial_bad_faces = int((face_hit >= 0).sum())
+    record.initial_inside_vertices = int(inside.sum())
+    record.initial_self_intersections = int((self_hit >= 0).sum())
+    rng = np.random.default_rng(0)
+
+    while True:
+        retry = failures < MAX_FAILURES
+        model_bad = np.flatnonzero((face_hit >= 0) & retry)
+        self_bad = np.flatnonzero((self_hit >= 0) & retry)
+        if not np.any(face_hit >= 0) and not np.any(self_hit >= 0) and not inside.any():
+            record.stopped = "done"
+            break
+        if record.iterations >= options.max_iterations:
+            record.stopped = "iteration budget"
+            break
+        if len(F) >= face_limit:
+            record.stopped = "cage growth limit"
+            break
+        if options.time_limit is not None and time.perf_counter() - t_begin > options.time_limit:
+            record.stopped = "time limit"
+            break
+        record.iterations += 1
+
+        tic = time.perf_counter()
+        fans, rank = _propose(V, F, model_bad, self_bad, inside, failures, model)
+        record.seconds["detect"] += time.perf_counter() - tic
+        if len(fans) == 0:
+            record.stopped = "no correction left to try"
+            break
+        chosen = _independent_set(fans, rank, len(V), rng)
+        fans = fans.subset(chosen)
+
+        tic = time.perf_counter()
+        apex, accepted, partial = _evaluate(V, F, fans, model, options.max_steps, (face_hit >= 0) | (self_hit >= 0))
+        record.seconds["evaluate"] += time.perf_counter() - tic
+
+        tic = time.perf_counter()
+        tried_faces = fans.replaced
+        fans, apex, partial = fans.subset(np.flatnonzero(accepted)), apex[accepted], partial[accepted]
+        applied = _apply_checked(V, F, fans, apex, record)
+        fans, partial = fans.subset(applied), partial[applied]
+        V_new, F_new, created = apply_fans(V, F, fans, apex[applied])
+        keep = np.ones(len(F), dtype=bool)
+        keep[fans.replaced] = False
+        # failures follow faces: kept faces keep theirs, faces of failed attempts count one more
+        failed = np.zeros(len(F), dtype=bool)
+        failed[tried_faces] = True
+        failures = np.concatenate([(failures + failed)[keep], np.zeros(int(created.sum()), dtype=np.int64)])
+        face_hit = np.concatenate([face_hit[keep], np.full(int(created.sum()), -1)])
+        self_hit = np.concatenate([self_hit[keep], np.full(int(created.sum()), -1)])
+        record.seconds["apply"] += time.perf_counter() - tic
+
+        tic = time.perf_counter()
+        created_idx = np.flatnonzero(created)
+        face_hit[created_idx] = faces_hitting(model, V_new, F_new, created_idx)
+        # created faces are clear of the cage (checked on apply), so only old pairs can be left
+        still = np.flatnonzero(self_hit >= 0)
+        self_hit[still] = _self_hits(V_new, F_new, still)
+        moved = np.unique(F_new[created_idx].reshape(-1))
+        inside = np.concatenate([inside, np.zeros(len(V_new) - len(V), dtype=bool)])
+        inside[moved] = nearest_on(model, V_new[moved], with_sign=True)[2]
+        record.seconds["detect"] += time.perf_counter() - tic
+
+        kinds = np.bincount(fans.kind, minlength=3)
+        record.vertex_moves += int(kinds[0])
+        record.edge_splits += int(kinds[1])
+        record.face_splits += int(kinds[2])
+        record.partial_corrections += int(partial.sum())
+        V, F = V_new, F_new
+        if progress is not None:
+            progress(
+                f"iteration {record.iterations}: {int((face_hit >= 0).sum())} intersecting faces, "
+                f"{int(inside.sum())} vertices inside, cage {len(V)} vertices / {len(F)} faces"
+            )
+
+    record.remaining_faces = int((face_hit >= 0).sum())
+    record.remaining_self_intersections = int((self_hit >= 0).sum())
+    record.remaining_inside_vertices = int(inside.sum())
+    return V, F, record
+
+
+def _propose(V, F, model_bad, self_bad, inside, failures, model) -> tuple[Fans, np.ndarray]:
+    """Candidate fans for the current problems and their priority class (lower goes first).
+
+    Faces alternate between the paper's split (even failure counts) and moving their vertices (odd
+    counts); self-intersecting faces and vertices inside the model always get moves.
+    """
+    split_turn = failures[model_bad] % 2 == 0
+    to_split = model_bad[split_turn]
+    edge_fans = face_fans = None
+    if len(to_split):
+        half = HalfEdges(F, len(V))
+        edges = unique_edges(F[to_split])
+        crossing = segments_hitting(model, V, edges) >= 0
+        # an edge with an end inside the model cannot be fixed by splitting it: move the end first
+        crossing &= ~inside[edges].any(axis=1)
+        edge_fans = edge_split_fans(V, F, half, edges[crossing])
+        face_edges = np.sort(np.stack([F[to_split][:, [0, 1]], F[to_split][:, [1, 2]], F[to_split][:, [2, 0]]], 1), axis=2)
+        has_crossing = _rows_in(face_edges.reshape(-1, 2), edges[crossing]).reshape(-1, 3).any(axis=1)
+        has_inside = inside[F[to_split]].any(axis=1)
+        face_fans = face_split_fans(V, F, to_split[~has_crossing & ~has_inside])
+    inside_vertices = np.flatnonzero(inside)
+    to_move = np.concatenate([model_bad[~split_turn], self_bad])
+    move_vertices = np.setdiff1d(np.unique(F[to_move].reshape(-1)), inside_vertices)
+    parts = [
+        (vertex_move_fans(V, F, inside_vertices), 0),
+        (edge_fans, 1),
+        (face_fans, 1),
+        (vertex_move_fans(V, F, move_vertices), 1),
+    ]
+    parts = [(p, r) for p, r in parts if p is not None and len(p)]
+    if not parts:
+        return vertex_move_fans(V, F, np.zeros(0, dtype=np.int64)), np.zeros(0)
+    fans = concat_fans(*[p for p, _ in parts])
+    rank = np.concatenate([np.full(len(p), r) for p, r in parts])
+    return fans, rank
+
+
+def _self_hits(V, F, which) -> np.ndarray:
+    """For faces ``F[which]``: another cage face each intersects (not counting neighbours), or -1."""
+    cage = device_mesh(V, F)
+    return faces_hitting(cage, V, F, which, skip_shared=True, points=cage.points, tris=cage.tris)
+
+
+def _rows_in(rows: np.ndarray, table: np.ndarray) -> np.ndarray:
+    """Which rows of ``rows`` (k, 2) are rows of ``table`` (t, 2)."""
+    if len(table) == 0:
+        return np.zeros(len(rows), dtype=bool)
+    base = int(max(rows.max(initial=0), table.max(initial=0))) + 1
+    keys = rows[:, 0].astype(np.int64) * base + rows[:, 1]
+    return np.isin(keys, table[:, 0].astype(np.int64) * base + table[:, 1])
+
+
+def _independent_set(fans: Fans, rank: np.ndarray, num_vertices: int, rng) -> np.ndarray:
+    """Fans that share no vertex, by rounds of Luby's rule: a fan is taken when its priority is the
+    highest among the fans it shares a vertex with. Lower ``rank`` classes go first."""
+    fan_of, vert = fans.vertices()
+    priority = -rank * 4.0 + rng.random(len(fans))
+    alive = np.ones(len(fans), dtype=bool)
+    taken = np.zeros(len(fans), dtype=bool)
+    blocked = np.zeros(num_vertices, dtype=bool)
+    for _ in range(8):
+        live = alive[fan_of]
+        best = np.full(num_vertices, -np.inf)
+        np.maximum.at(best, vert[live], priority[fan_of[live]])
+        is_best = np.ones(len(fans), dtype=bool)
+        np.logical_and.at(is_best, fan_of, best[vert] == priority[fan_of])
+        new = alive & is_best
+        if not new.any():
+            break
+        taken |= new
+        blocked[vert[new[fan_of]]] = True
+        touches = np.zeros(len(fans), dtype=bool)
+        np.logical_or.at(touches, fan_of, blocked[vert])
+        alive &= ~touches
+    return np.flatnonzero(taken)
+
+
+def _evaluate(V, F, fans: Fans, model: DeviceMesh, num_steps: int, is_bad: np.ndarray):
+    """Choose an apex per fan. Returns apex positions (s, 3), accepted and partial masks (s,)."""
+    s = len(fans)
+    normals, areas = face_normals(V, F)
+    fan_of_pair = np.repeat(np.arange(s), np.diff(fans.pair_offsets))
+    fan_of_replaced = np.repeat(np.arange(s), np.diff(fans.replaced_offsets))
+
+    # direction 0: the paper's normal (area-weighted over the replaced faces)
+    n0 = np.zeros((s, 3))
+    np.add.at(n0, fan_of_replaced, normals[fans.replaced] * areas[fans.replaced, None])
+    n0 = _unit(n0)
+    # direction 1: away from the nearest model point (from that point when the start is inside)
+    nearest, model_normal, start_inside = nearest_on(model, fans.start, with_sign=True)
+    away = fans.start - nearest
+    away_len = np.linalg.norm(away, axis=1)
+    n1 = np.where((start_inside | (away_len < 1e-12))[:, None], model_normal, away / np.maximum(away_len, 1e-300)[:, None])
+    n1 = np.where(start_inside[:, None], _unit(model_normal), _unit(n1))
+    start1 = np.where(start_inside[:, None], nearest, fans.start)
+    n2 = _unit(n0 + n1)
+    n2 = np.where((np.linalg.norm(n0 + n1, axis=1) < 1e-6)[:, None], n0, n2)
+    edge_len = np.linalg.norm(V[fans.pairs[:, 1]] - V[fans.pairs[:, 0]], axis=1)
+    pair_count = np.maximum(np.diff(fans.pair_offsets), 1)
+    step = np.bincount(fan_of_pair, weights=edge_len, minlength=s) / pair_count / 4.0
+    # direction 3: towards the centre of the fan's ring, reached at the last step (untangles folds;
+    # for splits the apex starts there, so this is the normal again)
+    ring_centre = np.stack([np.bincount(fan_of_pair, weights=V[fans.pairs[:, 0], j], minlength=s) for j in range(3)], 1) / pair_count[:, None]
+    n3 = (ring_centre - fans.start) / (num_steps * step)[:, None]
+    n3 = np.where((fans.apex_vertex >= 0)[:, None], n3, n0)
+    starts = np.stack([fans.start, start1, start1, fans.start], axis=1).reshape(-1, 3)
+    dirs = np.stack([n0, n1, n2, n3], axis=1).reshape(-1, 3)
+
+    half = HalfEdges(F, len(V))
+    outer = half.face_of(fans.pairs[:, 1], fans.pairs[:, 0])
+    outer_normal = np.where((outer >= 0)[:, None], normals[np.maximum(outer, 0)], 0.0)
+
+    owner = np.full(len(F), -1, dtype=np.int64)
+    owner[fans.replaced] = fan_of_replaced
+    cage = device_mesh(V, F)
+    count = s * NUM_DIRECTIONS * num_steps
+    model_hits = wp.empty(count, dtype=wp.int32)
+    bad_area = wp.empty(count, dtype=wp.float64)
+    self_hits = wp.empty(count, dtype=wp.int32)
+    folds = wp.empty(count, dtype=wp.int32)
+    wp.launch(
+        evaluate_fans,
+        dim=count,
+        inputs=[
+            model.id, model.points, model.tris,
+            cage.id, cage.points, cage.tris, int_array(owner),
+            vec3d_array(starts), vec3d_array(dirs), wp.array(step, dtype=wp.float64),
+            int_array(fans.apex_vertex), int_array(fans.pair_offsets),
+            wp.array(np.ascontiguousarray(fans.pairs, dtype=np.int32), dtype=wp.vec2i),
+            vec3d_array(outer_normal), NUM_DIRECTIONS, int(num_steps), cage.pad,
+        ],
+        outputs=[model_hits, bad_area, self_hits, folds],
+    )
+    shape = (s, NUM_DIRECTIONS * num_steps)
+    model_hits = model_hits.numpy().reshape(shape)
+    bad_area = bad_area.numpy().reshape(shape)
+    usable = (self_hits.numpy().reshape(shape) == 0) & (folds.numpy().reshape(shape) == 0)
+
+    clear = usable & (model_hits == 0)
+    has_clear = clear.any(axis=1)
+    first_clear = np.argmax(clear, axis=1)
+    # otherwise: the usable candidate with the least intersecting area, if it shrinks it enough
+    before = np.bincount(fan_of_replaced, weights=areas[fans.replaced] * is_bad[fans.replaced], minlength=s)
+    masked_area = np.where(usable, bad_area, np.inf)
+    least = np.argmin(masked_area, axis=1)
+    shrinks = masked_area[np.arange(s), least] < 0.7 * before
+    choice = np.where(has_clear, first_clear, least)
+    accepted = has_clear | shrinks
+    d, k = np.divmod(choice, num_steps)
+    pick = np.arange(s) * NUM_DIRECTIONS + d
+    apex = starts[pick] + dirs[pick] * ((k + 1) * step)[:, None]
+    return apex, accepted, accepted & ~has_clear
+
+
+def _apply_checked(V, F, fans: Fans, apex: np.ndarray, record: ResolveRecord) -> np.ndarray:
+    """Indices of the fans to apply: those whose new faces do not intersect the cage once all are
+    applied (each was checked against the old cage only, not against the other edits)."""
+    keep_fans = np.arange(len(fans))
+    for _ in range(4):
+        sub = fans.subset(keep_fans)
+        V_new, F_new, created = apply_fans(V, F, sub, apex[keep_fans])
+        created_idx = np.flatnonzero(created)
+        if len(created_idx) == 0:
+            return keep_fans
+        cage = device_mesh(V_new, F_new)
+        hits = faces_hitting(cage, V_new, F_new, created_idx, skip_shared=True, points=cage.points, tris=cage.tris)
+        if not np.any(hits >= 0):
+            return keep_fans
+        fan_of_created = np.repeat(np.arange(len(sub)), np.diff(sub.pair_offsets))
+        bad_fans = np.unique(fan_of_created[hits >= 0])
+        record.undone += len(bad_fans)
+        keep_fans = np.delete(keep_fans, bad_fans)
+    return np.zeros(0, dtype=np.int64)
+
+
+def _unit(x: np.ndarray) -> np.ndarray:
+    return x / np.maximum(np.linalg.norm(x, axis=1), 1e-300)[:, None]

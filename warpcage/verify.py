@@ -1,0 +1,163 @@
+"""The always-on checks behind ``valid``, computed from scratch on the final cage.
+
+Nothing here trusts the bookkeeping of step 3. A cage is valid when it is closed, edge- and
+vertex-manifold, consistently and outwardly oriented, meets the model nowhere, meets itself nowhere,
+and every model vertex lies inside it by generalized winding number.
+
+Enclosure: the exact (float64, all-faces) winding number decides. It is evaluated at every model
+vertex when that is cheap (``EXACT_WINDING_BUDGET`` point-triangle pairs); otherwise the BVH fast
+winding number classifies every vertex and the exact one confirms one vertex per connected component
+of the model, a fixed sample, and every vertex the fast method puts outside. With no cage-model
+intersection, each model component lies wholly on one side of the closed cage, so this is exact too.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import warp as wp
+
+from .device import DeviceMesh, device_mesh, vec3d_array
+from .kernels.winding import winding_numbers
+from .mesh import bbox_diagonal, signed_volume
+from .resolve import faces_hitting, nearest_on
+from .topology import HalfEdges, directed_edges, vertex_fan_count
+
+EXACT_WINDING_BUDGET = 60_000_000
+SAMPLE_SIZE = 2048
+
+
+@dataclass
+class Verification:
+    valid: bool
+    counts: dict
+    distances: dict
+    details: dict = field(default_factory=dict)
+
+    def problems(self) -> list[str]:
+        """One phrase per failed check, for a one-line summary."""
+        c = self.counts
+        names = {
+            "boundary_edges": "open edges",
+            "non_manifold_edges": "non-manifold edges",
+            "inconsistent_edges": "inconsistently oriented edges",
+            "non_manifold_vertices": "non-manifold vertices",
+            "cage_model_intersections": "cage faces intersecting the model",
+            "model_vertices_outside": "model vertices outside the cage",
+            "self_intersections": "self-intersecting cage faces",
+        }
+        out = [f"{c[key]} {label}" for key, label in names.items() if c.get(key, 0)]
+        if not c.get("outward", True):
+            out.append("inward-facing orientation")
+        return out
+
+
+def exact_winding(points: np.ndarray, V: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """Exact generalized winding numbers ``(k,)`` of ``points`` (k, 3) for the mesh ``(V, F)``."""
+    out = wp.empty(len(points), dtype=wp.float64)
+    if len(points):
+        wp.launch(winding_numbers, dim=len(points), inputs=[vec3d_array(points), vec3d_array(V),
+                  wp.array(np.ascontiguousarray(F, dtype=np.int32), dtype=wp.vec3i)], outputs=[out])
+    return out.numpy()
+
+
+def connected_components(F: np.ndarray, num_vertices: int) -> np.ndarray:
+    """Component label per vertex (vertices linked by edges), by vectorised union-find."""
+    edges = directed_edges(F)
+    parent = np.arange(num_vertices)
+    while True:
+        pu, pv = parent[edges[:, 0]], parent[edges[:, 1]]
+        differ = pu != pv
+        if not differ.any():
+            return parent
+        np.minimum.at(parent, np.maximum(pu, pv)[differ], np.minimum(pu, pv)[differ])
+        while True:  # path compression until every vertex points at a root
+            grand = parent[parent]
+            if np.array_equal(grand, parent):
+                break
+            parent = grand
+
+
+def verify_cage(V: np.ndarray, F: np.ndarray, model_V: np.ndarray, model_F: np.ndarray, model: DeviceMesh) -> Verification:
+    """Check the cage ``(V, F)`` against the model ``(model_V, model_F)`` (and its BVH ``model``).
+
+    Returns
+    -------
+    Verification
+        ``valid``, the count of every problem, and distances relative to the model's bounding-box
+        diagonal.
+    """
+    V = np.asarray(V, dtype=np.float64)
+    F = np.asarray(F, dtype=np.int64)
+    counts: dict = {}
+    details: dict = {}
+
+    undirected = np.sort(directed_edges(F), axis=1)
+    _, edge_count = np.unique(undirected, axis=0, return_counts=True)
+    counts["boundary_edges"] = int((edge_count == 1).sum())
+    counts["non_manifold_edges"] = int((edge_count > 2).sum())
+    _, directed_count = np.unique(directed_edges(F), axis=0, return_counts=True)
+    counts["inconsistent_edges"] = int((directed_count > 1).sum())
+    closed = counts["boundary_edges"] == 0 and counts["non_manifold_edges"] == 0 and counts["inconsistent_edges"] == 0
+    if closed:
+        fans = vertex_fan_count(F, len(V))
+        counts["non_manifold_vertices"] = int((fans > 1).sum())
+        counts["unreferenced_vertices"] = int((fans == 0).sum())
+    else:
+        counts["non_manifold_vertices"] = -1
+        counts["unreferenced_vertices"] = int(len(V) - len(np.unique(F)))
+    volume = signed_volume(V, F)
+    counts["outward"] = bool(closed and volume > 0.0)
+
+    hits = faces_hitting(model, V, F, np.arange(len(F)))
+    counts["cage_model_intersections"] = int((hits >= 0).sum())
+    details["intersecting_faces"] = np.flatnonzero(hits >= 0)
+
+    cage = device_mesh(V, F, winding=True)
+    self_hits = faces_hitting(cage, V, F, np.arange(len(F)), skip_shared=True, points=cage.points, tris=cage.tris)
+    counts["self_intersections"] = int((self_hits >= 0).sum())
+    details["self_intersecting_faces"] = np.flatnonzero(self_hits >= 0)
+
+    outside, method = _model_vertices_outside(V, F, model_V, model_F, cage)
+    counts["model_vertices_outside"] = int(outside.sum())
+    details["outside_vertices"] = np.flatnonzero(outside)
+    details["winding_method"] = method
+
+    diag = bbox_diagonal(model_V)
+    to_cage = np.linalg.norm(nearest_on(cage, model_V, with_sign=False)[0] - model_V, axis=1)
+    to_model = np.linalg.norm(nearest_on(model, V, with_sign=False)[0] - V, axis=1)
+    model_volume = signed_volume(model_V, model_F)
+    distances = {
+        "model_to_cage_max": float(to_cage.max() / diag),
+        "model_to_cage_mean": float(to_cage.mean() / diag),
+        "cage_to_model_max": float(to_model.max() / diag),
+        "cage_to_model_mean": float(to_model.mean() / diag),
+        "cage_volume_ratio": float(volume / model_volume) if model_volume > 0 else None,
+    }
+    valid = (
+        closed
+        and counts["non_manifold_vertices"] == 0
+        and counts["outward"]
+        and counts["cage_model_intersections"] == 0
+        and counts["self_intersections"] == 0
+        and counts["model_vertices_outside"] == 0
+    )
+    return Verification(bool(valid), counts, distances, details)
+
+
+def _model_vertices_outside(V, F, model_V, model_F, cage: DeviceMesh) -> tuple[np.ndarray, str]:
+    n = len(model_V)
+    if n * len(F) <= EXACT_WINDING_BUDGET:
+        return exact_winding(model_V, V, F) < 0.5, "exact"
+    fast_inside = nearest_on(cage, model_V, with_sign=True)[2]
+    labels = connected_components(model_F, n)
+    representatives = np.unique(labels[np.unique(model_F)])
+    sample = np.linspace(0, n - 1, min(SAMPLE_SIZE, n)).astype(np.int64)
+    confirm = np.unique(np.concatenate([representatives, sample, np.flatnonzero(~fast_inside)]))
+    exact_inside = exact_winding(model_V[confirm], V, F) >= 0.5
+    outside = np.zeros(n, dtype=bool)
+    outside[confirm] = ~exact_inside
+    # a component whose representative is outside is outside as a whole
+    outside |= np.isin(labels, labels[confirm[~exact_inside]])
+    return outside, "exact per component + fast winding number"
