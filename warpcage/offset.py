@@ -13,6 +13,9 @@ from .kernels.offset import offset_vertices
 from .mesh import InputError
 from .topology import vertex_face_csr
 from .device import int_array, vec3d_array, vec3i_array
+from .queries import self_hits
+
+UNTANGLE_ROUNDS = 8
 
 WEIGHT_PRESETS = {
     "tight": (0.25, 0.25, 0.25, 0.25),
@@ -78,3 +81,36 @@ def offset_cage(V: np.ndarray, F: np.ndarray, weights=(0.25, 0.25, 0.25, 0.25)) 
         outputs=[normals, distance, out],
     )
     return out.numpy(), normals.numpy(), distance.numpy()
+
+
+def untangle(V_initial: np.ndarray, V_offset: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, int]:
+    """Pull back the offsets of vertices whose faces intersect other cage faces.
+
+    Normal offsets cross each other in concave creases. Halving the offset of every vertex of a
+    self-intersecting face, round by round, removes those crossings while moving nothing else;
+    after ``UNTANGLE_ROUNDS`` rounds the remaining ones go back to their initial positions.
+
+    Parameters
+    ----------
+    V_initial : (n, 3) float array, initial cage before the offset
+    V_offset : (n, 3) float array, after the offset
+    F : (m, 3) int array
+
+    Returns
+    -------
+    V : (n, 3) float64 array
+    pulled_back : int, number of vertices whose offset was reduced
+    """
+    scale = np.ones(len(V_initial))
+    all_faces = np.arange(len(F))
+    for _ in range(UNTANGLE_ROUNDS + 1):
+        V = V_initial + scale[:, None] * (V_offset - V_initial)
+        tangled = self_hits(V, F, all_faces) >= 0
+        if not tangled.any():
+            break
+        tangled_vertices = np.unique(F[tangled].reshape(-1))
+        scale[tangled_vertices] *= 0.5
+    else:
+        scale[tangled_vertices] = 0.0
+        V = V_initial + scale[:, None] * (V_offset - V_initial)
+    return V, int((scale < 1.0).sum())

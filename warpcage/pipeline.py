@@ -11,7 +11,7 @@ import warp as wp
 from .decimate import decimate, target_faces
 from .device import as_numpy_F, as_numpy_V, device_mesh, resolve_device, vec3d_array, vec3i_array
 from .mesh import InputError, bbox_diagonal, clean_mesh
-from .offset import offset_cage, parse_weights
+from .offset import offset_cage, parse_weights, untangle
 from .report import Report
 from .resolve import ResolveOptions, resolve_intersections
 from .verify import verify_cage
@@ -124,8 +124,10 @@ def generate_cage(
 
     with wp.ScopedDevice(device):
         tic = time.perf_counter()
-        cage_V, _, offset_distance = offset_cage(cage_V, cage_F, w)
+        offset_V, _, offset_distance = offset_cage(cage_V, cage_F, w)
+        cage_V, pulled_back = untangle(cage_V, offset_V, cage_F)
         report.initial_cage["mean_offset"] = float(offset_distance.mean() / bbox_diagonal(model_V))
+        report.initial_cage["offsets_pulled_back"] = pulled_back
         seconds["offset"] = time.perf_counter() - tic
 
         tic = time.perf_counter()

@@ -26,9 +26,9 @@ from dataclasses import dataclass, field
 import numpy as np
 import warp as wp
 
-from .device import DeviceMesh, device_mesh, int_array, vec3d_array, vec3i_array
-from .kernels.intersect import evaluate_fans, faces_vs_mesh, segments_vs_mesh
-from .kernels.winding import nearest_points
+from .device import DeviceMesh, device_mesh, int_array, vec3d_array
+from .kernels.intersect import evaluate_fans
+from .queries import faces_hitting, nearest_on, segments_hitting, self_hits
 from .topology import (
     Fans,
     HalfEdges,
@@ -42,7 +42,8 @@ from .topology import (
 )
 
 NUM_DIRECTIONS = 4
-MAX_FAILURES = 6  # failed attempts after which a face stops being retried
+MAX_FAILURES = 6  # failed attempts after which a face is refined instead
+MAX_DEPTH = 3  # refinements of a face's lineage before it is given up
 
 
 @dataclass
@@ -68,6 +69,7 @@ class ResolveRecord:
     face_splits: int = 0
     vertex_moves: int = 0
     partial_corrections: int = 0
+    refinements: int = 0
     undone: int = 0
     stopped: str = ""
     remaining_faces: int = 0
@@ -80,50 +82,6 @@ class ResolveRecord:
 
     def as_dict(self) -> dict:
         return dict(self.__dict__)
-
-
-def faces_hitting(target: DeviceMesh, V: np.ndarray, F: np.ndarray, which: np.ndarray, skip_shared: bool = False,
-                  points: wp.array | None = None, tris: wp.array | None = None) -> np.ndarray:
-    """For faces ``F[which]``: index of a face of ``target`` each intersects, or -1."""
-    which = np.asarray(which, dtype=np.int64)
-    out = wp.empty(len(which), dtype=wp.int32)
-    if len(which):
-        wp.launch(
-            faces_vs_mesh,
-            dim=len(which),
-            inputs=[target.id, target.points, target.tris,
-                    points if points is not None else vec3d_array(V),
-                    tris if tris is not None else vec3i_array(F),
-                    int_array(which), int(skip_shared), target.pad],
-            outputs=[out],
-        )
-    return out.numpy().astype(np.int64)
-
-
-def segments_hitting(target: DeviceMesh, V: np.ndarray, segments: np.ndarray) -> np.ndarray:
-    """For segments ``(k, 2)`` between vertices of ``V``: a face of ``target`` crossed, or -1."""
-    out = wp.empty(len(segments), dtype=wp.int32)
-    if len(segments):
-        wp.launch(
-            segments_vs_mesh,
-            dim=len(segments),
-            inputs=[target.id, target.points, target.tris, vec3d_array(V),
-                    wp.array(np.ascontiguousarray(segments, dtype=np.int32), dtype=wp.vec2i), target.pad],
-            outputs=[out],
-        )
-    return out.numpy().astype(np.int64)
-
-
-def nearest_on(target: DeviceMesh, points: np.ndarray, with_sign: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Closest points ``(k, 3)``, their face normals ``(k, 3)`` and inside flags ``(k,)``."""
-    k = len(points)
-    nearest = wp.empty(k, dtype=wp.vec3d)
-    normal = wp.empty(k, dtype=wp.vec3d)
-    inside = wp.empty(k, dtype=wp.int32)
-    if k:
-        wp.launch(nearest_points, dim=k, inputs=[target.id, vec3d_array(points), 1.0e30, int(with_sign)],
-                  outputs=[nearest, normal, inside])
-    return nearest.numpy(), normal.numpy(), inside.numpy().astype(bool)
 
 
 def resolve_intersections(V, F, model: DeviceMesh, options: ResolveOptions | None = None, progress=None):
@@ -152,19 +110,22 @@ def resolve_intersections(V, F, model: DeviceMesh, options: ResolveOptions | Non
 
     tic = time.perf_counter()
     face_hit = faces_hitting(model, V, F, np.arange(len(F)))
-    self_hit = _self_hits(V, F, np.arange(len(F)))
+    self_hit = self_hits(V, F, np.arange(len(F)))
     inside = nearest_on(model, V, with_sign=True)[2]
     failures = np.zeros(len(F), dtype=np.int64)
+    depth = np.zeros(len(F), dtype=np.int64)
     record.seconds["detect"] += time.perf_counter() - tic
     record.initial_bad_faces = int((face_hit >= 0).sum())
     record.initial_inside_vertices = int(inside.sum())
     record.initial_self_intersections = int((self_hit >= 0).sum())
     rng = np.random.default_rng(0)
+    stalled = 0  # iterations in a row that changed nothing
 
     while True:
         retry = failures < MAX_FAILURES
         model_bad = np.flatnonzero((face_hit >= 0) & retry)
         self_bad = np.flatnonzero((self_hit >= 0) & retry)
+        to_refine = np.flatnonzero((face_hit >= 0) & ~retry & (depth < MAX_DEPTH))
         if not np.any(face_hit >= 0) and not np.any(self_hit >= 0) and not inside.any():
             record.stopped = "done"
             break
@@ -178,32 +139,37 @@ def resolve_intersections(V, F, model: DeviceMesh, options: ResolveOptions | Non
             record.stopped = "time limit"
             break
         record.iterations += 1
+        if stalled > 2 * MAX_FAILURES + 2:
+            record.stopped = "no correction succeeds"
+            break
 
         tic = time.perf_counter()
-        fans, rank = _propose(V, F, model_bad, self_bad, inside, failures, model)
+        fans, rank = _propose(V, F, model_bad, self_bad, to_refine, inside, failures, model)
         record.seconds["detect"] += time.perf_counter() - tic
         if len(fans) == 0:
             record.stopped = "no correction left to try"
             break
         chosen = _independent_set(fans, rank, len(V), rng)
-        fans = fans.subset(chosen)
+        fans, rank = fans.subset(chosen), rank[chosen]
 
         tic = time.perf_counter()
-        apex, accepted, partial = _evaluate(V, F, fans, model, options.max_steps, (face_hit >= 0) | (self_hit >= 0))
+        forced = rank == 2
+        apex, accepted, partial = _evaluate(V, F, fans, model, options.max_steps, (face_hit >= 0) | (self_hit >= 0), forced)
         record.seconds["evaluate"] += time.perf_counter() - tic
 
         tic = time.perf_counter()
         tried_faces = fans.replaced
-        fans, apex, partial = fans.subset(np.flatnonzero(accepted)), apex[accepted], partial[accepted]
+        fans, apex, partial, forced = fans.subset(np.flatnonzero(accepted)), apex[accepted], partial[accepted], forced[accepted]
         applied = _apply_checked(V, F, fans, apex, record)
-        fans, partial = fans.subset(applied), partial[applied]
+        fans, partial, forced = fans.subset(applied), partial[applied] & ~forced[applied], forced[applied]
         V_new, F_new, created = apply_fans(V, F, fans, apex[applied])
         keep = np.ones(len(F), dtype=bool)
         keep[fans.replaced] = False
         # failures follow faces: kept faces keep theirs, faces of failed attempts count one more
         failed = np.zeros(len(F), dtype=bool)
         failed[tried_faces] = True
-        failures = np.concatenate([(failures + failed)[keep], np.zeros(int(created.sum()), dtype=np.int64)])
+        failures = np.concatenate([(failures + failed)[keep], _inherited(fans, np.where(partial, 1, np.where(forced, -1, 0)), failures)])
+        depth = np.concatenate([depth[keep], _inherited(fans, forced.astype(np.int64), depth)])
         face_hit = np.concatenate([face_hit[keep], np.full(int(created.sum()), -1)])
         self_hit = np.concatenate([self_hit[keep], np.full(int(created.sum()), -1)])
         record.seconds["apply"] += time.perf_counter() - tic
@@ -213,7 +179,7 @@ def resolve_intersections(V, F, model: DeviceMesh, options: ResolveOptions | Non
         face_hit[created_idx] = faces_hitting(model, V_new, F_new, created_idx)
         # created faces are clear of the cage (checked on apply), so only old pairs can be left
         still = np.flatnonzero(self_hit >= 0)
-        self_hit[still] = _self_hits(V_new, F_new, still)
+        self_hit[still] = self_hits(V_new, F_new, still)
         moved = np.unique(F_new[created_idx].reshape(-1))
         inside = np.concatenate([inside, np.zeros(len(V_new) - len(V), dtype=bool)])
         inside[moved] = nearest_on(model, V_new[moved], with_sign=True)[2]
@@ -224,7 +190,9 @@ def resolve_intersections(V, F, model: DeviceMesh, options: ResolveOptions | Non
         record.edge_splits += int(kinds[1])
         record.face_splits += int(kinds[2])
         record.partial_corrections += int(partial.sum())
+        record.refinements += int(forced.sum())
         V, F = V_new, F_new
+        stalled = 0 if len(fans) else stalled + 1
         if progress is not None:
             progress(
                 f"iteration {record.iterations}: {int((face_hit >= 0).sum())} intersecting faces, "
@@ -237,11 +205,14 @@ def resolve_intersections(V, F, model: DeviceMesh, options: ResolveOptions | Non
     return V, F, record
 
 
-def _propose(V, F, model_bad, self_bad, inside, failures, model) -> tuple[Fans, np.ndarray]:
-    """Candidate fans for the current problems and their priority class (lower goes first).
+def _propose(V, F, model_bad, self_bad, to_refine, inside, failures, model) -> tuple[Fans, np.ndarray]:
+    """Candidate fans for the current problems and their priority class: 0 moves of vertices inside
+    the model, 1 ordinary corrections, 2 refinements (lower goes first).
 
     Faces alternate between the paper's split (even failure counts) and moving their vertices (odd
-    counts); self-intersecting faces and vertices inside the model always get moves.
+    counts); self-intersecting faces and vertices inside the model always get moves. A face that
+    failed ``MAX_FAILURES`` times is refined: split into three at its best apex even if that does not
+    clear it, so that the next corrections work at a finer scale.
     """
     split_turn = failures[model_bad] % 2 == 0
     to_split = model_bad[split_turn]
@@ -265,6 +236,7 @@ def _propose(V, F, model_bad, self_bad, inside, failures, model) -> tuple[Fans, 
         (edge_fans, 1),
         (face_fans, 1),
         (vertex_move_fans(V, F, move_vertices), 1),
+        (face_split_fans(V, F, to_refine), 2),
     ]
     parts = [(p, r) for p, r in parts if p is not None and len(p)]
     if not parts:
@@ -274,10 +246,18 @@ def _propose(V, F, model_bad, self_bad, inside, failures, model) -> tuple[Fans, 
     return fans, rank
 
 
-def _self_hits(V, F, which) -> np.ndarray:
-    """For faces ``F[which]``: another cage face each intersects (not counting neighbours), or -1."""
-    cage = device_mesh(V, F)
-    return faces_hitting(cage, V, F, which, skip_shared=True, points=cage.points, tris=cage.tris)
+def _inherited(fans: Fans, increment: np.ndarray, counts: np.ndarray) -> np.ndarray:
+    """A per-face count for the faces the fans create: the worst count of the fan's replaced faces
+    plus ``increment`` per fan; a negative increment starts afresh at 0.
+
+    Partial fixes carry failures on (+1) so that chains of them end; clear fixes and refinements
+    start afresh, while refinements count one more level of depth.
+    """
+    fan_of_replaced = np.repeat(np.arange(len(fans)), np.diff(fans.replaced_offsets))
+    worst = np.zeros(len(fans), dtype=np.int64)
+    np.maximum.at(worst, fan_of_replaced, counts[fans.replaced])
+    per_fan = np.where(increment < 0, 0, np.where(increment > 0, worst + increment, 0))
+    return np.repeat(per_fan, np.diff(fans.pair_offsets))
 
 
 def _rows_in(rows: np.ndarray, table: np.ndarray) -> np.ndarray:
@@ -314,8 +294,11 @@ def _independent_set(fans: Fans, rank: np.ndarray, num_vertices: int, rng) -> np
     return np.flatnonzero(taken)
 
 
-def _evaluate(V, F, fans: Fans, model: DeviceMesh, num_steps: int, is_bad: np.ndarray):
-    """Choose an apex per fan. Returns apex positions (s, 3), accepted and partial masks (s,)."""
+def _evaluate(V, F, fans: Fans, model: DeviceMesh, num_steps: int, is_bad: np.ndarray, forced: np.ndarray):
+    """Choose an apex per fan. Returns apex positions (s, 3), accepted and partial masks (s,).
+
+    ``forced`` fans are accepted at their best usable candidate even when it does not shrink the
+    intersecting area."""
     s = len(fans)
     normals, areas = face_normals(V, F)
     fan_of_pair = np.repeat(np.arange(s), np.diff(fans.pair_offsets))
@@ -384,10 +367,13 @@ def _evaluate(V, F, fans: Fans, model: DeviceMesh, num_steps: int, is_bad: np.nd
     least = np.argmin(masked_area, axis=1)
     shrinks = masked_area[np.arange(s), least] < 0.7 * before
     choice = np.where(has_clear, first_clear, least)
-    accepted = has_clear | shrinks
+    accepted = has_clear | shrinks | forced
     d, k = np.divmod(choice, num_steps)
     pick = np.arange(s) * NUM_DIRECTIONS + d
     apex = starts[pick] + dirs[pick] * ((k + 1) * step)[:, None]
+    # a refinement with no usable push still subdivides the face in its plane
+    flat = forced & ~has_clear & ~np.isfinite(masked_area[np.arange(s), least])
+    apex[flat] = fans.start[flat]
     return apex, accepted, accepted & ~has_clear
 
 

@@ -21,7 +21,7 @@ import warp as wp
 from .device import DeviceMesh, device_mesh, vec3d_array
 from .kernels.winding import winding_numbers
 from .mesh import bbox_diagonal, signed_volume
-from .resolve import faces_hitting, nearest_on
+from .queries import faces_hitting, nearest_on
 from .topology import HalfEdges, directed_edges, vertex_fan_count
 
 EXACT_WINDING_BUDGET = 60_000_000
