@@ -66,8 +66,8 @@ def build_parser() -> argparse.ArgumentParser:
                      help="face-point weights: 'tight' (1/4 each), 'loose' (0.02,0.02,0.95,0.01) or a,b,c,d summing to 1")
     gen.add_argument("--max-steps", type=_positive_int, default=16, metavar="K",
                      help="push steps tried per local correction (default 16)")
-    gen.add_argument("--max-iterations", type=_positive_int, default=300, metavar="K",
-                     help="iterations of intersection removal (default 300)")
+    gen.add_argument("--max-iterations", type=_positive_int, default=200, metavar="K",
+                     help="iterations of intersection removal (default 200)")
     gen.add_argument("--time-limit", type=_positive_float, default=None, metavar="SECONDS",
                      help="stop intersection removal after this long (default: no limit)")
     gen.add_argument("--device", default=None, metavar="DEVICE",

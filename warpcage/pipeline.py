@@ -14,6 +14,7 @@ from .mesh import InputError, bbox_diagonal, clean_mesh
 from .offset import offset_cage, parse_weights, untangle
 from .report import Report
 from .resolve import ResolveOptions, resolve_intersections
+from .shrinkwrap import shrinkwrap_cage
 from .verify import verify_cage
 
 MAX_REPORTED_LOCATIONS = 200
@@ -48,11 +49,12 @@ def generate_cage(
     faces: int | None = None,
     weights="tight",
     max_steps: int = 16,
-    max_iterations: int = 300,
+    max_iterations: int = 200,
     max_growth: float = 8.0,
     time_limit: float | None = None,
     device: str | None = None,
     initial_cage=None,
+    fallback: bool = True,
     progress=None,
 ) -> CageResult:
     """Build a cage around the triangle mesh ``(V, F)``.
@@ -75,6 +77,9 @@ def generate_cage(
         Warp device (``"cpu"``, ``"cuda:0"``); default CUDA when present.
     initial_cage : (V0, F0), optional
         A coarse closed mesh to start from instead of decimating the model.
+    fallback : bool
+        When the paper's method gives no valid cage, shrink-wrap the model's convex hull instead
+        (needs pymeshlab); the report's ``strategy`` says which made the cage.
     progress : callable(str), optional
         Told one line per stage and per iteration of step 3.
 
@@ -98,7 +103,8 @@ def generate_cage(
     if vertices is None and faces is None and initial_cage is None:
         vertices = 500
     options = {"vertices": vertices, "faces": faces, "weights": list(w), "max_steps": max_steps,
-               "max_iterations": max_iterations, "max_growth": max_growth, "time_limit": time_limit}
+               "max_iterations": max_iterations, "max_growth": max_growth, "time_limit": time_limit,
+               "fallback": fallback}
     report = Report(options=options, device=device, warp_version=wp.config.version)
 
     model_V, model_F, cleanup = clean_mesh(as_numpy_V(V), as_numpy_F(F))
@@ -112,27 +118,32 @@ def generate_cage(
         report.initial_cage = {"source": "given", "target": None}
     else:
         target = target_faces(model_F, vertices, faces)
-        if target > len(model_F):
-            raise InputError(f"target of {target} cage faces exceeds the model's {len(model_F)} faces")
-        say(f"decimating {len(model_F)} faces to about {target}")
-        cage_V, cage_F = decimate(model_V, model_F, target)
-        report.initial_cage = {"source": "quadric edge collapse", "target": vertices if vertices is not None else faces,
+        report.initial_cage = {"target": vertices if vertices is not None else faces,
                                "target_kind": "vertices" if vertices is not None else "faces",
                                "target_faces": target}
+        if target >= len(model_F):
+            # decimation is optional in the method: a model already coarser than asked is its own start
+            say(f"the model has {len(model_F)} faces, no more than the {target} asked: not decimating")
+            cage_V, cage_F = model_V, model_F
+            report.initial_cage["source"] = "the model itself (target not below its size)"
+        else:
+            say(f"decimating {len(model_F)} faces to about {target}")
+            cage_V, cage_F = decimate(model_V, model_F, target)
+            report.initial_cage["source"] = "quadric edge collapse"
     report.initial_cage.update(vertices=len(cage_V), faces=len(cage_F))
     seconds["decimate"] = time.perf_counter() - tic
 
     with wp.ScopedDevice(device):
+        tic = time.perf_counter()
+        model = device_mesh(model_V, model_F, winding=True)
+        seconds["bvh"] = time.perf_counter() - tic
+
         tic = time.perf_counter()
         offset_V, _, offset_distance = offset_cage(cage_V, cage_F, w)
         cage_V, pulled_back = untangle(cage_V, offset_V, cage_F)
         report.initial_cage["mean_offset"] = float(offset_distance.mean() / bbox_diagonal(model_V))
         report.initial_cage["offsets_pulled_back"] = pulled_back
         seconds["offset"] = time.perf_counter() - tic
-
-        tic = time.perf_counter()
-        model = device_mesh(model_V, model_F, winding=True)
-        seconds["bvh"] = time.perf_counter() - tic
 
         tic = time.perf_counter()
         say(f"resolving intersections of a {len(cage_V)}-vertex cage")
@@ -149,6 +160,23 @@ def generate_cage(
         say("verifying")
         check = verify_cage(cage_V, cage_F, model_V, model_F, model)
         seconds["verify"] = time.perf_counter() - tic
+        report.attempts.append(_attempt("paper", check, cage_V, cage_F, resolved.stopped))
+        report.strategy = "paper"
+
+        if not check.valid and fallback:
+            tic = time.perf_counter()
+            size = vertices if vertices is not None else (faces // 2 if faces is not None else len(cage_V))
+            say(f"no valid cage by the paper's method ({', '.join(check.problems())}); shrink-wrapping the convex hull")
+            wrap_V, wrap_F, wrapped = shrinkwrap_cage(model_V, model_F, model, max(int(size), 4))
+            seconds["fallback"] = time.perf_counter() - tic
+            tic = time.perf_counter()
+            wrap_check = verify_cage(wrap_V, wrap_F, model_V, model_F, model)
+            seconds["verify_fallback"] = time.perf_counter() - tic
+            report.attempts.append(_attempt(wrapped["strategy"], wrap_check, wrap_V, wrap_F, "done"))
+            report.fallback = wrapped
+            if wrap_check.valid:
+                cage_V, cage_F, check = wrap_V, wrap_F, wrap_check
+                report.strategy = wrapped["strategy"]
         out_V, out_F = (vec3d_array(cage_V), vec3i_array(cage_F)) if device_input else (cage_V, cage_F)
 
     report.valid = check.valid
@@ -162,8 +190,15 @@ def generate_cage(
         report.status = "valid"
     else:
         report.status = f"step 3 stopped ({resolved.stopped}); verification found " + ", ".join(check.problems())
+        if fallback:
+            report.status += "; the shrink-wrap fallback failed too"
         report.remaining = _locations(cage_V, cage_F, model_V, check.details)
     return CageResult(out_V, out_F, check.valid, report)
+
+
+def _attempt(strategy: str, check, V, F, stopped: str) -> dict:
+    return {"strategy": strategy, "valid": check.valid, "vertices": len(V), "faces": len(F), "stopped": stopped,
+            "problems": check.problems()}
 
 
 def _locations(V, F, model_V, details) -> dict:

@@ -16,6 +16,9 @@ class Report:
 
     valid: bool = False
     status: str = ""  # "valid", or which stage gave up and why
+    strategy: str = ""  # what made the returned cage: "paper", or the fallback's name
+    attempts: list = field(default_factory=list)  # each strategy tried, with its verdict
+    fallback: dict = field(default_factory=dict)
     options: dict = field(default_factory=dict)
     input: dict = field(default_factory=dict)  # counts of the model and its clean-up
     initial_cage: dict = field(default_factory=dict)  # vertices, faces, target, source
@@ -68,9 +71,9 @@ class Report:
                 f"distance model->cage max {d['model_to_cage_max']:.4f}, mean {d['model_to_cage_mean']:.4f} "
                 f"(of bbox diagonal)"
             )
-        total = sum(v for k, v in self.seconds.items() if k != "total")
+        if self.strategy and self.strategy != "paper":
+            lines.append(f"made by the fallback: {self.strategy} (the paper's method left {', '.join(self.attempts[0]['problems'])})")
         lines.append("time " + ", ".join(f"{k} {v:.2f}s" for k, v in self.seconds.items()) + f" on {self.device}")
-        del total
         if not self.valid:
             lines.append(f"failed: {self.status}")
         return "\n".join(lines)

@@ -44,6 +44,7 @@ from .topology import (
 NUM_DIRECTIONS = 4
 MAX_FAILURES = 6  # failed attempts after which a face is refined instead
 MAX_DEPTH = 3  # refinements of a face's lineage before it is given up
+NO_PROGRESS_ITERATIONS = 40  # stop when the problem count has not reached a new low for this long
 
 
 @dataclass
@@ -57,7 +58,7 @@ class ResolveOptions:
     """
 
     max_steps: int = 16
-    max_iterations: int = 300
+    max_iterations: int = 200
     max_growth: float = 8.0
     time_limit: float | None = None
 
@@ -120,6 +121,7 @@ def resolve_intersections(V, F, model: DeviceMesh, options: ResolveOptions | Non
     record.initial_self_intersections = int((self_hit >= 0).sum())
     rng = np.random.default_rng(0)
     stalled = 0  # iterations in a row that changed nothing
+    fewest, fewest_at = np.inf, 0  # fewest problems seen, and when
 
     while True:
         retry = failures < MAX_FAILURES
@@ -142,6 +144,12 @@ def resolve_intersections(V, F, model: DeviceMesh, options: ResolveOptions | Non
         if stalled > 2 * MAX_FAILURES + 2:
             record.stopped = "no correction succeeds"
             break
+        problems = int((face_hit >= 0).sum() + (self_hit >= 0).sum() + inside.sum())
+        if problems < fewest:
+            fewest, fewest_at = problems, record.iterations
+        if record.iterations - fewest_at > NO_PROGRESS_ITERATIONS:
+            record.stopped = f"no progress in {NO_PROGRESS_ITERATIONS} iterations"
+            break
 
         tic = time.perf_counter()
         fans, rank = _propose(V, F, model_bad, self_bad, to_refine, inside, failures, model)
@@ -149,7 +157,7 @@ def resolve_intersections(V, F, model: DeviceMesh, options: ResolveOptions | Non
         if len(fans) == 0:
             record.stopped = "no correction left to try"
             break
-        chosen = _independent_set(fans, rank, len(V), rng)
+        chosen = independent_fans(fans, rank, len(V), rng)
         fans, rank = fans.subset(chosen), rank[chosen]
 
         tic = time.perf_counter()
@@ -160,7 +168,7 @@ def resolve_intersections(V, F, model: DeviceMesh, options: ResolveOptions | Non
         tic = time.perf_counter()
         tried_faces = fans.replaced
         fans, apex, partial, forced = fans.subset(np.flatnonzero(accepted)), apex[accepted], partial[accepted], forced[accepted]
-        applied = _apply_checked(V, F, fans, apex, record)
+        applied = applicable_fans(V, F, fans, apex, record)
         fans, partial, forced = fans.subset(applied), partial[applied] & ~forced[applied], forced[applied]
         V_new, F_new, created = apply_fans(V, F, fans, apex[applied])
         keep = np.ones(len(F), dtype=bool)
@@ -269,7 +277,7 @@ def _rows_in(rows: np.ndarray, table: np.ndarray) -> np.ndarray:
     return np.isin(keys, table[:, 0].astype(np.int64) * base + table[:, 1])
 
 
-def _independent_set(fans: Fans, rank: np.ndarray, num_vertices: int, rng) -> np.ndarray:
+def independent_fans(fans: Fans, rank: np.ndarray, num_vertices: int, rng) -> np.ndarray:
     """Fans that share no vertex, by rounds of Luby's rule: a fan is taken when its priority is the
     highest among the fans it shares a vertex with. Lower ``rank`` classes go first."""
     fan_of, vert = fans.vertices()
@@ -328,36 +336,7 @@ def _evaluate(V, F, fans: Fans, model: DeviceMesh, num_steps: int, is_bad: np.nd
     starts = np.stack([fans.start, start1, start1, fans.start], axis=1).reshape(-1, 3)
     dirs = np.stack([n0, n1, n2, n3], axis=1).reshape(-1, 3)
 
-    half = HalfEdges(F, len(V))
-    outer = half.face_of(fans.pairs[:, 1], fans.pairs[:, 0])
-    outer_normal = np.where((outer >= 0)[:, None], normals[np.maximum(outer, 0)], 0.0)
-
-    owner = np.full(len(F), -1, dtype=np.int64)
-    owner[fans.replaced] = fan_of_replaced
-    cage = device_mesh(V, F)
-    count = s * NUM_DIRECTIONS * num_steps
-    model_hits = wp.empty(count, dtype=wp.int32)
-    bad_area = wp.empty(count, dtype=wp.float64)
-    self_hits = wp.empty(count, dtype=wp.int32)
-    folds = wp.empty(count, dtype=wp.int32)
-    wp.launch(
-        evaluate_fans,
-        dim=count,
-        inputs=[
-            model.id, model.points, model.tris,
-            cage.id, cage.points, cage.tris, int_array(owner),
-            vec3d_array(starts), vec3d_array(dirs), wp.array(step, dtype=wp.float64),
-            int_array(fans.apex_vertex), int_array(fans.pair_offsets),
-            wp.array(np.ascontiguousarray(fans.pairs, dtype=np.int32), dtype=wp.vec2i),
-            vec3d_array(outer_normal), NUM_DIRECTIONS, int(num_steps), cage.pad,
-        ],
-        outputs=[model_hits, bad_area, self_hits, folds],
-    )
-    shape = (s, NUM_DIRECTIONS * num_steps)
-    model_hits = model_hits.numpy().reshape(shape)
-    bad_area = bad_area.numpy().reshape(shape)
-    usable = (self_hits.numpy().reshape(shape) == 0) & (folds.numpy().reshape(shape) == 0)
-
+    model_hits, bad_area, usable = test_candidates(V, F, fans, starts, dirs, step, num_steps, model)
     clear = usable & (model_hits == 0)
     has_clear = clear.any(axis=1)
     first_clear = np.argmax(clear, axis=1)
@@ -377,7 +356,52 @@ def _evaluate(V, F, fans: Fans, model: DeviceMesh, num_steps: int, is_bad: np.nd
     return apex, accepted, accepted & ~has_clear
 
 
-def _apply_checked(V, F, fans: Fans, apex: np.ndarray, record: ResolveRecord) -> np.ndarray:
+def test_candidates(V, F, fans: Fans, starts, dirs, step, num_steps: int, model: DeviceMesh):
+    """Test every candidate apex of every fan in one kernel launch.
+
+    Candidate ``(s, d, k)`` is ``starts[s * D + d] + (k + 1) * step[s] * dirs[s * D + d]`` for ``D``
+    directions (``len(starts) // len(fans)``) and ``k < num_steps``.
+
+    Returns
+    -------
+    model_hits : (s, D * num_steps) int, fan triangles intersecting the model
+    bad_area : (s, D * num_steps) float, their area
+    usable : (s, D * num_steps) bool, no triangle meets the rest of the cage, folds or degenerates
+    """
+    s = len(fans)
+    num_dirs = len(starts) // max(s, 1)
+    normals, _ = face_normals(V, F)
+    half = HalfEdges(F, len(V))
+    outer = half.face_of(fans.pairs[:, 1], fans.pairs[:, 0])
+    outer_normal = np.where((outer >= 0)[:, None], normals[np.maximum(outer, 0)], 0.0)
+    owner = np.full(len(F), -1, dtype=np.int64)
+    owner[fans.replaced] = np.repeat(np.arange(s), np.diff(fans.replaced_offsets))
+    cage = device_mesh(V, F)
+    count = s * num_dirs * num_steps
+    model_hits = wp.empty(count, dtype=wp.int32)
+    bad_area = wp.empty(count, dtype=wp.float64)
+    self_hits = wp.empty(count, dtype=wp.int32)
+    folds = wp.empty(count, dtype=wp.int32)
+    if count:
+        wp.launch(
+            evaluate_fans,
+            dim=count,
+            inputs=[
+                model.id, model.points, model.tris,
+                cage.id, cage.points, cage.tris, int_array(owner),
+                vec3d_array(starts), vec3d_array(dirs), wp.array(np.asarray(step, dtype=np.float64), dtype=wp.float64),
+                int_array(fans.apex_vertex), int_array(fans.pair_offsets),
+                wp.array(np.ascontiguousarray(fans.pairs, dtype=np.int32), dtype=wp.vec2i),
+                vec3d_array(outer_normal), num_dirs, int(num_steps), cage.pad,
+            ],
+            outputs=[model_hits, bad_area, self_hits, folds],
+        )
+    shape = (s, num_dirs * num_steps)
+    usable = (self_hits.numpy().reshape(shape) == 0) & (folds.numpy().reshape(shape) == 0)
+    return model_hits.numpy().reshape(shape), bad_area.numpy().reshape(shape), usable
+
+
+def applicable_fans(V, F, fans: Fans, apex: np.ndarray, record: ResolveRecord) -> np.ndarray:
     """Indices of the fans to apply: those whose new faces do not intersect the cage once all are
     applied (each was checked against the old cage only, not against the other edits)."""
     keep_fans = np.arange(len(fans))

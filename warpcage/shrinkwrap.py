@@ -1,0 +1,113 @@
+"""Fallback cage: a remeshed, inflated convex hull, shrunk towards the model move by move.
+
+When the paper's pipeline cannot make a valid cage (decimation that tangles a high-genus CAD part,
+limbs the cage cannot follow), this starts from a cage that is valid by construction and keeps it
+valid: every vertex move is tested by the same kernel as step 3 (its star clear of the model and of
+the rest of the cage) before it is made. The result is looser than the paper's where the model
+has deep concavities, but it is a cage; the report says which strategy made it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .device import DeviceMesh
+from .mesh import InputError, bbox_diagonal
+from .queries import faces_hitting, nearest_on
+from .resolve import applicable_fans, independent_fans, test_candidates, ResolveRecord
+from .topology import apply_fans, face_normals, vertex_face_csr, vertex_move_fans
+
+SHRINK_STEPS = 16
+SHRINK_ROUNDS = 12
+INFLATE_TRIES = 8
+
+
+def hull_cage(V: np.ndarray, F: np.ndarray, target_vertices: int) -> tuple[np.ndarray, np.ndarray]:
+    """Convex hull of ``V`` remeshed isotropically to about ``target_vertices`` vertices."""
+    try:
+        import pymeshlab
+    except ImportError:
+        raise InputError("the fallback cage needs pymeshlab (pip install pymeshlab)") from None
+    ms = pymeshlab.MeshSet()
+    ms.add_mesh(pymeshlab.Mesh(vertex_matrix=np.asarray(V, dtype=np.float64), face_matrix=np.asarray(F, dtype=np.int32)))
+    ms.generate_convex_hull()
+    hull = ms.current_mesh()
+    hV, hF = hull.vertex_matrix(), hull.face_matrix()
+    area = float(np.linalg.norm(np.cross(hV[hF[:, 1]] - hV[hF[:, 0]], hV[hF[:, 2]] - hV[hF[:, 0]]), axis=1).sum() / 2)
+    # a closed mesh of n vertices has about 2n faces; equilateral faces of side L have area L^2 sqrt(3)/4
+    edge = np.sqrt(4.0 * area / (2.0 * max(target_vertices, 4) * np.sqrt(3.0)))
+    ms.meshing_isotropic_explicit_remeshing(
+        iterations=8, adaptive=False, selectedonly=False, targetlen=pymeshlab.PureValue(edge), featuredeg=30.0,
+        checksurfdist=True, maxsurfdist=pymeshlab.PureValue(edge / 4), splitflag=True, collapseflag=True,
+        swapflag=True, smoothflag=True, reprojectflag=True,
+    )
+    out = ms.current_mesh()
+    return np.asarray(out.vertex_matrix(), dtype=np.float64), np.asarray(out.face_matrix(), dtype=np.int64)
+
+
+def inflate(V: np.ndarray, F: np.ndarray, model: DeviceMesh, diag: float) -> np.ndarray:
+    """Push a hull-like cage out along its vertex normals until no face meets the model."""
+    normals, areas = face_normals(V, F)
+    vertex_normal = np.zeros_like(V)
+    np.add.at(vertex_normal, F.reshape(-1), np.repeat(normals * areas[:, None], 3, axis=0))
+    vertex_normal /= np.maximum(np.linalg.norm(vertex_normal, axis=1), 1e-300)[:, None]
+    distance = 0.01 * diag
+    for _ in range(INFLATE_TRIES):
+        out = V + distance * vertex_normal
+        if not np.any(faces_hitting(model, out, F, np.arange(len(F))) >= 0):
+            return out
+        distance *= 2.0
+    return out
+
+
+def shrink(V: np.ndarray, F: np.ndarray, model: DeviceMesh, clearance: float, rng) -> tuple[np.ndarray, int]:
+    """Move vertices towards the model, each to the closest tested position that keeps its star
+    clear of the model and of the cage. Returns the new ``V`` and the number of moves made."""
+    moves = 0
+    offsets, _ = vertex_face_csr(F, len(V))
+    record = ResolveRecord()
+    for _ in range(SHRINK_ROUNDS):
+        remaining = np.arange(len(V))
+        moved_this_round = 0
+        while len(remaining):
+            fans = vertex_move_fans(V, F, remaining)
+            chosen = independent_fans(fans, np.zeros(len(fans)), len(V), rng)
+            fans = fans.subset(chosen)
+            remaining = np.setdiff1d(remaining, fans.apex_vertex)
+            nearest, normal, _ = nearest_on(model, fans.start, with_sign=True)
+            target = nearest + clearance * normal
+            # candidates from the current position (k = 0) to the target (k = SHRINK_STEPS - 1)
+            path = target - fans.start
+            starts, dirs, step = fans.start - path / SHRINK_STEPS, path / SHRINK_STEPS, np.ones(len(fans))
+            hits, _, usable = test_candidates(V, F, fans, starts, dirs, step, SHRINK_STEPS, model)
+            clear = usable & (hits == 0)
+            # the furthest clear step along the path
+            last = SHRINK_STEPS - 1 - np.argmax(clear[:, ::-1], axis=1)
+            go = clear.any(axis=1) & (last > 0)
+            fans, last = fans.subset(np.flatnonzero(go)), last[go]
+            apex = starts[go] + dirs[go] * (last + 1)[:, None]
+            keep = applicable_fans(V, F, fans, apex, record)
+            V, F, _ = apply_fans(V, F, fans.subset(keep), apex[keep])
+            moved_this_round += len(keep)
+        moves += moved_this_round
+        if moved_this_round < 0.02 * len(V):
+            break
+    del offsets
+    return V, moves
+
+
+def shrinkwrap_cage(model_V: np.ndarray, model_F: np.ndarray, model: DeviceMesh, target_vertices: int):
+    """A valid-by-construction cage of about ``target_vertices`` vertices around the model.
+
+    Returns
+    -------
+    V : (n, 3) float64 array
+    F : (m, 3) int64 array
+    record : dict, what was done
+    """
+    diag = bbox_diagonal(model_V)
+    V, F = hull_cage(model_V, model_F, target_vertices)
+    V = inflate(V, F, model, diag)
+    edge = float(np.mean(np.linalg.norm(V[F[:, 1]] - V[F[:, 0]], axis=1)))
+    V, moves = shrink(V, F, model, clearance=0.25 * edge, rng=np.random.default_rng(0))
+    return V, F, {"strategy": "shrink-wrapped convex hull", "hull_vertices": len(V), "moves": moves}
