@@ -243,10 +243,12 @@ def evaluate_fans(
     num_dirs: int,
     num_steps: int,
     pad: float,
+    touch: float,
     out_model_hits: wp.array(dtype=wp.int32),
     out_bad_area: wp.array(dtype=wp.float64),
     out_self_hits: wp.array(dtype=wp.int32),
     out_folds: wp.array(dtype=wp.int32),
+    out_apex_inside: wp.array(dtype=wp.int32),
 ):
     """Test every candidate apex position of every fan against the model and the cage.
 
@@ -254,7 +256,8 @@ def evaluate_fans(
     candidate ``(s, d, k)`` puts the apex at ``apex_start[i] + (k + 1) * apex_step[s] * apex_dirs[i]``
     with ``i = s * num_dirs + d``. Outputs per candidate: fan triangles hitting the model and their
     area, triangles hitting the rest of the cage, and triangles folded over their outer neighbour
-    (or degenerate).
+    (or degenerate), and whether the apex is inside the model or within ``touch`` of it (by the
+    model's fast winding number; the model needs ``support_winding_number=True``).
     """
     c = wp.tid()
     s = c // (num_dirs * num_steps)
@@ -285,3 +288,12 @@ def evaluate_fans(
     out_bad_area[c] = bad_area
     out_self_hits[c] = self_hits
     out_folds[c] = folds
+    apex32 = wp.vec3(float(apex[0]), float(apex[1]), float(apex[2]))
+    query = wp.mesh_query_point_sign_winding_number(model, apex32, 1.0e30)
+    apex_inside = int(0)
+    if query.sign < 0.0:
+        apex_inside = 1
+    elif query.result:
+        if wp.length(wp.mesh_eval_position(model, query.face, query.u, query.v) - apex32) <= touch:
+            apex_inside = 1
+    out_apex_inside[c] = apex_inside

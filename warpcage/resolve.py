@@ -44,6 +44,7 @@ from .topology import (
 NUM_DIRECTIONS = 4
 MAX_FAILURES = 6  # failed attempts after which a face is refined instead
 MAX_DEPTH = 3  # refinements of a face's lineage before it is given up
+TOUCH_TOLERANCE = 1e-6  # a cage vertex this close to the model (times the cage's size) counts as inside
 NO_PROGRESS_ITERATIONS = 40  # stop when the problem count has not reached a new low for this long
 
 
@@ -112,7 +113,8 @@ def resolve_intersections(V, F, model: DeviceMesh, options: ResolveOptions | Non
     tic = time.perf_counter()
     face_hit = faces_hitting(model, V, F, np.arange(len(F)))
     self_hit = self_hits(V, F, np.arange(len(F)))
-    inside = nearest_on(model, V, with_sign=True)[2]
+    touch = TOUCH_TOLERANCE * float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
+    inside = _inside_or_touching(model, V, touch)
     failures = np.zeros(len(F), dtype=np.int64)
     depth = np.zeros(len(F), dtype=np.int64)
     record.seconds["detect"] += time.perf_counter() - tic
@@ -161,7 +163,7 @@ def resolve_intersections(V, F, model: DeviceMesh, options: ResolveOptions | Non
         fans, rank = fans.subset(chosen), rank[chosen]
 
         tic = time.perf_counter()
-        forced = rank == 2
+        forced = rank != 1
         apex, accepted, partial = _evaluate(V, F, fans, model, options.max_steps, (face_hit >= 0) | (self_hit >= 0), forced)
         record.seconds["evaluate"] += time.perf_counter() - tic
 
@@ -190,7 +192,7 @@ def resolve_intersections(V, F, model: DeviceMesh, options: ResolveOptions | Non
         self_hit[still] = self_hits(V_new, F_new, still)
         moved = np.unique(F_new[created_idx].reshape(-1))
         inside = np.concatenate([inside, np.zeros(len(V_new) - len(V), dtype=bool)])
-        inside[moved] = nearest_on(model, V_new[moved], with_sign=True)[2]
+        inside[moved] = _inside_or_touching(model, V_new[moved], touch)
         record.seconds["detect"] += time.perf_counter() - tic
 
         kinds = np.bincount(fans.kind, minlength=3)
@@ -268,6 +270,12 @@ def _inherited(fans: Fans, increment: np.ndarray, counts: np.ndarray) -> np.ndar
     return np.repeat(per_fan, np.diff(fans.pair_offsets))
 
 
+def _inside_or_touching(model: DeviceMesh, points: np.ndarray, tolerance: float) -> np.ndarray:
+    """Cage vertices inside the model, or on it: both need moving before any split can help."""
+    nearest, _, inside = nearest_on(model, points, with_sign=True)
+    return inside | (np.linalg.norm(points - nearest, axis=1) <= tolerance)
+
+
 def _rows_in(rows: np.ndarray, table: np.ndarray) -> np.ndarray:
     """Which rows of ``rows`` (k, 2) are rows of ``table`` (t, 2)."""
     if len(table) == 0:
@@ -305,8 +313,9 @@ def independent_fans(fans: Fans, rank: np.ndarray, num_vertices: int, rng) -> np
 def _evaluate(V, F, fans: Fans, model: DeviceMesh, num_steps: int, is_bad: np.ndarray, forced: np.ndarray):
     """Choose an apex per fan. Returns apex positions (s, 3), accepted and partial masks (s,).
 
-    ``forced`` fans are accepted at their best usable candidate even when it does not shrink the
-    intersecting area."""
+    ``forced`` fans (moves of vertices inside or on the model, and refinements) are accepted at
+    their best usable candidate even when it does not shrink the intersecting area: getting the
+    vertex out, or the face smaller, is their progress."""
     s = len(fans)
     normals, areas = face_normals(V, F)
     fan_of_pair = np.repeat(np.arange(s), np.diff(fans.pair_offsets))
@@ -366,7 +375,8 @@ def test_candidates(V, F, fans: Fans, starts, dirs, step, num_steps: int, model:
     -------
     model_hits : (s, D * num_steps) int, fan triangles intersecting the model
     bad_area : (s, D * num_steps) float, their area
-    usable : (s, D * num_steps) bool, no triangle meets the rest of the cage, folds or degenerates
+    usable : (s, D * num_steps) bool, no triangle meets the rest of the cage, folds or degenerates,
+        and the apex is outside the model
     """
     s = len(fans)
     num_dirs = len(starts) // max(s, 1)
@@ -382,6 +392,8 @@ def test_candidates(V, F, fans: Fans, starts, dirs, step, num_steps: int, model:
     bad_area = wp.empty(count, dtype=wp.float64)
     self_hits = wp.empty(count, dtype=wp.int32)
     folds = wp.empty(count, dtype=wp.int32)
+    apex_inside = wp.empty(count, dtype=wp.int32)
+    touch = TOUCH_TOLERANCE * float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
     if count:
         wp.launch(
             evaluate_fans,
@@ -392,12 +404,13 @@ def test_candidates(V, F, fans: Fans, starts, dirs, step, num_steps: int, model:
                 vec3d_array(starts), vec3d_array(dirs), wp.array(np.asarray(step, dtype=np.float64), dtype=wp.float64),
                 int_array(fans.apex_vertex), int_array(fans.pair_offsets),
                 wp.array(np.ascontiguousarray(fans.pairs, dtype=np.int32), dtype=wp.vec2i),
-                vec3d_array(outer_normal), num_dirs, int(num_steps), cage.pad,
+                vec3d_array(outer_normal), num_dirs, int(num_steps), cage.pad, touch,
             ],
-            outputs=[model_hits, bad_area, self_hits, folds],
+            outputs=[model_hits, bad_area, self_hits, folds, apex_inside],
         )
     shape = (s, num_dirs * num_steps)
-    usable = (self_hits.numpy().reshape(shape) == 0) & (folds.numpy().reshape(shape) == 0)
+    usable = (self_hits.numpy().reshape(shape) == 0) & (folds.numpy().reshape(shape) == 0) \
+        & (apex_inside.numpy().reshape(shape) == 0)
     return model_hits.numpy().reshape(shape), bad_area.numpy().reshape(shape), usable
 
 

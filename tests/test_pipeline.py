@@ -1,0 +1,154 @@
+"""End to end: generate_cage on synthetic meshes and on the real models of ``../shared/models``.
+
+Every result called valid is re-checked by :func:`warpcage.audit.audit_cage`, which shares no code
+with the pipeline's own verification.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import warp as wp
+
+import warpcage
+from warpcage.audit import audit_cage
+from warpcage.mesh import InputError, clean_mesh
+
+from synthetic import icosphere, perturbed_sphere
+
+CLOSED_MODELS = ["bunny", "spot", "hand_smpl", "hook", "three_holes", "fandisk", "adis16480", "rabbit_parts", "igea"]
+OPEN_OR_RAW_MODELS = ["camelhead", "beetle", "bunny_raw_zipper"]
+
+
+def _audit(result, V, F):
+    model_V, model_F, _ = clean_mesh(V, F)
+    cage_V, cage_F = result.numpy()
+    return audit_cage(cage_V, cage_F, model_V, model_F)
+
+
+@pytest.fixture(scope="module")
+def loaded(models_dir):
+    cache = {}
+
+    def load(name):
+        if name not in cache:
+            cache[name] = warpcage.load_mesh(models_dir / f"{name}.ply")
+        return cache[name]
+
+    return load
+
+
+@pytest.mark.parametrize("weights", ["tight", "loose"])
+@pytest.mark.parametrize("size", [300, 1500])
+@pytest.mark.parametrize("name", CLOSED_MODELS)
+def test_closed_models_get_valid_cages(loaded, name, size, weights):
+    V, F = loaded(name)
+    result = warpcage.generate_cage(V, F, vertices=size, weights=weights, device="cpu")
+    report = result.report
+    assert result.valid, report.status
+    assert report.status == "valid"
+    checks = report.checks
+    assert checks["boundary_edges"] == 0 and checks["non_manifold_edges"] == 0
+    assert checks["cage_model_intersections"] == 0 and checks["self_intersections"] == 0
+    assert checks["model_vertices_outside"] == 0 and checks["outward"]
+    audit = _audit(result, V, F)
+    assert audit["valid"], audit
+
+
+@pytest.mark.parametrize("name", OPEN_OR_RAW_MODELS)
+@pytest.mark.parametrize("size", [300, 1500])
+def test_open_and_raw_models_succeed_or_say_why(loaded, name, size):
+    V, F = loaded(name)
+    result = warpcage.generate_cage(V, F, vertices=size, device="cpu")
+    if result.valid:
+        assert _audit(result, V, F)["valid"]
+    else:
+        assert result.report.status.startswith("step 3 stopped")
+        assert result.report.remaining  # where the problems are
+
+
+def test_initial_cage_lands_near_target(loaded):
+    """On closed inputs the decimated initial cage is within 2% of the vertex target."""
+    for name in ("bunny", "hand_smpl", "hook"):
+        V, F = loaded(name)
+        result = warpcage.generate_cage(V, F, vertices=1000, device="cpu")
+        assert abs(result.report.initial_cage["vertices"] - 1000) <= 20, name
+
+
+def test_face_target(loaded):
+    V, F = loaded("bunny")
+    result = warpcage.generate_cage(V, F, faces=800, device="cpu")
+    assert abs(result.report.initial_cage["faces"] - 800) <= 16
+    assert result.valid
+
+
+def test_synthetic_blob_is_valid_and_audited():
+    V, F = perturbed_sphere(seed=3)
+    result = warpcage.generate_cage(V, F, vertices=80, device="cpu")
+    assert result.valid, result.report.status
+    assert audit_cage(result.V, result.F, *clean_mesh(V, F)[:2])["valid"]
+
+
+def test_report_fields():
+    V, F = icosphere(3)
+    result = warpcage.generate_cage(V, F, vertices=60, device="cpu")
+    d = result.report.as_dict()
+    for key in ("valid", "status", "strategy", "input", "initial_cage", "final_cage", "resolve", "checks", "distances", "seconds"):
+        assert key in d
+    assert d["final_cage"]["vertices"] == len(result.V) and d["final_cage"]["faces"] == len(result.F)
+    assert set(d["seconds"]) >= {"load", "decimate", "offset", "resolve", "verify", "total"}
+    assert 0 < d["distances"]["model_to_cage_max"] < 1
+
+
+def test_given_initial_cage_needs_no_decimation():
+    V, F = icosphere(3)
+    coarse = icosphere(1, radius=1.05)
+    result = warpcage.generate_cage(V, F, initial_cage=coarse, device="cpu")
+    assert result.valid
+    assert result.report.initial_cage["source"] == "given"
+    assert result.report.seconds["decimate"] < 0.5
+
+
+def test_warp_arrays_in_and_out():
+    V, F = icosphere(3)
+    V_wp = wp.array(V.astype(np.float32), dtype=wp.vec3, device="cpu")
+    F_wp = wp.array(F.reshape(-1).astype(np.int32), dtype=wp.int32, device="cpu")
+    result = warpcage.generate_cage(V_wp, F_wp, vertices=60, device="cpu")
+    assert isinstance(result.V, wp.array) and isinstance(result.F, wp.array)
+    assert result.V.device == wp.get_device("cpu")
+    assert result.V.dtype == wp.vec3d and result.F.dtype == wp.vec3i
+    V_np, F_np = result.numpy()
+    assert V_np.shape == (result.V.shape[0], 3) and F_np.shape == (result.F.shape[0], 3)
+    assert result.valid
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"weights": "medium"}, "weights"),
+    ({"weights": (0.5, 0.5, 0.5, 0.5)}, "sum to 1"),
+    ({"weights": (-0.5, 0.5, 0.5, 0.5)}, "non-negative"),
+    ({"vertices": 2}, "at least 4"),
+    ({"vertices": 100, "faces": 100}, "exactly one"),
+    ({"max_steps": 0}, "max_steps"),
+])
+def test_bad_options_raise_input_error(kwargs, message):
+    V, F = icosphere(2)
+    with pytest.raises(InputError, match=message):
+        warpcage.generate_cage(V, F, device="cpu", **kwargs)
+
+
+def test_unknown_device_is_a_value_error():
+    V, F = icosphere(2)
+    with pytest.raises(ValueError, match="device"):
+        warpcage.generate_cage(V, F, vertices=40, device="tpu:7")
+
+
+def test_fallback_off_reports_failure_plainly(loaded):
+    """adis16480 at 300 vertices defeats the paper's method (its decimation self-intersects)."""
+    V, F = loaded("adis16480")
+    result = warpcage.generate_cage(V, F, vertices=300, fallback=False, device="cpu", max_iterations=30)
+    assert not result.valid
+    assert result.report.strategy == "paper"
+    assert "verification found" in result.report.status
+    remaining = result.report.remaining
+    assert remaining["intersecting_faces"]["count"] == result.report.checks["cage_model_intersections"]
+    assert len(remaining["intersecting_faces"]["centroids"]) == min(200, remaining["intersecting_faces"]["count"])

@@ -1,0 +1,101 @@
+"""Step 3 on small cases: intersections go, the cage stays closed, budgets stop it."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+
+from warpcage.audit import audit_cage
+from warpcage.device import device_mesh
+from warpcage.queries import faces_hitting, nearest_on
+from warpcage.resolve import ResolveOptions, independent_fans, resolve_intersections
+from warpcage.topology import HalfEdges, edge_split_fans, unique_edges
+
+from synthetic import icosphere, perturbed_sphere
+
+
+@pytest.fixture
+def sphere_model():
+    V, F = icosphere(3)
+    return V, F, device_mesh(V, F, winding=True)
+
+
+def test_inscribed_cage_is_pushed_clear(sphere_model):
+    """A coarse icosphere with its vertices on the model: every face cuts through it at first."""
+    V, F, model = sphere_model
+    cage_V, cage_F = icosphere(1)
+    assert np.all(faces_hitting(model, cage_V, cage_F, np.arange(len(cage_F))) >= 0)
+    out_V, out_F, record = resolve_intersections(cage_V, cage_F, model)
+    assert record.stopped == "done"
+    assert record.remaining_faces == 0 and record.remaining_inside_vertices == 0
+    assert record.edge_splits + record.face_splits + record.vertex_moves > 0
+    assert audit_cage(out_V, out_F, V, F)["valid"]
+
+
+def test_vertex_inside_model_is_moved_out(sphere_model):
+    V, F, model = sphere_model
+    cage_V, cage_F = icosphere(1, radius=1.3)
+    cage_V[0] *= 0.5 / 1.3  # one vertex deep inside the model
+    assert nearest_on(model, cage_V[:1], with_sign=True)[2][0]
+    out_V, out_F, record = resolve_intersections(cage_V, cage_F, model)
+    assert record.initial_inside_vertices == 1
+    assert record.remaining_inside_vertices == 0 and record.remaining_faces == 0
+    assert audit_cage(out_V, out_F, V, F)["valid"]
+
+
+def test_clean_cage_is_left_alone(sphere_model):
+    V, F, model = sphere_model
+    cage_V, cage_F = icosphere(1, radius=1.3)
+    out_V, out_F, record = resolve_intersections(cage_V, cage_F, model)
+    assert record.iterations == 0 and record.stopped == "done"
+    np.testing.assert_array_equal(out_V, cage_V)
+    np.testing.assert_array_equal(out_F, cage_F)
+
+
+def test_iteration_budget_stops_and_reports(sphere_model):
+    V, F, model = sphere_model
+    cage_V, cage_F = icosphere(1)
+    out_V, out_F, record = resolve_intersections(cage_V, cage_F, model, ResolveOptions(max_iterations=1))
+    assert record.iterations == 1 and record.stopped == "iteration budget"
+    assert record.remaining_faces > 0
+    mesh = trimesh.Trimesh(out_V, out_F, process=False)
+    assert mesh.is_watertight and mesh.is_winding_consistent  # still a closed cage, only unfinished
+
+
+def test_growth_budget(sphere_model):
+    V, F, model = sphere_model
+    cage_V, cage_F = icosphere(1)
+    out_V, out_F, record = resolve_intersections(cage_V, cage_F, model, ResolveOptions(max_growth=1.0))
+    assert record.stopped == "cage growth limit" and record.iterations == 0
+    np.testing.assert_array_equal(out_F, cage_F)
+
+
+def test_blob_models():
+    for seed in range(3):
+        V, F = perturbed_sphere(seed, subdivisions=3, amplitude=0.3)
+        model = device_mesh(V, F, winding=True)
+        cage_V, cage_F = icosphere(1, radius=float(np.linalg.norm(V, axis=1).mean()))
+        out_V, out_F, record = resolve_intersections(cage_V, cage_F, model)
+        assert record.stopped == "done", (seed, record.as_dict())
+        assert audit_cage(out_V, out_F, V, F)["valid"], seed
+
+
+def test_independent_fans_share_no_vertex():
+    V, F = icosphere(2)
+    fans = edge_split_fans(V, F, HalfEdges(F, len(V)), unique_edges(F))
+    chosen = independent_fans(fans, np.zeros(len(fans)), len(V), np.random.default_rng(0))
+    picked = fans.subset(chosen)
+    owner, verts = picked.vertices()
+    pairs = np.unique(np.stack([owner, verts], 1), axis=0)
+    _, counts = np.unique(pairs[:, 1], return_counts=True)
+    assert np.all(counts == 1)
+    assert len(chosen) >= 10
+    # maximal: every fan left out touches a chosen one
+    left = np.setdiff1d(np.arange(len(fans)), chosen)
+    o, v = fans.vertices()
+    touched = np.zeros(len(V), bool)
+    touched[verts] = True
+    blocked = np.zeros(len(fans), bool)
+    np.logical_or.at(blocked, o, touched[v])
+    assert blocked[left].all()

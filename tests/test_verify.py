@@ -1,0 +1,98 @@
+"""The always-on verification: each check fails on the case it exists for."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import warpcage.verify as verify_module
+from warpcage.audit import numpy_winding_numbers
+from warpcage.device import device_mesh
+from warpcage.verify import connected_components, exact_winding, verify_cage
+
+from synthetic import box, icosphere, torus
+
+
+@pytest.fixture
+def sphere():
+    V, F = icosphere(2)
+    return V, F, device_mesh(V, F, winding=True)
+
+
+def test_box_around_sphere_is_valid(sphere):
+    V, F, model = sphere
+    cage_V, cage_F = box((-1.5, -1.5, -1.5), (1.5, 1.5, 1.5))
+    check = verify_cage(cage_V, cage_F, V, F, model)
+    assert check.valid, check.problems()
+    assert check.problems() == []
+    assert check.distances["cage_to_model_max"] > 0
+
+
+def test_inside_out_cage(sphere):
+    V, F, model = sphere
+    cage_V, cage_F = box((-1.5, -1.5, -1.5), (1.5, 1.5, 1.5))
+    check = verify_cage(cage_V, cage_F[:, ::-1], V, F, model)
+    assert not check.valid and not check.counts["outward"]
+
+
+def test_open_cage(sphere):
+    V, F, model = sphere
+    cage_V, cage_F = box((-1.5, -1.5, -1.5), (1.5, 1.5, 1.5))
+    check = verify_cage(cage_V, cage_F[1:], V, F, model)
+    assert not check.valid and check.counts["boundary_edges"] == 3
+
+
+def test_cage_cutting_the_model(sphere):
+    V, F, model = sphere
+    cage_V, cage_F = box((-0.9, -0.9, -0.9), (0.9, 0.9, 0.9))
+    check = verify_cage(cage_V, cage_F, V, F, model)
+    assert not check.valid
+    assert check.counts["cage_model_intersections"] == 12
+    assert check.counts["model_vertices_outside"] > 0
+
+
+def test_model_wholly_outside(sphere):
+    V, F, model = sphere
+    cage_V, cage_F = box((3, 3, 3), (4, 4, 4))
+    check = verify_cage(cage_V, cage_F, V, F, model)
+    assert check.counts["cage_model_intersections"] == 0
+    assert check.counts["model_vertices_outside"] == len(V)
+
+
+def test_self_intersecting_cage(sphere):
+    V, F, model = sphere
+    a = box((-1.5, -1.5, -1.5), (1.5, 1.5, 1.5))
+    b = box((1.0, -0.5, -0.5), (2.0, 0.5, 0.5))
+    cage_V = np.concatenate([a[0], b[0]])
+    cage_F = np.concatenate([a[1], b[1] + 8])
+    check = verify_cage(cage_V, cage_F, V, F, model)
+    assert not check.valid and check.counts["self_intersections"] > 0
+
+
+def test_fast_winding_path_agrees(sphere, monkeypatch):
+    """Above the exact budget, the per-component path gives the same verdicts."""
+    V, F, model = sphere
+    monkeypatch.setattr(verify_module, "EXACT_WINDING_BUDGET", 0)
+    good = verify_cage(*box((-1.5, -1.5, -1.5), (1.5, 1.5, 1.5)), V, F, model)
+    cut = verify_cage(*box((-0.9, -0.9, -0.9), (0.9, 0.9, 0.9)), V, F, model)
+    assert good.details["winding_method"] != "exact"
+    assert good.counts["model_vertices_outside"] == 0
+    assert cut.counts["model_vertices_outside"] > 0
+
+
+def test_exact_winding_matches_numpy():
+    V, F = torus()
+    rng = np.random.default_rng(5)
+    points = rng.uniform(-1.5, 1.5, size=(300, 3))
+    np.testing.assert_allclose(exact_winding(points, V, F), numpy_winding_numbers(points, V, F), atol=1e-9)
+    # on the torus: the tube centre circle is inside, the hole's centre outside
+    w = exact_winding(np.array([[1.0, 0, 0], [0, 0, 0]]), V, F)
+    assert w[0] == pytest.approx(1.0, abs=1e-9) and w[1] == pytest.approx(0.0, abs=1e-9)
+
+
+def test_connected_components():
+    a, b = box(), box((2, 2, 2), (3, 3, 3))
+    F = np.concatenate([a[1], b[1] + 8, icosphere(1)[1] + 16])
+    labels = connected_components(F, 16 + 42)
+    assert len(np.unique(labels)) == 3
+    assert len(np.unique(labels[:8])) == 1 and labels[0] != labels[8]
