@@ -9,12 +9,12 @@ from __future__ import annotations
 import numpy as np
 
 from .mesh import InputError
+from .topology import unique_edges
 
 
 def euler_characteristic(F: np.ndarray) -> int:
     """V - E + F over the vertices that faces reference."""
-    edges = np.unique(np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1), axis=0)
-    return len(np.unique(F)) - len(edges) + len(F)
+    return len(np.unique(F)) - len(unique_edges(F)) + len(F)
 
 
 def target_faces(F: np.ndarray, vertices: int | None = None, faces: int | None = None) -> int:

@@ -12,6 +12,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .topology import edge_counts
+
 WRITE_FORMATS = (".obj", ".ply", ".stl", ".off")
 
 
@@ -165,7 +167,9 @@ def clean_mesh(V, F) -> tuple[np.ndarray, np.ndarray, CleanupRecord]:
         raise InputError("every face is degenerate (zero area)")
 
     # Duplicate faces: same vertex set, whatever the orientation. Keep the first.
-    _, first = np.unique(np.sort(F, axis=1), axis=0, return_index=True)
+    sorted_F = np.sort(F, axis=1)
+    keys = (sorted_F[:, 0] * len(V) + sorted_F[:, 1]) * len(V) + sorted_F[:, 2]  # exact below 2^63
+    _, first = np.unique(keys, return_index=True) if len(V) < 2_000_000 else np.unique(sorted_F, axis=0, return_index=True)
     first.sort()
     record.duplicate_faces = len(F) - len(first)
     F = F[first]
@@ -195,13 +199,7 @@ def _is_planar(V: np.ndarray) -> bool:
 
 def _is_closed(F: np.ndarray) -> bool:
     """Every undirected edge has exactly two faces and every directed edge appears once."""
-    directed = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
-    undirected = np.sort(directed, axis=1)
-    _, counts = np.unique(undirected, axis=0, return_counts=True)
-    if not np.all(counts == 2):
-        return False
-    _, dcounts = np.unique(directed, axis=0, return_counts=True)
-    return bool(np.all(dcounts == 1))
+    return bool(np.all(edge_counts(F)[1] == 2) and np.all(edge_counts(F, directed=True)[1] == 1))
 
 
 def signed_volume(V: np.ndarray, F: np.ndarray) -> float:

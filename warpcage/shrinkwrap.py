@@ -96,8 +96,11 @@ def shrink(V: np.ndarray, F: np.ndarray, model: DeviceMesh, clearance: float, rn
     return V, moves
 
 
-def shrinkwrap_cage(model_V: np.ndarray, model_F: np.ndarray, model: DeviceMesh, target_vertices: int):
+def shrinkwrap_cage(model_V: np.ndarray, model_F: np.ndarray, model: DeviceMesh, target_vertices: int, hull=None):
     """A valid-by-construction cage of about ``target_vertices`` vertices around the model.
+
+    ``hull`` may bring the remeshed hull ``(V, F)`` of :func:`hull_cage`, made earlier or elsewhere
+    (it is the only part that needs pymeshlab).
 
     Returns
     -------
@@ -106,7 +109,7 @@ def shrinkwrap_cage(model_V: np.ndarray, model_F: np.ndarray, model: DeviceMesh,
     record : dict, what was done
     """
     diag = bbox_diagonal(model_V)
-    V, F = hull_cage(model_V, model_F, target_vertices)
+    V, F = hull if hull is not None else hull_cage(model_V, model_F, target_vertices)
     V = inflate(V, F, model, diag)
     edge = float(np.mean(np.linalg.norm(V[F[:, 1]] - V[F[:, 0]], axis=1)))
     V, moves = shrink(V, F, model, clearance=0.25 * edge, rng=np.random.default_rng(0))

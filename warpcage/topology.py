@@ -46,9 +46,25 @@ class HalfEdges:
         return np.where(found, self.order[pos] % self.m, -1)
 
 
+def pair_keys(pairs: np.ndarray) -> tuple[np.ndarray, int]:
+    """One int64 key per row of ``pairs`` (k, 2) of non-negative ints, and the base used; sorting
+    and counting 1D keys is much faster than ``np.unique(..., axis=0)``."""
+    base = int(pairs.max(initial=0)) + 1
+    return pairs[:, 0].astype(np.int64) * base + pairs[:, 1], base
+
+
+def edge_counts(F: np.ndarray, directed: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """Distinct edges ``(k, 2)`` of the faces and how many faces hold each; undirected edges
+    have the smaller index first."""
+    edges = directed_edges(F) if directed else np.sort(directed_edges(F), axis=1)
+    keys, base = pair_keys(edges)
+    unique, counts = np.unique(keys, return_counts=True)
+    return np.stack(np.divmod(unique, base), axis=1), counts
+
+
 def unique_edges(F: np.ndarray) -> np.ndarray:
     """Undirected edges ``(k, 2)``, each once, smaller index first."""
-    return np.unique(np.sort(directed_edges(F), axis=1), axis=0)
+    return edge_counts(F)[0]
 
 
 def vertex_face_csr(F: np.ndarray, num_vertices: int) -> tuple[np.ndarray, np.ndarray]:
@@ -251,5 +267,6 @@ def vertex_fan_count(F: np.ndarray, num_vertices: int) -> np.ndarray:
         label_by_corner = np.minimum(label_by_corner, label_by_corner[step])
         step = step[step]
     vertex_of_corner = F.reshape(-1)
-    cycles = np.unique(np.stack([vertex_of_corner, label_by_corner], 1), axis=0)
-    return np.bincount(cycles[:, 0], minlength=num_vertices)
+    keys, base = pair_keys(np.stack([vertex_of_corner, label_by_corner], 1))
+    cycles = np.unique(keys) // base
+    return np.bincount(cycles, minlength=num_vertices)

@@ -22,7 +22,7 @@ from .device import DeviceMesh, device_mesh, vec3d_array
 from .kernels.winding import winding_numbers
 from .mesh import bbox_diagonal, signed_volume
 from .queries import faces_hitting, nearest_on
-from .topology import HalfEdges, directed_edges, vertex_fan_count
+from .topology import directed_edges, edge_counts, vertex_fan_count
 
 EXACT_WINDING_BUDGET = 60_000_000
 SAMPLE_SIZE = 2048
@@ -93,11 +93,10 @@ def verify_cage(V: np.ndarray, F: np.ndarray, model_V: np.ndarray, model_F: np.n
     counts: dict = {}
     details: dict = {}
 
-    undirected = np.sort(directed_edges(F), axis=1)
-    _, edge_count = np.unique(undirected, axis=0, return_counts=True)
+    _, edge_count = edge_counts(F)
     counts["boundary_edges"] = int((edge_count == 1).sum())
     counts["non_manifold_edges"] = int((edge_count > 2).sum())
-    _, directed_count = np.unique(directed_edges(F), axis=0, return_counts=True)
+    _, directed_count = edge_counts(F, directed=True)
     counts["inconsistent_edges"] = int((directed_count > 1).sum())
     closed = counts["boundary_edges"] == 0 and counts["non_manifold_edges"] == 0 and counts["inconsistent_edges"] == 0
     if closed:
