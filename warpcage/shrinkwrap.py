@@ -20,6 +20,34 @@ from .topology import apply_fans, face_normals, vertex_face_csr, vertex_move_fan
 SHRINK_STEPS = 16
 SHRINK_ROUNDS = 12
 INFLATE_TRIES = 8
+HULL_CHUNK = 200_000
+
+
+def convex_hull(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Convex hull of ``points`` (n, 3) as ``(V, F)``, outward.
+
+    Large sets are reduced first to the hull vertices of chunks (the hull of their union is the
+    same): qhull inside pymeshlab has been seen to crash on millions of points.
+    """
+    import pymeshlab
+
+    def hull_of(P):
+        ms = pymeshlab.MeshSet()
+        ms.add_mesh(pymeshlab.Mesh(vertex_matrix=np.ascontiguousarray(P, dtype=np.float64)))
+        ms.generate_convex_hull()
+        out = ms.current_mesh()
+        hull_V, hull_F = np.asarray(out.vertex_matrix()), np.asarray(out.face_matrix(), dtype=np.int64)
+        used, hull_F = np.unique(hull_F, return_inverse=True)  # qhull's output keeps every input point
+        return hull_V[used], hull_F.reshape(-1, 3)
+
+    points = np.asarray(points, dtype=np.float64)
+    while len(points) > HULL_CHUNK:
+        chunks = np.array_split(points, int(np.ceil(len(points) / HULL_CHUNK)))
+        reduced = np.concatenate([hull_of(chunk)[0] for chunk in chunks])
+        if len(reduced) > 0.9 * len(points):  # (nearly) every point is extreme: nothing to gain
+            break
+        points = reduced
+    return hull_of(points)
 
 
 def hull_cage(V: np.ndarray, F: np.ndarray, target_vertices: int) -> tuple[np.ndarray, np.ndarray]:
@@ -28,11 +56,9 @@ def hull_cage(V: np.ndarray, F: np.ndarray, target_vertices: int) -> tuple[np.nd
         import pymeshlab
     except ImportError:
         raise InputError("the fallback cage needs pymeshlab (pip install pymeshlab)") from None
+    hV, hF = convex_hull(V)
     ms = pymeshlab.MeshSet()
-    ms.add_mesh(pymeshlab.Mesh(vertex_matrix=np.asarray(V, dtype=np.float64), face_matrix=np.asarray(F, dtype=np.int32)))
-    ms.generate_convex_hull()
-    hull = ms.current_mesh()
-    hV, hF = hull.vertex_matrix(), hull.face_matrix()
+    ms.add_mesh(pymeshlab.Mesh(vertex_matrix=hV, face_matrix=np.asarray(hF, dtype=np.int32)))
     area = float(np.linalg.norm(np.cross(hV[hF[:, 1]] - hV[hF[:, 0]], hV[hF[:, 2]] - hV[hF[:, 0]]), axis=1).sum() / 2)
     # a closed mesh of n vertices has about 2n faces; equilateral faces of side L have area L^2 sqrt(3)/4
     edge = np.sqrt(4.0 * area / (2.0 * max(target_vertices, 4) * np.sqrt(3.0)))

@@ -1,0 +1,193 @@
+"""Per-stage timings of the Warp stages on a chosen device, from prepared initial cages.
+
+Decimation (pymeshlab) runs on the CPU only; this script separates it from the rest so that the
+Warp stages (offset, resolve, verify, and the shrink-wrap fallback) can be timed and checked on any
+Warp device, including a CUDA machine without pymeshlab, on exactly the same inputs.
+
+Usage::
+
+    # on a machine with pymeshlab: decimate (timed), remesh hulls, write the cases
+    python scripts/device_stages.py prepare --out CASES_DIR [--scale]
+    # anywhere: run the Warp stages on a device and write the per-stage record
+    python scripts/device_stages.py run --cases CASES_DIR --device cuda:0 --out cuda.json
+    # compare two runs (validity, counts, positions up to float32 rounding)
+    python scripts/device_stages.py compare cpu.json cuda.json
+
+``--scale`` adds igea subdivided once (about 1M faces, to a 10k-vertex cage) and twice (about 4M
+faces, to 20k); subdivision is repeated on the run side from ``igea.ply`` so that the large models
+need not be carried.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import os
+import platform
+import resource
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+MODELS = Path(os.environ.get("WARPCAGE_MODELS", ROOT / ".." / "shared" / "models")).resolve()
+
+CASES = [  # (model, target vertices, weights)
+    *[(name, size, weights) for name in ("bunny", "spot", "hand_smpl", "hook", "three_holes", "fandisk",
+                                           "adis16480", "rabbit_parts", "igea")
+      for size in (300, 1500) for weights in ("tight", "loose")],
+]
+SCALE_CASES = [("igea_x4", 10_000, "tight"), ("igea_x16", 20_000, "tight")]
+
+
+def subdivide(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """One midpoint subdivision: every face into four; the surface is unchanged."""
+    edges = np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1)
+    unique, inverse = np.unique(edges, axis=0, return_inverse=True)
+    m = inverse.reshape(3, -1).T + len(V)
+    V = np.concatenate([V, V[unique].mean(axis=1)])
+    a, b, c = F.T
+    ab, bc, ca = m.T
+    F = np.concatenate([np.stack(t, 1) for t in ((a, ab, ca), (b, bc, ab), (c, ca, bc), (ab, bc, ca))])
+    return V, F
+
+
+def load_model(name: str):
+    from warpcage.mesh import clean_mesh, load_mesh
+
+    base, _, level = name.partition("_x")
+    V, F, _ = clean_mesh(*load_mesh(MODELS / f"{base}.ply"))
+    for _ in range({"": 0, "4": 1, "16": 2}[level]):
+        V, F = subdivide(V, F)
+    return V, F
+
+
+def prepare(out: Path, scale: bool) -> None:
+    from warpcage.decimate import decimate, target_faces
+    from warpcage.shrinkwrap import hull_cage
+
+    out.mkdir(parents=True, exist_ok=True)
+    index = []
+    for name, size, weights in CASES + (SCALE_CASES if scale else []):
+        V, F = load_model(name)
+        target = target_faces(F, vertices=size)
+        tic = time.perf_counter()
+        cage = decimate(V, F, target) if target < len(F) else (V, F)
+        seconds = time.perf_counter() - tic
+        hull = hull_cage(V, F, size)
+        key = f"{name}-{size}"
+        np.savez_compressed(out / f"{key}.npz", cage_V=cage[0], cage_F=cage[1], hull_V=hull[0], hull_F=hull[1])
+        index.append({"model": name, "vertices": size, "weights": weights, "file": f"{key}.npz",
+                      "model_faces": len(F), "decimate_seconds_cpu": seconds})
+        print(f"{key} {weights}: {len(F)} faces -> {len(cage[1])} in {seconds:.2f}s", flush=True)
+    (out / "cases.json").write_text(json.dumps(index, indent=1))
+
+
+def run(cases_dir: Path, device: str, out: Path, only: list[str] | None) -> None:
+    import warp as wp
+
+    wp.config.quiet = True
+    import warpcage
+    from warpcage.device import device_mesh
+    from warpcage.shrinkwrap import shrinkwrap_cage
+    from warpcage.verify import verify_cage
+
+    index = json.loads((cases_dir / "cases.json").read_text())
+    records = []
+    positions = {}
+    models = {}
+    for case in index:
+        if only and case["model"] not in only:
+            continue
+        if case["model"] not in models:
+            models = {case["model"]: load_model(case["model"])}
+        V, F = models[case["model"]]
+        data = np.load(cases_dir / case["file"])
+        kwargs = dict(weights=case["weights"], device=device, initial_cage=(data["cage_V"], data["cage_F"]), fallback=False)
+        warpcage.generate_cage(V, F, **kwargs)  # warm-up: kernels compiled and loaded
+        if device.startswith("cuda"):
+            wp.synchronize_device(device)
+        result = warpcage.generate_cage(V, F, **kwargs)
+        record = {**case, "device": device, "strategy": "paper", "valid": result.valid,
+                  "seconds": result.report.seconds, "resolve": {k: result.report.resolve[k] for k in
+                  ("iterations", "edge_splits", "face_splits", "vertex_moves", "stopped")}}
+        cage_V, cage_F = result.numpy()
+        if not result.valid:  # the fallback's Warp part, from the hull made at preparation
+            with wp.ScopedDevice(device):
+                tic = time.perf_counter()
+                model = device_mesh(V, F, winding=True)
+                wrap_V, wrap_F, _ = shrinkwrap_cage(V, F, model, case["vertices"], hull=(data["hull_V"], data["hull_F"]))
+                wrap_seconds = time.perf_counter() - tic
+                tic = time.perf_counter()
+                check = verify_cage(wrap_V, wrap_F, V, F, model)
+                record["seconds"]["fallback"] = round(wrap_seconds, 4)
+                record["seconds"]["verify_fallback"] = round(time.perf_counter() - tic, 4)
+            if check.valid:
+                cage_V, cage_F = wrap_V, wrap_F
+                record.update(strategy="shrink-wrapped convex hull", valid=True)
+        record.update(cage_vertices=len(cage_V), cage_faces=len(cage_F),
+                      cage_sha1=hashlib.sha1(np.ascontiguousarray(cage_F).tobytes()).hexdigest()[:12])
+        positions[f"{case['model']}-{case['vertices']}-{case['weights']}"] = cage_V
+        if device.startswith("cuda"):
+            record["gpu_mem_high_mb"] = wp.get_mempool_used_mem_high(device) / 2**20
+        records.append(record)
+        warp_stages = sum(v for k, v in record["seconds"].items() if k in ("bvh", "offset", "resolve", "verify"))
+        print(f"{case['model']:14s} {case['vertices']:6d} {case['weights']:5s} valid={record['valid']} "
+              f"{record['strategy']:26s} V={len(cage_V):6d} warp stages {warp_stages:.3f}s {record['seconds']}", flush=True)
+    machine = {"platform": platform.platform(), "python": sys.version.split()[0], "warp": wp.config.version,
+               "device": str(wp.get_device(device)), "device_name": wp.get_device(device).name,
+               "peak_host_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
+    out.write_text(json.dumps({"machine": machine, "records": records}, indent=1))
+    np.savez_compressed(out.with_suffix(".npz"), **positions)
+
+
+def compare(a_path: Path, b_path: Path) -> None:
+    a, b = (json.loads(Path(p).read_text()) for p in (a_path, b_path))
+    keyed = {(r["model"], r["vertices"], r["weights"]): r for r in b["records"]}
+    pos_a, pos_b = np.load(Path(a_path).with_suffix(".npz")), np.load(Path(b_path).with_suffix(".npz"))
+    print(f"{'case':28s} {'valid':>11s} {'V':>13s} {'F hash':>6s} {'max |dV| / diag':>16s}  stage speed-up (a/b)")
+    for r in a["records"]:
+        key = (r["model"], r["vertices"], r["weights"])
+        if key not in keyed:
+            continue
+        s = keyed[key]
+        same_F = r["cage_sha1"] == s["cage_sha1"]
+        dv = "-"
+        if same_F:
+            name = "-".join(map(str, key))
+            va, vb = pos_a[name], pos_b[name]
+            dv = f"{np.abs(va - vb).max() / np.linalg.norm(va.max(0) - va.min(0)):.1e}"
+        speed = {k: round(r["seconds"][k] / max(s["seconds"].get(k, 0), 1e-9), 1) for k in
+                 ("offset", "resolve", "verify") if k in r["seconds"]}
+        print(f"{'-'.join(map(str, key)):28s} {str(r['valid']):>5s}/{str(s['valid']):5s} "
+              f"{r['cage_vertices']:6d}/{s['cage_vertices']:6d} {'same' if same_F else 'diff':>6s} {dv:>16s}  {speed}")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("prepare")
+    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--scale", action="store_true")
+    r = sub.add_parser("run")
+    r.add_argument("--cases", type=Path, required=True)
+    r.add_argument("--device", default="cuda:0")
+    r.add_argument("--out", type=Path, required=True)
+    r.add_argument("--only", default=None, help="comma-separated model names")
+    c = sub.add_parser("compare")
+    c.add_argument("a", type=Path)
+    c.add_argument("b", type=Path)
+    args = parser.parse_args()
+    if args.command == "prepare":
+        prepare(args.out, args.scale)
+    elif args.command == "run":
+        run(args.cases, args.device, args.out, args.only.split(",") if args.only else None)
+    else:
+        compare(args.a, args.b)
+
+
+if __name__ == "__main__":
+    main()
