@@ -89,7 +89,7 @@ def prepare(out: Path, scale: bool) -> None:
 def run(cases_dir: Path, device: str, out: Path, only: list[str] | None) -> None:
     import warp as wp
 
-    wp.config.quiet = True
+    wp.config.log_level = wp.LOG_WARNING
     import warpcage
     from warpcage.device import device_mesh
     from warpcage.shrinkwrap import shrinkwrap_cage

@@ -13,7 +13,7 @@ MODELS_DIR = Path(os.environ.get("WARPCAGE_MODELS", Path(__file__).resolve().par
 
 
 def pytest_configure(config):
-    wp.config.quiet = True
+    wp.config.log_level = wp.LOG_WARNING
     wp.init()
 
 

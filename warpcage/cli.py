@@ -99,11 +99,11 @@ def _generate(args) -> int:
     try:
         check_output_path(args.output, source)
         if args.report:
-            _check_report_path(args.report, source)
+            _check_report_path(args.report, source, args.output)
         V, F = load_mesh(source)
         import warp as wp
 
-        wp.config.quiet = True
+        wp.config.log_level = wp.LOG_WARNING
         from .pipeline import generate_cage
 
         if not args.quiet:
@@ -119,16 +119,20 @@ def _generate(args) -> int:
     except KeyboardInterrupt:
         return fail("interrupted; nothing written", EXIT_INVALID)
     except Exception as exc:  # a bug: still one line, and nothing written
-        return fail(f"internal error ({type(exc).__name__}: {exc}); nothing written", EXIT_INVALID)
+        first_line = (str(exc).strip().splitlines() or [""])[0]
+        return fail(f"internal error ({type(exc).__name__}: {first_line}); nothing written", EXIT_INVALID)
 
     report = result.report
     report.input["path"] = os.path.abspath(source)
     V_out, F_out = result.numpy()
-    if result.valid or args.keep_invalid:
-        save_mesh(args.output, V_out, F_out)
-        report.output = os.path.abspath(args.output)
-    if args.report:
-        report.write(args.report)
+    try:
+        if result.valid or args.keep_invalid:
+            save_mesh(args.output, V_out, F_out)
+            report.output = os.path.abspath(args.output)
+        if args.report:
+            report.write(args.report)
+    except OSError as exc:
+        return fail(f"could not write the output: {exc.strerror or exc}", EXIT_INVALID)
     if not args.quiet:
         print(report.summary())
     if not result.valid:
@@ -140,9 +144,11 @@ def _generate(args) -> int:
     return EXIT_VALID
 
 
-def _check_report_path(path: str, source: str) -> None:
+def _check_report_path(path: str, source: str, output: str) -> None:
     from .mesh import InputError
 
+    if os.path.abspath(path) == os.path.abspath(output):
+        raise InputError("the report path is the cage's output path")
     folder = os.path.dirname(os.path.abspath(path))
     if os.path.isdir(path):
         raise InputError(f"report path is a directory: {path}")

@@ -52,8 +52,12 @@ def decimate(V: np.ndarray, F: np.ndarray, target_face_count: int) -> tuple[np.n
         import pymeshlab
     except ImportError:
         raise InputError("decimation needs pymeshlab (pip install pymeshlab), or pass an initial cage") from None
+    # pymeshlab has absolute tolerances inside: decimate a copy of unit size so that a model and
+    # its scaled copy give the same cage up to that scale
+    V = np.asarray(V, dtype=np.float64)
+    centre, scale = V.min(axis=0), float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
     ms = pymeshlab.MeshSet()
-    ms.add_mesh(pymeshlab.Mesh(vertex_matrix=np.asarray(V, dtype=np.float64), face_matrix=np.asarray(F, dtype=np.int32)))
+    ms.add_mesh(pymeshlab.Mesh(vertex_matrix=(V - centre) / scale, face_matrix=np.asarray(F, dtype=np.int32)))
     ms.meshing_decimation_quadric_edge_collapse(
         targetfacenum=int(target_face_count),
         targetperc=0.0,
@@ -70,4 +74,4 @@ def decimate(V: np.ndarray, F: np.ndarray, target_face_count: int) -> tuple[np.n
         selected=False,
     )
     out = ms.current_mesh()
-    return np.asarray(out.vertex_matrix(), dtype=np.float64), np.asarray(out.face_matrix(), dtype=np.int64)
+    return np.asarray(out.vertex_matrix(), dtype=np.float64) * scale + centre, np.asarray(out.face_matrix(), dtype=np.int64)

@@ -181,8 +181,7 @@ def clean_mesh(V, F) -> tuple[np.ndarray, np.ndarray, CleanupRecord]:
     V = V[used]
     F = remap[F]
 
-    extent = V.max(axis=0) - V.min(axis=0)
-    if np.min(extent) <= 1e-9 * diag and _is_planar(V):
+    if _is_planar(V):
         raise InputError("the mesh is flat (2D): a cage needs a volume to enclose")
 
     if _is_closed(F) and signed_volume(V, F) < 0.0:
@@ -192,9 +191,10 @@ def clean_mesh(V, F) -> tuple[np.ndarray, np.ndarray, CleanupRecord]:
 
 
 def _is_planar(V: np.ndarray) -> bool:
+    """All vertices on one plane (in any orientation), up to 1e-9 of the mesh's extent."""
     centered = V - V.mean(axis=0)
-    singular = np.linalg.svd(centered, compute_uv=False)
-    return bool(singular[-1] <= 1e-9 * max(singular[0], 1e-300))
+    eigenvalues = np.linalg.eigvalsh(centered.T @ centered)  # squared singular values, ascending
+    return bool(np.sqrt(max(eigenvalues[0], 0.0)) <= 1e-9 * np.sqrt(max(eigenvalues[-1], 1e-300)))
 
 
 def _is_closed(F: np.ndarray) -> bool:
@@ -227,13 +227,18 @@ def save_mesh(path: str | os.PathLike, V, F) -> None:
         raise InputError(f"unknown output format '{ext}': use one of {', '.join(WRITE_FORMATS)}")
     check_output_path(path)
     folder = os.path.dirname(os.path.abspath(path))
-    mesh = trimesh.Trimesh(np.asarray(V, dtype=np.float64), np.asarray(F, dtype=np.int64), process=False)
+    V = np.asarray(V, dtype=np.float64)
+    F = np.asarray(F, dtype=np.int64)
     fd, tmp = tempfile.mkstemp(prefix=".warpcage-", suffix=ext, dir=folder)
     try:
         with os.fdopen(fd, "wb") as handle:
-            # digits=17 keeps OBJ/OFF coordinates exact, so the written cage is the verified one.
-            kwargs = {"digits": 17} if ext in (".obj", ".off") else {}
-            handle.write(_as_bytes(mesh.export(file_type=ext[1:], **kwargs)))
+            if ext == ".ply":
+                handle.write(_ply_bytes(V, F))  # trimesh's PLY writer rounds vertices to float32
+            else:
+                # digits=17 keeps OBJ/OFF coordinates exact, so the written cage is the verified one.
+                kwargs = {"digits": 17} if ext in (".obj", ".off") else {}
+                mesh = trimesh.Trimesh(V, F, process=False)
+                handle.write(_as_bytes(mesh.export(file_type=ext[1:], **kwargs)))
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
@@ -264,6 +269,19 @@ def check_output_path(path: str | os.PathLike, input_path: str | os.PathLike | N
     if input_path is not None and os.path.exists(path):
         if os.path.samefile(path, os.fspath(input_path)):
             raise InputError("output path is the input file: refusing to overwrite the model")
+
+
+def _ply_bytes(V: np.ndarray, F: np.ndarray) -> bytes:
+    """Binary little-endian PLY with float64 vertices, so that coordinates are written exactly."""
+    header = (
+        "ply\nformat binary_little_endian 1.0\ncomment written by warpcage\n"
+        f"element vertex {len(V)}\nproperty double x\nproperty double y\nproperty double z\n"
+        f"element face {len(F)}\nproperty list uchar int vertex_indices\nend_header\n"
+    ).encode("ascii")
+    faces = np.zeros(len(F), dtype=[("n", "u1"), ("v", "<i4", (3,))])
+    faces["n"] = 3
+    faces["v"] = F
+    return header + np.ascontiguousarray(V, dtype="<f8").tobytes() + faces.tobytes()
 
 
 def _as_bytes(data) -> bytes:

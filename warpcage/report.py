@@ -30,6 +30,7 @@ class Report:
     seconds: dict = field(default_factory=dict)  # per stage
     device: str = ""
     warp_version: str = ""
+    output: str = ""  # where the CLI wrote the cage, if it did
 
     def as_dict(self) -> dict:
         return _plain(dict(self.__dict__))

@@ -15,7 +15,7 @@ from .device import DeviceMesh
 from .mesh import InputError, bbox_diagonal
 from .queries import faces_hitting, nearest_on
 from .resolve import applicable_fans, independent_fans, test_candidates, ResolveRecord
-from .topology import apply_fans, face_normals, vertex_face_csr, vertex_move_fans
+from .topology import apply_fans, edge_counts, face_normals, vertex_fan_count, vertex_move_fans
 
 SHRINK_STEPS = 16
 SHRINK_ROUNDS = 12
@@ -51,24 +51,41 @@ def convex_hull(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def hull_cage(V: np.ndarray, F: np.ndarray, target_vertices: int) -> tuple[np.ndarray, np.ndarray]:
-    """Convex hull of ``V`` remeshed isotropically to about ``target_vertices`` vertices."""
+    """Convex hull of ``V`` remeshed isotropically to about ``target_vertices`` vertices.
+
+    Remeshing can leave a non-manifold edge on some hulls; then it is tried again at slightly
+    other edge lengths, and the plain hull is used if none comes out closed and manifold.
+    """
     try:
         import pymeshlab
     except ImportError:
         raise InputError("the fallback cage needs pymeshlab (pip install pymeshlab)") from None
-    hV, hF = convex_hull(V)
-    ms = pymeshlab.MeshSet()
-    ms.add_mesh(pymeshlab.Mesh(vertex_matrix=hV, face_matrix=np.asarray(hF, dtype=np.int32)))
+    V = np.asarray(V, dtype=np.float64)
+    centre, scale = V.min(axis=0), float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
+    hV, hF = convex_hull((V - centre) / scale)  # unit size: pymeshlab's tolerances are absolute
     area = float(np.linalg.norm(np.cross(hV[hF[:, 1]] - hV[hF[:, 0]], hV[hF[:, 2]] - hV[hF[:, 0]]), axis=1).sum() / 2)
     # a closed mesh of n vertices has about 2n faces; equilateral faces of side L have area L^2 sqrt(3)/4
     edge = np.sqrt(4.0 * area / (2.0 * max(target_vertices, 4) * np.sqrt(3.0)))
-    ms.meshing_isotropic_explicit_remeshing(
-        iterations=8, adaptive=False, selectedonly=False, targetlen=pymeshlab.PureValue(edge), featuredeg=30.0,
-        checksurfdist=True, maxsurfdist=pymeshlab.PureValue(edge / 4), splitflag=True, collapseflag=True,
-        swapflag=True, smoothflag=True, reprojectflag=True,
-    )
-    out = ms.current_mesh()
-    return np.asarray(out.vertex_matrix(), dtype=np.float64), np.asarray(out.face_matrix(), dtype=np.int64)
+    for factor in (1.0, 0.95, 1.05, 0.9):
+        ms = pymeshlab.MeshSet()
+        ms.add_mesh(pymeshlab.Mesh(vertex_matrix=hV, face_matrix=np.asarray(hF, dtype=np.int32)))
+        length = edge * factor
+        ms.meshing_isotropic_explicit_remeshing(
+            iterations=8, adaptive=False, selectedonly=False, targetlen=pymeshlab.PureValue(length), featuredeg=30.0,
+            checksurfdist=True, maxsurfdist=pymeshlab.PureValue(length / 4), splitflag=True, collapseflag=True,
+            swapflag=True, smoothflag=True, reprojectflag=True,
+        )
+        out = ms.current_mesh()
+        rV, rF = np.asarray(out.vertex_matrix(), dtype=np.float64), np.asarray(out.face_matrix(), dtype=np.int64)
+        if _is_closed_manifold(rF, len(rV)):
+            return rV * scale + centre, rF
+    return hV * scale + centre, hF
+
+
+def _is_closed_manifold(F: np.ndarray, num_vertices: int) -> bool:
+    if len(F) < 4 or not (np.all(edge_counts(F)[1] == 2) and np.all(edge_counts(F, directed=True)[1] == 1)):
+        return False
+    return bool(np.all(vertex_fan_count(F, num_vertices)[np.unique(F)] == 1))
 
 
 def inflate(V: np.ndarray, F: np.ndarray, model: DeviceMesh, diag: float) -> np.ndarray:
@@ -90,7 +107,6 @@ def shrink(V: np.ndarray, F: np.ndarray, model: DeviceMesh, clearance: float, rn
     """Move vertices towards the model, each to the closest tested position that keeps its star
     clear of the model and of the cage. Returns the new ``V`` and the number of moves made."""
     moves = 0
-    offsets, _ = vertex_face_csr(F, len(V))
     record = ResolveRecord()
     for _ in range(SHRINK_ROUNDS):
         remaining = np.arange(len(V))
@@ -118,7 +134,6 @@ def shrink(V: np.ndarray, F: np.ndarray, model: DeviceMesh, clearance: float, rn
         moves += moved_this_round
         if moved_this_round < 0.02 * len(V):
             break
-    del offsets
     return V, moves
 
 

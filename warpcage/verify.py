@@ -24,8 +24,8 @@ from .mesh import bbox_diagonal, signed_volume
 from .queries import faces_hitting, nearest_on
 from .topology import directed_edges, edge_counts, vertex_fan_count
 
-EXACT_WINDING_BUDGET = 60_000_000
-SAMPLE_SIZE = 2048
+EXACT_WINDING_BUDGET = 8_000_000
+SAMPLE_SIZE = 1024
 
 
 @dataclass
@@ -47,7 +47,7 @@ class Verification:
             "model_vertices_outside": "model vertices outside the cage",
             "self_intersections": "self-intersecting cage faces",
         }
-        out = [f"{c[key]} {label}" for key, label in names.items() if c.get(key, 0)]
+        out = [f"{c[key]} {label}" for key, label in names.items() if c.get(key, 0) > 0]
         if not c.get("outward", True):
             out.append("inward-facing orientation")
         return out

@@ -1,0 +1,462 @@
+"""Tests of :mod:`warpcage.cli`: exit codes, one-line errors, and that nothing is written on failure."""
+
+from __future__ import annotations
+
+import json
+import os
+import stat
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import trimesh
+
+import warpcage.pipeline
+from synthetic import perturbed_sphere
+from warpcage import cli
+from warpcage.audit import audit_cage
+from warpcage.mesh import load_mesh
+
+IS_ROOT = hasattr(os, "geteuid") and os.geteuid() == 0
+OPTIONS = ("--vertices", "--faces", "--weights", "--max-steps", "--max-iterations", "--time-limit", "--device",
+           "--report", "--keep-invalid")
+
+
+def run_cli(capsys, *argv: str) -> tuple[int, str, str]:
+    """Run ``warpcage generate ARGV`` in this process.
+
+    Parameters
+    ----------
+    capsys : pytest fixture
+    *argv : str
+        Arguments after ``generate``.
+
+    Returns
+    -------
+    code : int
+        The exit code, from the return value or from argparse's ``SystemExit``.
+    out, err : str
+        What was printed on stdout and stderr.
+    """
+    capsys.readouterr()
+    try:
+        code = cli.main(["generate", *argv])
+    except SystemExit as exc:
+        code = exc.code
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def folder_snapshot(folder) -> dict:
+    """Every file under ``folder`` with its bytes, to compare before and after a run."""
+    out = {}
+    for root, _, files in os.walk(folder):
+        for name in files:
+            path = os.path.join(root, name)
+            with open(path, "rb") as handle:
+                out[os.path.relpath(path, folder)] = handle.read()
+    return out
+
+
+def error_line(err: str) -> str:
+    """The single error line of ``err``, after checking that there is exactly one and no traceback.
+
+    argparse prints its usage before the error; the pipeline's errors are the only line printed
+    under ``-q``.
+    """
+    assert "Traceback" not in err
+    lines = err.strip().splitlines()
+    assert lines, "nothing printed on stderr"
+    errors = [line for line in lines if "error:" in line]
+    assert len(errors) == 1, err
+    assert lines[-1] == errors[0], err
+    if lines[-1].startswith("warpcage generate: error:"):  # argparse: usage lines, then the error
+        assert lines[0].startswith("usage:") and all(line.startswith(" ") for line in lines[1:-1]), err
+    else:
+        assert lines[-1].startswith("warpcage: error: ") and len(lines) == 1, err
+    return lines[-1]
+
+
+def assert_valid_cage(cage_path, model_path) -> None:
+    """Load the written cage and check it against the model with the independent audit."""
+    V, F = load_mesh(cage_path)
+    mV, mF = load_mesh(model_path)
+    audit = audit_cage(V, F, mV, mF)
+    assert audit["valid"], audit
+
+
+@pytest.fixture
+def model(tmp_path) -> str:
+    """A small closed blob (642 vertices) written as PLY in the test folder."""
+    V, F = perturbed_sphere(1, subdivisions=3)
+    path = tmp_path / "model.ply"
+    trimesh.Trimesh(V, F, process=False).export(path)
+    return str(path)
+
+
+def _restore_permissions(folder) -> None:
+    """Give back read and write permission on everything under ``folder``, so that it can be removed."""
+    for root, dirs, files in os.walk(folder):
+        for name in dirs:
+            os.chmod(os.path.join(root, name), 0o755)
+        for name in files:
+            os.chmod(os.path.join(root, name), 0o644)
+
+
+# ---------------------------------------------------------------------------------------------
+# success
+
+
+def test_writes_a_valid_cage(capsys, tmp_path, model):
+    cage = tmp_path / "cage.obj"
+    code, out, err = run_cli(capsys, model, "-o", str(cage), "--vertices", "60", "--device", "cpu")
+    assert code == cli.EXIT_VALID, err
+    assert "Traceback" not in err
+    assert "valid cage:" in out and f"wrote {cage}" in out
+    assert_valid_cage(cage, model)
+    # only the model and the cage: no temporary files left behind
+    assert sorted(os.listdir(tmp_path)) == ["cage.obj", "model.ply"]
+
+
+@pytest.mark.parametrize("ext", [".ply", ".off", ".stl"])
+def test_writes_each_output_format(capsys, tmp_path, model, ext):
+    cage, report_path = tmp_path / f"cage{ext}", tmp_path / "report.json"
+    code, _, err = run_cli(capsys, model, "-o", str(cage), "--faces", "120", "--device", "cpu", "-q",
+                           "--report", str(report_path))
+    assert code == cli.EXIT_VALID, err
+    report = json.loads(report_path.read_text())
+    assert report["initial_cage"]["target_kind"] == "faces" and report["initial_cage"]["target"] == 120
+    _, F = load_mesh(cage)
+    assert len(F) == report["final_cage"]["faces"]
+    if ext == ".off":  # written exactly
+        assert_valid_cage(cage, model)
+
+
+def test_report_json(capsys, tmp_path, model):
+    cage, report_path = tmp_path / "cage.obj", tmp_path / "report.json"
+    code, _, err = run_cli(capsys, model, "-o", str(cage), "--vertices", "60", "--device", "cpu", "-q",
+                           "--report", str(report_path))
+    assert code == cli.EXIT_VALID, err
+    report = json.loads(report_path.read_text())
+    assert report["valid"] is True
+    assert report["status"] == "valid"
+    checks = report["checks"]
+    for key in ("boundary_edges", "non_manifold_edges", "inconsistent_edges", "non_manifold_vertices",
+                "cage_model_intersections", "self_intersections", "model_vertices_outside"):
+        assert checks[key] == 0, key
+    assert checks["outward"] is True
+    seconds = report["seconds"]
+    assert seconds["total"] > 0
+    assert seconds["total"] == pytest.approx(sum(v for k, v in seconds.items() if k != "total"), abs=1e-3)
+    assert report["output"] == os.path.abspath(cage)
+    assert report["input"]["path"] == os.path.abspath(model)
+    V, F = load_mesh(cage)
+    assert report["final_cage"] == {"vertices": len(V), "faces": len(F)}
+
+
+def test_bundled_model_is_the_default(capsys, tmp_path):
+    cage = tmp_path / "spot.obj"
+    code, _, err = run_cli(capsys, "-o", str(cage), "--vertices", "100", "--device", "cpu", "-q")
+    assert code == cli.EXIT_VALID, err
+    assert_valid_cage(cage, cli.bundled_model())
+
+
+def test_target_larger_than_the_model_uses_the_model(capsys, tmp_path, model):
+    cage, report_path = tmp_path / "cage.obj", tmp_path / "report.json"
+    code, _, err = run_cli(capsys, model, "-o", str(cage), "--vertices", "5000", "--device", "cpu", "-q",
+                           "--report", str(report_path))
+    assert code == cli.EXIT_VALID, err
+    assert_valid_cage(cage, model)
+    initial = json.loads(report_path.read_text())["initial_cage"]
+    assert initial["source"].startswith("the model itself")
+    assert (initial["vertices"], initial["faces"]) == (642, 1280)
+
+
+def test_relative_obj_indices_are_a_valid_model(capsys, tmp_path):
+    model = tmp_path / "relative.obj"
+    model.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf -4 -2 -3\nf -4 -3 -1\nf -4 -1 -2\nf -3 -2 -1\n")
+    cage = tmp_path / "cage.obj"
+    code, _, err = run_cli(capsys, str(model), "-o", str(cage), "--device", "cpu", "-q")
+    assert code == cli.EXIT_VALID, err
+    assert_valid_cage(cage, model)
+
+
+# ---------------------------------------------------------------------------------------------
+# bad input and usage: exit 2, one line, nothing written
+
+
+def _write(path, data) -> str:
+    """Write ``data`` (str or bytes) at ``path`` and return the path as a string."""
+    if isinstance(data, str):
+        path.write_text(data)
+    else:
+        path.write_bytes(data)
+    return str(path)
+
+
+def _mkdir(path, mode=None) -> str:
+    """Make the folder ``path``, with permission bits ``mode`` if given, and return it as a string."""
+    path.mkdir()
+    if mode is not None:
+        os.chmod(path, mode)
+    return str(path)
+
+
+def _out(d) -> str:
+    """The default cage path in the test folder ``d``."""
+    return str(d / "cage.obj")
+
+
+def _locked_folder(d) -> str:
+    """A folder its owner may read but not write."""
+    return _mkdir(d / "locked", stat.S_IRUSR | stat.S_IXUSR)
+
+
+def _unreadable_file(d) -> str:
+    """A mesh file with no read permission."""
+    path = _write(d / "secret.obj", _TET + _TET_FACES)
+    os.chmod(path, 0)
+    return path
+
+
+_TET = "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\n"
+_TET_FACES = "f 1 3 2\nf 1 2 4\nf 1 4 3\nf 2 3 4\n"
+_PLY_TET = ("ply\nformat ascii 1.0\nelement vertex 4\nproperty float x\nproperty float y\nproperty float z\n"
+            "element face 4\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n1 0 0\n0 1 0\n0 0 1\n"
+            "3 0 2 1\n3 0 1 3\n3 0 3 2\n3 1 2 {last}\n")
+
+BAD_INPUTS = [
+    pytest.param(lambda d, m: [str(d / "missing.ply"), "-o", _out(d)], "not found", id="missing-file"),
+    pytest.param(lambda d, m: [_mkdir(d / "folder"), "-o", _out(d)], "directory", id="directory-input"),
+    pytest.param(lambda d, m: [_write(d / "empty.obj", b""), "-o", _out(d)], "empty", id="empty-file"),
+    pytest.param(lambda d, m: [_write(d / "noise.ply", np.random.default_rng(1).bytes(4096)), "-o", _out(d)],
+                 "could not read", id="random-bytes-ply"),
+    pytest.param(lambda d, m: [_write(d / "noise.obj", np.random.default_rng(2).bytes(4096)), "-o", _out(d)],
+                 ("could not read", "no faces", "no triangle mesh"), id="random-bytes-obj"),
+    pytest.param(lambda d, m: [_write(d / "points.obj", _TET), "-o", _out(d)], "no faces", id="points-only"),
+    pytest.param(lambda d, m: [_write(d / "range.obj", _TET + "f 1 3 2\nf 1 2 9\n"), "-o", _out(d)],
+                 "could not read", id="obj-index-out-of-range"),
+    pytest.param(lambda d, m: [_write(d / "range.ply", _PLY_TET.format(last=7)), "-o", _out(d)],
+                 "out of range", id="ply-index-out-of-range"),
+    pytest.param(lambda d, m: [_write(d / "negative.ply", _PLY_TET.format(last=-1)), "-o", _out(d)],
+                 "out of range", id="ply-negative-index"),
+    pytest.param(lambda d, m: [_write(d / "nan.obj", _TET.replace("v 1 0 0", "v nan 0 0") + _TET_FACES), "-o", _out(d)],
+                 "non-finite", id="nan-coordinates"),
+    pytest.param(lambda d, m: [_write(d / "inf.obj", _TET.replace("v 0 0 1", "v 0 0 inf") + _TET_FACES), "-o", _out(d)],
+                 "non-finite", id="inf-coordinates"),
+    pytest.param(lambda d, m: [_write(d / "flat.obj", "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nf 1 2 3\nf 1 3 4\n"),
+                               "-o", _out(d)], "flat", id="flat-mesh"),
+    pytest.param(lambda d, m: [_write(d / "tilted.obj", "v 0 0 0\nv 1 0 0\nv 1 1 1\nv 0 1 1\nf 1 2 3\nf 1 3 4\n"),
+                               "-o", _out(d), "--device", "cpu"], "flat", id="flat-tilted-mesh"),
+    pytest.param(lambda d, m: [_write(d / "triangle.obj", "v 0 0 0\nv 1 0.5 0.2\nv 0.3 1 0.7\nf 1 2 3\n"),
+                               "-o", _out(d), "--device", "cpu"], "flat", id="single-tilted-triangle"),
+    pytest.param(lambda d, m: [m, "-o", _locked_folder(d) + "/cage.obj"], "not writable",
+                 id="unwritable-output-folder",
+                 marks=pytest.mark.skipif(IS_ROOT, reason="permissions do not bind root")),
+    pytest.param(lambda d, m: [_unreadable_file(d), "-o", _out(d)], "not readable", id="unreadable-input",
+                 marks=pytest.mark.skipif(IS_ROOT, reason="permissions do not bind root")),
+    pytest.param(lambda d, m: [m, "-o", str(d / "no" / "such" / "cage.obj")], "does not exist",
+                 id="output-folder-missing"),
+    pytest.param(lambda d, m: [m, "-o", m], "input file", id="output-is-input"),
+    pytest.param(lambda d, m: [m, "-o", _mkdir(d / "sub") and str(d / "sub" / ".." / "model.ply")], "input file",
+                 id="output-is-input-other-spelling"),
+    pytest.param(lambda d, m: [m, "-o", _mkdir(d / "cage.obj")], "directory", id="output-is-directory"),
+    pytest.param(lambda d, m: [m, "-o", str(d / "cage.xyz")], "unknown output format", id="unknown-extension"),
+    pytest.param(lambda d, m: [m, "-o", str(d / "cage")], "unknown output format", id="no-extension"),
+    pytest.param(lambda d, m: [m, "-o", _out(d), "--vertices", "0"], "must be positive", id="vertices-0"),
+    pytest.param(lambda d, m: [m, "-o", _out(d), "--vertices", "-5"], "must be positive", id="vertices-negative"),
+    pytest.param(lambda d, m: [m, "-o", _out(d), "--vertices", "many"], "whole number", id="vertices-not-a-number"),
+    pytest.param(lambda d, m: [m, "-o", _out(d), "--vertices", "3", "--device", "cpu"], "at least 4",
+                 id="vertices-3"),
+    pytest.param(lambda d, m: [m, "-o", _out(d), "--faces", "3", "--device", "cpu"], "at least 4", id="faces-3"),
+    pytest.param(lambda d, m: [m, "-o", _out(d), "--faces", "100", "--vertices", "60"], "not allowed",
+                 id="faces-and-vertices"),
+    pytest.param(lambda d, m: [m, "-o", _out(d), "--weights", "0.5,0.5,0.5,0.5", "--device", "cpu"], "sum to 1",
+                 id="weights-sum"),
+    pytest.param(lambda d, m: [m, "-o", _out(d), "--weights=-0.1,0.4,0.4,0.3", "--device", "cpu"], "non-negative",
+                 id="weights-negative"),
+    pytest.param(lambda d, m: [m, "-o", _out(d), "--weights", "nan,0,0,1", "--device", "cpu"], "finite",
+                 id="weights-nan"),
+    pytest.param(lambda d, m: [m, "-o", _out(d), "--weights", "0.5,0.5", "--device", "cpu"], "four numbers",
+                 id="weights-two-numbers"),
+    pytest.param(lambda d, m: [m, "-o", _out(d), "--weights", "snug", "--device", "cpu"], "preset",
+                 id="weights-unknown-preset"),
+    pytest.param(lambda d, m: [m, "-o", _out(d), "--device", "tpu"], "unknown or unavailable device",
+                 id="device-unknown"),
+    pytest.param(lambda d, m: [m, "-o", _out(d), "--device", "cuda:99"], "unknown or unavailable device",
+                 id="device-absent"),
+    pytest.param(lambda d, m: [m, "-o", _out(d), "--max-steps", "0"], "must be positive", id="max-steps-0"),
+    pytest.param(lambda d, m: [m, "-o", _out(d), "--max-iterations", "-1"], "must be positive",
+                 id="max-iterations-negative"),
+    pytest.param(lambda d, m: [m, "-o", _out(d), "--time-limit", "0"], "must be positive", id="time-limit-0"),
+    pytest.param(lambda d, m: [m, "-o", _out(d), "--time-limit", "nan"], "must be positive", id="time-limit-nan"),
+    pytest.param(lambda d, m: [m], "required", id="no-output"),
+    pytest.param(lambda d, m: [m, "-o", _out(d), "--report", str(d / "no" / "report.json")], "report folder",
+                 id="report-folder-missing"),
+    pytest.param(lambda d, m: [m, "-o", _out(d), "--report", _mkdir(d / "report.json")], "directory",
+                 id="report-is-directory"),
+    pytest.param(lambda d, m: [m, "-o", _out(d), "--report", m], "input file", id="report-is-input"),
+    pytest.param(lambda d, m: [m, "-o", _out(d), "--report", _out(d), "--device", "cpu"], "report",
+                 id="report-is-output"),
+]
+
+
+@pytest.mark.parametrize("make_argv, fragment", BAD_INPUTS)
+def test_bad_input_exits_2_with_one_line_and_writes_nothing(capsys, tmp_path, model, make_argv, fragment):
+    argv = make_argv(tmp_path, model)
+    before = folder_snapshot(tmp_path)
+    try:
+        code, _, err = run_cli(capsys, *argv, "-q")
+        after = folder_snapshot(tmp_path)
+    finally:
+        _restore_permissions(tmp_path)
+    assert code == cli.EXIT_USAGE, err
+    line = error_line(err)
+    fragments = (fragment,) if isinstance(fragment, str) else fragment
+    assert any(f in line for f in fragments), line
+    assert after == before
+
+
+# ---------------------------------------------------------------------------------------------
+# no valid cage: exit 1
+
+
+def _make_verify_fail(monkeypatch) -> None:
+    """Make every verification in the pipeline report one self-intersecting cage face."""
+    real = warpcage.pipeline.verify_cage
+
+    def failing(V, F, model_V, model_F, model):
+        check = real(V, F, model_V, model_F, model)
+        check.counts["self_intersections"] = 1
+        check.details["self_intersecting_faces"] = np.array([0])
+        check.valid = False
+        return check
+
+    monkeypatch.setattr(warpcage.pipeline, "verify_cage", failing)
+
+
+def test_no_valid_cage_exits_1_and_writes_no_cage(capsys, tmp_path, model, monkeypatch):
+    _make_verify_fail(monkeypatch)
+    cage, report_path = tmp_path / "cage.obj", tmp_path / "report.json"
+    code, out, err = run_cli(capsys, model, "-o", str(cage), "--vertices", "60", "--device", "cpu", "-q",
+                             "--report", str(report_path))
+    assert code == cli.EXIT_INVALID
+    assert "Traceback" not in err
+    assert err.strip().splitlines()[-1].startswith("warpcage: no valid cage:")
+    assert err.strip().endswith("nothing written")
+    assert not cage.exists()
+    assert sorted(os.listdir(tmp_path)) == ["model.ply", "report.json"]
+    report = json.loads(report_path.read_text())
+    assert report["valid"] is False and report["status"] != "valid"
+    assert "1 self-intersecting cage faces" in report["status"]
+    assert [a["valid"] for a in report["attempts"]] == [False, False]  # the paper's method, then the fallback
+    assert report["output"] == ""  # nothing was written
+
+
+def test_keep_invalid_writes_the_best_attempt(capsys, tmp_path, model, monkeypatch):
+    _make_verify_fail(monkeypatch)
+    cage, report_path = tmp_path / "cage.obj", tmp_path / "report.json"
+    code, _, err = run_cli(capsys, model, "-o", str(cage), "--vertices", "60", "--device", "cpu", "-q",
+                           "--keep-invalid", "--report", str(report_path))
+    assert code == cli.EXIT_INVALID
+    assert "Traceback" not in err
+    assert f"best attempt written to {cage}" in err
+    V, F = load_mesh(cage)
+    report = json.loads(report_path.read_text())
+    assert report["valid"] is False
+    assert report["output"] == os.path.abspath(cage)
+    assert report["final_cage"] == {"vertices": len(V), "faces": len(F)}
+
+
+def test_internal_error_is_one_line_and_writes_nothing(capsys, tmp_path, model, monkeypatch):
+    def broken(*args, **kwargs):
+        raise RuntimeError("boom")
+
+    monkeypatch.setattr(warpcage.pipeline, "verify_cage", broken)
+    before = folder_snapshot(tmp_path)
+    code, _, err = run_cli(capsys, model, "-o", str(tmp_path / "cage.obj"), "--vertices", "60", "--device", "cpu",
+                           "-q", "--report", str(tmp_path / "report.json"))
+    assert code == cli.EXIT_INVALID
+    assert "internal error (RuntimeError: boom)" in error_line(err)
+    assert folder_snapshot(tmp_path) == before
+
+
+def test_internal_error_with_multiline_message_is_one_line(capsys, tmp_path, model, monkeypatch):
+    def broken(*args, **kwargs):
+        raise RuntimeError("Failed to apply filter\nDetails: more")
+
+    monkeypatch.setattr(warpcage.pipeline, "verify_cage", broken)
+    code, _, err = run_cli(capsys, model, "-o", str(tmp_path / "cage.obj"), "--vertices", "60", "--device", "cpu",
+                           "-q")
+    assert code == cli.EXIT_INVALID
+    assert "internal error" in error_line(err)
+
+
+def test_write_failure_is_one_line_and_leaves_nothing(capsys, tmp_path, model, monkeypatch):
+    def failing_export(self, *args, **kwargs):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(trimesh.Trimesh, "export", failing_export)
+    before = folder_snapshot(tmp_path)
+    code, _, err = run_cli(capsys, model, "-o", str(tmp_path / "cage.obj"), "--vertices", "60", "--device", "cpu",
+                           "-q")
+    assert code != cli.EXIT_VALID
+    assert "No space left on device" in error_line(err)
+    assert folder_snapshot(tmp_path) == before
+
+
+# ---------------------------------------------------------------------------------------------
+# help
+
+
+def test_help_lists_every_option(capsys):
+    code, out, _ = run_cli(capsys, "--help")
+    assert code == 0
+    for option in OPTIONS + ("--output", "--quiet", "INPUT"):
+        assert option in out, option
+
+
+def test_top_level_help_and_missing_command(capsys):
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as info:
+        cli.main(["--help"])
+    assert info.value.code == 0
+    assert "generate" in capsys.readouterr().out
+    with pytest.raises(SystemExit) as info:
+        cli.main([])
+    assert info.value.code == cli.EXIT_USAGE
+    assert "Traceback" not in capsys.readouterr().err
+
+
+# ---------------------------------------------------------------------------------------------
+# the real process
+
+
+def _run_module(*argv: str, cwd) -> subprocess.CompletedProcess:
+    """Run ``python -m warpcage.cli generate ARGV`` in a new process, in the folder ``cwd``."""
+    return subprocess.run([sys.executable, "-m", "warpcage.cli", "generate", *argv], cwd=cwd, capture_output=True,
+                          text=True, timeout=300)
+
+
+def test_process_exit_codes(tmp_path, model):
+    cage = tmp_path / "cage.obj"
+    ok = _run_module(model, "-o", str(cage), "--vertices", "60", "--device", "cpu", cwd=tmp_path)
+    assert ok.returncode == 0, ok.stderr
+    assert "Traceback" not in ok.stderr
+    assert f"wrote {cage}" in ok.stdout
+    assert_valid_cage(cage, model)
+
+    missing = tmp_path / "missing.ply"
+    bad = _run_module(str(missing), "-o", str(tmp_path / "other.obj"), cwd=tmp_path)
+    assert bad.returncode == 2
+    assert "Traceback" not in bad.stderr
+    assert bad.stderr.strip().splitlines()[-1] == f"warpcage: error: input file not found: {missing}"
+    assert not (tmp_path / "other.obj").exists()
+
+
+def test_process_quiet_prints_nothing_on_stdout(tmp_path, model):
+    done = _run_module(model, "-o", str(tmp_path / "cage.obj"), "--vertices", "60", "--device", "cpu", "-q",
+                       cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout == ""
