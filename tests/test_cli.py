@@ -13,6 +13,7 @@ import pytest
 import trimesh
 
 import warpcage.pipeline
+from snapshots import folder_snapshot
 from synthetic import perturbed_sphere
 from warpcage import cli
 from warpcage.audit import audit_cage
@@ -46,17 +47,6 @@ def run_cli(capsys, *argv: str) -> tuple[int, str, str]:
         code = exc.code
     out, err = capsys.readouterr()
     return code, out, err
-
-
-def folder_snapshot(folder) -> dict:
-    """Every file under ``folder`` with its bytes, to compare before and after a run."""
-    out = {}
-    for root, _, files in os.walk(folder):
-        for name in files:
-            path = os.path.join(root, name)
-            with open(path, "rb") as handle:
-                out[os.path.relpath(path, folder)] = handle.read()
-    return out
 
 
 def error_line(err: str) -> str:

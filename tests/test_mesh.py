@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import trimesh
 
+from snapshots import folder_snapshot
 from synthetic import box, icosphere, perturbed_sphere, tetrahedron
 from warpcage.mesh import (
     InputError,
@@ -51,17 +52,6 @@ def face_keys(V: np.ndarray, F: np.ndarray) -> list[tuple]:
 def triangle_areas(V: np.ndarray, F: np.ndarray) -> np.ndarray:
     """Areas ``(m,)`` of the triangles ``F`` (m, 3) of ``V`` (n, 3)."""
     return 0.5 * np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
-
-
-def folder_snapshot(folder) -> dict:
-    """Every file under ``folder`` with its bytes, to compare before and after an operation."""
-    out = {}
-    for root, _, files in os.walk(folder):
-        for name in files:
-            path = os.path.join(root, name)
-            with open(path, "rb") as handle:
-                out[os.path.relpath(path, folder)] = handle.read()
-    return out
 
 
 # ---------------------------------------------------------------------------------------------
