@@ -158,13 +158,10 @@ def clean_mesh(V, F) -> tuple[np.ndarray, np.ndarray, CleanupRecord]:
     diag = bbox_diagonal(V)
     if diag == 0.0:
         raise InputError("all vertices coincide: the mesh has no extent")
+    # Faces with a repeated vertex go first; the closedness test and the orientation below see
+    # zero-area faces still in place, so that removing those cannot turn a closed input "open".
     topo_degenerate = (F[:, 0] == F[:, 1]) | (F[:, 1] == F[:, 2]) | (F[:, 2] == F[:, 0])
-    area2 = np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
-    degenerate = topo_degenerate | (area2 <= 1e-14 * diag * diag)
-    record.degenerate_faces = int(degenerate.sum())
-    F = F[~degenerate]
-    if len(F) == 0:
-        raise InputError("every face is degenerate (zero area)")
+    F = F[~topo_degenerate]
 
     # Duplicate faces: same vertex set, whatever the orientation. Keep the first.
     sorted_F = np.sort(F, axis=1)
@@ -174,20 +171,48 @@ def clean_mesh(V, F) -> tuple[np.ndarray, np.ndarray, CleanupRecord]:
     record.duplicate_faces = len(F) - len(first)
     F = F[first]
 
-    used = np.zeros(len(V), dtype=bool)
-    used[F.reshape(-1)] = True
-    record.unreferenced_vertices = int((~used).sum())
-    remap = np.cumsum(used) - 1
-    V = V[used]
-    F = remap[F]
-
-    if _is_planar(V):
-        raise InputError("the mesh is flat (2D): a cage needs a volume to enclose")
-
-    if _is_closed(F) and signed_volume(V, F) < 0.0:
+    if len(F) and _is_closed(F) and signed_volume(V, F) < 0.0:
         F = F[:, ::-1].copy()
         record.reoriented = True
+
+    area2 = np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
+    zero_area = area2 <= 1e-14 * diag * diag
+    record.degenerate_faces = int(topo_degenerate.sum() + zero_area.sum())
+    F = F[~zero_area]
+    if len(F) == 0:
+        raise InputError("every face is degenerate (zero area)")
+
+    V, F, record.unreferenced_vertices = _drop_unreferenced(V, F)
+    if _is_planar(V):
+        raise InputError("the mesh is flat (2D): a cage needs a volume to enclose")
     return V, F, record
+
+
+def closed_cage(V, F) -> tuple[np.ndarray, np.ndarray]:
+    """Check a coarse mesh given as the initial cage: closed, consistently oriented; made outward.
+
+    Unlike :func:`clean_mesh` it removes nothing but unreferenced vertices: dropping a sliver face
+    would open the cage.
+
+    Raises
+    ------
+    InputError
+        Invalid arrays, or a mesh that is not closed and consistently oriented.
+    """
+    V, F = check_arrays(V, F)
+    V, F, _ = _drop_unreferenced(V, F)
+    if not _is_closed(F):
+        raise InputError("the initial cage must be closed, edge-manifold and consistently oriented")
+    if signed_volume(V, F) < 0.0:
+        F = F[:, ::-1].copy()
+    return V, F
+
+
+def _drop_unreferenced(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
+    used = np.zeros(len(V), dtype=bool)
+    used[F.reshape(-1)] = True
+    remap = np.cumsum(used) - 1
+    return V[used], remap[F], int((~used).sum())
 
 
 def _is_planar(V: np.ndarray) -> bool:

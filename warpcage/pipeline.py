@@ -10,7 +10,7 @@ import warp as wp
 
 from .decimate import decimate, target_faces
 from .device import as_numpy_F, as_numpy_V, device_mesh, resolve_device, vec3d_array, vec3i_array
-from .mesh import InputError, bbox_diagonal, clean_mesh
+from .mesh import InputError, bbox_diagonal, clean_mesh, closed_cage
 from .offset import offset_cage, parse_weights, untangle
 from .report import Report
 from .resolve import ResolveOptions, resolve_intersections
@@ -114,7 +114,7 @@ def generate_cage(
 
     tic = time.perf_counter()
     if initial_cage is not None:
-        cage_V, cage_F, _ = clean_mesh(as_numpy_V(initial_cage[0]), as_numpy_F(initial_cage[1]))
+        cage_V, cage_F = closed_cage(as_numpy_V(initial_cage[0]), as_numpy_F(initial_cage[1]))
         report.initial_cage = {"source": "given", "target": None}
     else:
         target = target_faces(model_F, vertices, faces)

@@ -118,13 +118,16 @@ def verify_cage(V: np.ndarray, F: np.ndarray, model_V: np.ndarray, model_F: np.n
     counts["self_intersections"] = int((self_hits >= 0).sum())
     details["self_intersecting_faces"] = np.flatnonzero(self_hits >= 0)
 
-    outside, method = _model_vertices_outside(V, F, model_V, model_F, cage)
+    # one BVH query per model vertex gives its distance to the cage and, when needed, its fast sign
+    exact = len(model_V) * len(F) <= EXACT_WINDING_BUDGET
+    nearest, _, fast_inside = nearest_on(cage, model_V, with_sign=not exact)
+    outside, method = _model_vertices_outside(V, F, model_V, model_F, None if exact else fast_inside)
     counts["model_vertices_outside"] = int(outside.sum())
     details["outside_vertices"] = np.flatnonzero(outside)
     details["winding_method"] = method
 
     diag = bbox_diagonal(model_V)
-    to_cage = np.linalg.norm(nearest_on(cage, model_V, with_sign=False)[0] - model_V, axis=1)
+    to_cage = np.linalg.norm(nearest - model_V, axis=1)
     to_model = np.linalg.norm(nearest_on(model, V, with_sign=False)[0] - V, axis=1)
     model_volume = signed_volume(model_V, model_F)
     distances = {
@@ -145,11 +148,12 @@ def verify_cage(V: np.ndarray, F: np.ndarray, model_V: np.ndarray, model_F: np.n
     return Verification(bool(valid), counts, distances, details)
 
 
-def _model_vertices_outside(V, F, model_V, model_F, cage: DeviceMesh) -> tuple[np.ndarray, str]:
+def _model_vertices_outside(V, F, model_V, model_F, fast_inside: np.ndarray | None) -> tuple[np.ndarray, str]:
+    """Model vertices outside the cage; exact everywhere, or (given the fast signs) exact per
+    component, on a sample and wherever the fast sign says outside."""
     n = len(model_V)
-    if n * len(F) <= EXACT_WINDING_BUDGET:
+    if fast_inside is None:
         return exact_winding(model_V, V, F) < 0.5, "exact"
-    fast_inside = nearest_on(cage, model_V, with_sign=True)[2]
     labels = connected_components(model_F, n)
     representatives = np.unique(labels[np.unique(model_F)])
     sample = np.linspace(0, n - 1, min(SAMPLE_SIZE, n)).astype(np.int64)
