@@ -2,7 +2,11 @@
 
 Broad phase: the float32 BVH of a ``wp.Mesh`` with padded boxes. Decision: orientation tests in
 float64 on float64 copies of the vertex positions, closed (touching counts as intersecting), so a
-"clear" answer is conservative.
+"clear" answer is conservative. An orientation within ``ORIENT_TOLERANCE`` of zero, relative to
+the product of the edge lengths that bound it, counts as zero: float64 rounding is far below that,
+so the answer does not depend on the order in which a triangle's vertices are given; a segment end
+within ``COPLANAR_TOLERANCE`` of a triangle's plane is on it (2D tests decide), which keeps
+near-coplanar neighbours, common on flat CAD faces, from reading as intersecting.
 
 Shared vertices: when both sides come from one mesh (cage self-intersection) an edge is not tested
 against a triangle that shares one of its vertices; two triangles sharing a vertex or an edge can then
@@ -16,15 +20,43 @@ import warp as wp
 # ---------------------------------------------------------------------------------------------
 
 
+ORIENT_TOLERANCE = wp.constant(wp.float64(1.0e-12))  # an orientation this small (relative) is 0
+COPLANAR_TOLERANCE = wp.constant(wp.float64(1.0e-10))  # a segment end this close (relative) is on the plane
+
+
 @wp.func
 def _orient(a: wp.vec3d, b: wp.vec3d, c: wp.vec3d, d: wp.vec3d) -> wp.float64:
-    """Six times the signed volume of the tetrahedron (a, b, c, d)."""
-    return wp.dot(a - d, wp.cross(b - d, c - d))
+    """Six times the signed volume of the tetrahedron (a, b, c, d), 0 within rounding."""
+    u = a - d
+    v = b - d
+    w = c - d
+    value = wp.dot(u, wp.cross(v, w))
+    if wp.abs(value) <= ORIENT_TOLERANCE * wp.length(u) * wp.length(v) * wp.length(w):
+        return wp.float64(0.0)
+    return value
+
+
+@wp.func
+def _on_plane(p: wp.vec3d, a: wp.vec3d, b: wp.vec3d, c: wp.vec3d) -> wp.float64:
+    """Signed distance-like value of ``p`` to the plane of (a, b, c): 0 when within
+    ``COPLANAR_TOLERANCE`` of the triangle's size, else the orientation."""
+    u = p - a
+    n = wp.cross(b - a, c - a)
+    value = wp.dot(u, n)
+    size = wp.max(wp.max(wp.length(b - a), wp.length(c - a)), wp.length(c - b))
+    if wp.abs(value) <= COPLANAR_TOLERANCE * wp.length(n) * wp.max(size, wp.length(u)):
+        return wp.float64(0.0)
+    return value
 
 
 @wp.func
 def _orient2(a: wp.vec2d, b: wp.vec2d, c: wp.vec2d) -> wp.float64:
-    return (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0])
+    u = b - a
+    v = c - a
+    value = u[0] * v[1] - u[1] * v[0]
+    if wp.abs(value) <= ORIENT_TOLERANCE * wp.length(u) * wp.length(v):
+        return wp.float64(0.0)
+    return value
 
 
 @wp.func
@@ -34,6 +66,17 @@ def _drop_axis(p: wp.vec3d, axis: int) -> wp.vec2d:
     if axis == 1:
         return wp.vec2d(p[0], p[2])
     return wp.vec2d(p[0], p[1])
+
+
+@wp.func
+def _normal_axis(a: wp.vec3d, b: wp.vec3d, c: wp.vec3d) -> int:
+    """The axis along which the triangle's normal is largest: projecting it away keeps the area."""
+    n = wp.cross(b - a, c - a)
+    if wp.abs(n[0]) >= wp.abs(n[1]) and wp.abs(n[0]) >= wp.abs(n[2]):
+        return 0
+    if wp.abs(n[1]) >= wp.abs(n[2]):
+        return 1
+    return 2
 
 
 @wp.func
@@ -65,12 +108,7 @@ def _point_in_triangle_2d(p: wp.vec2d, a: wp.vec2d, b: wp.vec2d, c: wp.vec2d) ->
 
 @wp.func
 def _coplanar_segment_hits_triangle(p: wp.vec3d, q: wp.vec3d, a: wp.vec3d, b: wp.vec3d, c: wp.vec3d) -> bool:
-    n = wp.cross(b - a, c - a)
-    axis = 2
-    if wp.abs(n[0]) >= wp.abs(n[1]) and wp.abs(n[0]) >= wp.abs(n[2]):
-        axis = 0
-    elif wp.abs(n[1]) >= wp.abs(n[2]):
-        axis = 1
+    axis = _normal_axis(a, b, c)
     p2 = _drop_axis(p, axis)
     q2 = _drop_axis(q, axis)
     a2 = _drop_axis(a, axis)
@@ -82,15 +120,30 @@ def _coplanar_segment_hits_triangle(p: wp.vec3d, q: wp.vec3d, a: wp.vec3d, b: wp
 
 
 @wp.func
+def _coplanar_point_in_triangle(p: wp.vec3d, a: wp.vec3d, b: wp.vec3d, c: wp.vec3d) -> bool:
+    axis = _normal_axis(a, b, c)
+    return _point_in_triangle_2d(_drop_axis(p, axis), _drop_axis(a, axis), _drop_axis(b, axis), _drop_axis(c, axis))
+
+
+@wp.func
 def segment_hits_triangle(p: wp.vec3d, q: wp.vec3d, a: wp.vec3d, b: wp.vec3d, c: wp.vec3d) -> bool:
-    """Closed segment [p, q] against closed triangle (a, b, c); touching counts."""
+    """Closed segment [p, q] against closed triangle (a, b, c); touching counts.
+
+    An end within ``COPLANAR_TOLERANCE`` of the plane is on it: both ends on it is the coplanar
+    case (2D overlap), one end on it meets the triangle only at that end. Otherwise the segment
+    crosses the plane, and meets the triangle when the three edge orientations agree.
+    """
     zero = wp.float64(0.0)
-    s1 = _orient(p, a, b, c)
-    s2 = _orient(q, a, b, c)
-    if (s1 > zero and s2 > zero) or (s1 < zero and s2 < zero):
-        return False
+    s1 = _on_plane(p, a, b, c)
+    s2 = _on_plane(q, a, b, c)
     if s1 == zero and s2 == zero:
         return _coplanar_segment_hits_triangle(p, q, a, b, c)
+    if s1 == zero:
+        return _coplanar_point_in_triangle(p, a, b, c)
+    if s2 == zero:
+        return _coplanar_point_in_triangle(q, a, b, c)
+    if (s1 > zero and s2 > zero) or (s1 < zero and s2 < zero):
+        return False
     t1 = _orient(p, q, a, b)
     t2 = _orient(p, q, b, c)
     t3 = _orient(p, q, c, a)
@@ -288,12 +341,13 @@ def evaluate_fans(
     out_bad_area[c] = bad_area
     out_self_hits[c] = self_hits
     out_folds[c] = folds
-    apex32 = wp.vec3(float(apex[0]), float(apex[1]), float(apex[2]))
-    query = wp.mesh_query_point_sign_winding_number(model, apex32, 1.0e30)
     apex_inside = int(0)
-    if query.sign < 0.0:
-        apex_inside = 1
-    elif query.result:
-        if wp.length(wp.mesh_eval_position(model, query.face, query.u, query.v) - apex32) <= touch:
+    if self_hits == 0 and folds == 0:  # only a usable candidate needs the (costlier) sign query
+        apex32 = wp.vec3(float(apex[0]), float(apex[1]), float(apex[2]))
+        query = wp.mesh_query_point_sign_winding_number(model, apex32, 1.0e30)
+        if query.sign < 0.0:
             apex_inside = 1
+        elif query.result:
+            if wp.length(wp.mesh_eval_position(model, query.face, query.u, query.v) - apex32) <= touch:
+                apex_inside = 1
     out_apex_inside[c] = apex_inside

@@ -14,18 +14,23 @@ def offset_vertices(
     vertex_face_offsets: wp.array(dtype=wp.int32),
     vertex_faces: wp.array(dtype=wp.int32),
     weights: wp.vec4d,
+    min_offset: wp.float64,
     out_normals: wp.array(dtype=wp.vec3d),
     out_distance: wp.array(dtype=wp.float64),
     out_points: wp.array(dtype=wp.vec3d),
 ):
     """v' = v + |v - v_a| n(v), with v_a the mean over incident faces of the face points
-    p = w1 m_e1 + w2 m_e2 + w3 c + w4 v and n(v) the area-weighted unit vertex normal."""
+    p = w1 m_e1 + w2 m_e2 + w3 c + w4 v and n(v) the area-weighted unit vertex normal.
+
+    The distance is at least ``min_offset`` times the mean length of the vertex's edges: on a flat,
+    symmetric ring v_a falls on v, and a zero offset leaves the cage on the model."""
     i = wp.tid()
     v = points[i]
     half = wp.float64(0.5)
     third = wp.float64(1.0) / wp.float64(3.0)
     face_point_sum = wp.vec3d()
     normal_sum = wp.vec3d()
+    edge_sum = wp.float64(0.0)
     begin = vertex_face_offsets[i]
     end = vertex_face_offsets[i + 1]
     for j in range(begin, end):
@@ -44,13 +49,14 @@ def offset_vertices(
         centroid = (v + a + b) * third
         face_point_sum += weights[0] * edge_mid_a + weights[1] * edge_mid_b + weights[2] * centroid + weights[3] * v
         normal_sum += wp.cross(a - v, b - v)
+        edge_sum += half * (wp.length(a - v) + wp.length(b - v))
     count = wp.float64(wp.max(end - begin, 1))
     mean_face_point = face_point_sum / count
     normal = wp.vec3d()
     length = wp.length(normal_sum)
     if length > wp.float64(0.0):
         normal = normal_sum / length
-    distance = wp.length(v - mean_face_point)
+    distance = wp.max(wp.length(v - mean_face_point), min_offset * edge_sum / count)
     out_normals[i] = normal
     out_distance[i] = distance
     out_points[i] = v + distance * normal

@@ -138,7 +138,7 @@ ADVERSARIAL = {
     "through an edge": ([0.5, 0.0, -1], [0.5, 0.0, 1], True),
     "through a vertex": ([0.0, 0.0, -1], [0.0, 0.0, 1], True),
     "ends on the face": ([0.2, 0.2, 0], [0.2, 0.2, 1], True),
-    "ends just above": ([0.2, 0.2, 1e-12], [0.2, 0.2, 1], False),
+    "ends just above": ([0.2, 0.2, 1e-8], [0.2, 0.2, 1], False),
     "stops short": ([0.2, 0.2, -1], [0.2, 0.2, -1e-9], False),
     "coplanar crossing": ([-1, 0.25, 0], [2, 0.25, 0], True),
     "coplanar inside": ([0.1, 0.1, 0], [0.2, 0.2, 0], True),
@@ -155,6 +155,29 @@ def test_adversarial_segments(name):
     segment = np.array([[p, q]], dtype=float)
     assert exact_segment_hits(p, q, *UNIT) == expected  # the reference agrees with the intent
     assert kernel_segment_hits(segment, UNIT[None]).item() == expected
+
+
+def test_ends_within_tolerance_of_the_plane_touch():
+    """An end closer to the plane than 1e-10 of the triangle's size counts as on it (touching):
+    conservative, and independent of rounding."""
+    inside = np.array([[[0.2, 0.2, 1e-13], [0.2, 0.2, 1.0]]])
+    beside = np.array([[[1.2, 1.2, 1e-13], [1.2, 1.2, 1.0]]])
+    assert kernel_segment_hits(inside, UNIT[None]).item()
+    assert not kernel_segment_hits(beside, UNIT[None]).item()
+
+
+def test_vertex_order_does_not_change_answers():
+    """Near-coplanar neighbours (a fan on a plane, slightly perturbed): every rotation and
+    reflection of the triangles' vertex order gives the same answers."""
+    rng = np.random.default_rng(3)
+    angles = np.sort(rng.uniform(0, 2 * np.pi, size=(4000, 3)), axis=1)
+    centre = np.zeros(3)
+    ring = np.stack([np.cos(angles), np.sin(angles), rng.normal(scale=1e-13, size=angles.shape)], axis=-1)
+    a = np.stack([np.repeat(centre[None], len(ring), 0), ring[:, 0], ring[:, 1]], 1)  # two fan triangles
+    b = np.stack([np.repeat(centre[None], len(ring), 0), ring[:, 1] * 1.0, ring[:, 2]], 1)
+    b[:, 0] = rng.normal(scale=1e-13, size=(len(ring), 3))  # not sharing the vertex exactly
+    answers = {tuple(kernel_triangle_hits(a[:, list(order)], b).tolist()) for order in ((0, 1, 2), (1, 2, 0), (2, 0, 1), (0, 2, 1))}
+    assert len(answers) == 1
 
 
 def test_random_triangle_pairs_match_reference():

@@ -36,7 +36,7 @@ def reference_offset(V, F, w):
 @pytest.mark.parametrize("weights", [WEIGHT_PRESETS["tight"], WEIGHT_PRESETS["loose"], (0.1, 0.2, 0.3, 0.4)])
 def test_offset_matches_hand_computation(mesh, weights):
     V, F = mesh()
-    out, normals, distance = offset_cage(V, F, weights)
+    out, normals, distance = offset_cage(V, F, weights, min_offset=0.0)
     np.testing.assert_allclose(out, reference_offset(V, F, weights), rtol=0, atol=1e-12)
     np.testing.assert_allclose(np.linalg.norm(normals, axis=1), 1.0, atol=1e-12)
     np.testing.assert_allclose(np.linalg.norm(out - V, axis=1), distance, atol=1e-12)
@@ -50,7 +50,7 @@ def test_tetrahedron_apex_by_hand():
     v_a = (5/36, 5/36, 7/12), so the distance is |v - v_a| = sqrt(2 (5/36)^2 + (5/12)^2).
     """
     V, F = tetrahedron()
-    out, normals, distance = offset_cage(V, F, WEIGHT_PRESETS["tight"])
+    out, normals, distance = offset_cage(V, F, WEIGHT_PRESETS["tight"], min_offset=0.0)
     assert distance[3] == pytest.approx(np.sqrt(2 * (5 / 36) ** 2 + (5 / 12) ** 2), abs=1e-12)
 
 
@@ -60,6 +60,20 @@ def test_figure4_weights_push_further_than_equal_weights():
     _, _, equal = offset_cage(V, F, (0.25, 0.25, 0.25, 0.25))
     _, _, figure4 = offset_cage(V, F, (2 / 20, 2 / 20, 15 / 20, 1 / 20))
     assert np.all(figure4 > equal)
+
+
+def test_flat_symmetric_ring_still_moves():
+    """A vertex in the middle of a flat, symmetric ring has the paper's distance 0; the minimum
+    offset (a fraction of its mean edge length) still lifts it off the model."""
+    angles = np.linspace(0, 2 * np.pi, 6, endpoint=False)
+    ring = np.stack([np.cos(angles), np.sin(angles), np.zeros(6)], 1)
+    V = np.concatenate([[[0.0, 0.0, 0.0]], ring, [[0.0, 0.0, -1.0]]])
+    F = np.array([[0, 1 + k, 1 + (k + 1) % 6] for k in range(6)] + [[7, 1 + (k + 1) % 6, 1 + k] for k in range(6)])
+    _, _, paper = offset_cage(V, F, "tight", min_offset=0.0)
+    out, _, distance = offset_cage(V, F, "tight", min_offset=0.05)
+    assert paper[0] == pytest.approx(0.0, abs=1e-15)
+    assert distance[0] == pytest.approx(0.05, abs=1e-12)  # mean edge length at the centre is 1
+    assert out[0, 2] == pytest.approx(0.05, abs=1e-12)
 
 
 def test_offset_moves_outward_on_convex_mesh():

@@ -16,6 +16,7 @@ from .device import int_array, vec3d_array, vec3i_array
 from .queries import self_hits
 
 UNTANGLE_ROUNDS = 8
+MIN_OFFSET = 0.05  # of the mean edge length at the vertex
 
 WEIGHT_PRESETS = {
     "tight": (0.25, 0.25, 0.25, 0.25),
@@ -49,7 +50,8 @@ def parse_weights(weights) -> tuple[float, float, float, float]:
     return tuple(float(x) for x in values)
 
 
-def offset_cage(V: np.ndarray, F: np.ndarray, weights=(0.25, 0.25, 0.25, 0.25)) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def offset_cage(V: np.ndarray, F: np.ndarray, weights=(0.25, 0.25, 0.25, 0.25),
+                min_offset: float = MIN_OFFSET) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Offset each vertex of the initial cage along its area-weighted unit normal.
 
     Parameters
@@ -60,6 +62,10 @@ def offset_cage(V: np.ndarray, F: np.ndarray, weights=(0.25, 0.25, 0.25, 0.25)) 
         Initial cage faces, counter-clockwise seen from outside.
     weights : tuple of four floats
         ``(w1, w2, w3, w4)`` of the face points: edge midpoints, centroid, vertex.
+    min_offset : float
+        Smallest distance, as a fraction of the vertex's mean edge length (0 for the paper's rule
+        exactly). Where the paper's distance vanishes (a flat, symmetric ring) the vertex would
+        stay on the model.
 
     Returns
     -------
@@ -77,7 +83,7 @@ def offset_cage(V: np.ndarray, F: np.ndarray, weights=(0.25, 0.25, 0.25, 0.25)) 
     wp.launch(
         offset_vertices,
         dim=n,
-        inputs=[points, vec3i_array(F), int_array(offsets), int_array(incident), wp.vec4d(*w)],
+        inputs=[points, vec3i_array(F), int_array(offsets), int_array(incident), wp.vec4d(*w), wp.float64(min_offset)],
         outputs=[normals, distance, out],
     )
     return out.numpy(), normals.numpy(), distance.numpy()

@@ -45,7 +45,7 @@ NUM_DIRECTIONS = 4
 MAX_FAILURES = 6  # failed attempts after which a face is refined instead
 MAX_DEPTH = 3  # refinements of a face's lineage before it is given up
 TOUCH_TOLERANCE = 1e-6  # a cage vertex this close to the model (times the cage's size) counts as inside
-NO_PROGRESS_ITERATIONS = 40  # stop when the problem count has not reached a new low for this long
+NO_PROGRESS_ITERATIONS = 15  # stop when the problem count has not reached a new low for this long
 
 
 @dataclass

@@ -103,9 +103,10 @@ def inflate(V: np.ndarray, F: np.ndarray, model: DeviceMesh, diag: float) -> np.
     return out
 
 
-def shrink(V: np.ndarray, F: np.ndarray, model: DeviceMesh, clearance: float, rng) -> tuple[np.ndarray, int]:
+def shrink(V: np.ndarray, F: np.ndarray, model: DeviceMesh, clearance: float, rng) -> tuple[np.ndarray, np.ndarray, int]:
     """Move vertices towards the model, each to the closest tested position that keeps its star
-    clear of the model and of the cage. Returns the new ``V`` and the number of moves made."""
+    clear of the model and of the cage. Returns the new ``V``, ``F`` (the same triangles, re-made
+    star by star) and the number of moves made."""
     moves = 0
     record = ResolveRecord()
     for _ in range(SHRINK_ROUNDS):
@@ -134,7 +135,7 @@ def shrink(V: np.ndarray, F: np.ndarray, model: DeviceMesh, clearance: float, rn
         moves += moved_this_round
         if moved_this_round < 0.02 * len(V):
             break
-    return V, moves
+    return V, F, moves
 
 
 def shrinkwrap_cage(model_V: np.ndarray, model_F: np.ndarray, model: DeviceMesh, target_vertices: int, hull=None):
@@ -153,5 +154,5 @@ def shrinkwrap_cage(model_V: np.ndarray, model_F: np.ndarray, model: DeviceMesh,
     V, F = hull if hull is not None else hull_cage(model_V, model_F, target_vertices)
     V = inflate(V, F, model, diag)
     edge = float(np.mean(np.linalg.norm(V[F[:, 1]] - V[F[:, 0]], axis=1)))
-    V, moves = shrink(V, F, model, clearance=0.25 * edge, rng=np.random.default_rng(0))
+    V, F, moves = shrink(V, F, model, clearance=0.25 * edge, rng=np.random.default_rng(0))
     return V, F, {"strategy": "shrink-wrapped convex hull", "hull_vertices": len(V), "moves": moves}
