@@ -18,7 +18,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 MODELS = Path(os.environ.get("WARPCAGE_MODELS", ROOT / ".." / "shared" / "models")).resolve()
-LADDER = [300, 200, 150, 100, 70, 50, 35, 25, 16, 12, 8]
+LADDER = [300, 150, 70, 35, 16, 8]
 
 
 def main() -> None:

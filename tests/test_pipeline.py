@@ -40,8 +40,9 @@ def loaded(models_dir):
 
 @pytest.mark.parametrize("weights", ["tight", "loose"])
 @pytest.mark.parametrize("size", [300, 1500])
-@pytest.mark.parametrize("name", CLOSED_MODELS)
-def test_closed_models_get_valid_cages(loaded, name, size, weights):
+@pytest.mark.parametrize("name", CLOSED_MODELS + OPEN_OR_RAW_MODELS)
+def test_every_model_gets_a_valid_cage(loaded, name, size, weights):
+    """Closed, open, multi-part and raw models alike: a valid cage, confirmed by the audit."""
     V, F = loaded(name)
     result = warpcage.generate_cage(V, F, vertices=size, weights=weights, device="cpu")
     report = result.report
@@ -53,18 +54,6 @@ def test_closed_models_get_valid_cages(loaded, name, size, weights):
     assert checks["model_vertices_outside"] == 0 and checks["outward"]
     audit = _audit(result, V, F)
     assert audit["valid"], audit
-
-
-@pytest.mark.parametrize("name", OPEN_OR_RAW_MODELS)
-@pytest.mark.parametrize("size", [300, 1500])
-def test_open_and_raw_models_succeed_or_say_why(loaded, name, size):
-    V, F = loaded(name)
-    result = warpcage.generate_cage(V, F, vertices=size, device="cpu")
-    if result.valid:
-        assert _audit(result, V, F)["valid"]
-    else:
-        assert result.report.status.startswith("step 3 stopped")
-        assert result.report.remaining  # where the problems are
 
 
 def test_initial_cage_lands_near_target(loaded):
