@@ -134,9 +134,15 @@ def run(cases_dir: Path, device: str, out: Path, only: list[str] | None) -> None
         if device.startswith("cuda"):
             record["gpu_mem_high_mb"] = wp.get_mempool_used_mem_high(device) / 2**20
         records.append(record)
+        _write(out, device, records, positions)  # after every case, so that a cut-off run keeps its results
         warp_stages = sum(v for k, v in record["seconds"].items() if k in ("bvh", "offset", "resolve", "verify"))
         print(f"{case['model']:14s} {case['vertices']:6d} {case['weights']:5s} valid={record['valid']} "
               f"{record['strategy']:26s} V={len(cage_V):6d} warp stages {warp_stages:.3f}s {record['seconds']}", flush=True)
+
+
+def _write(out: Path, device: str, records: list, positions: dict) -> None:
+    import warp as wp
+
     machine = {"platform": platform.platform(), "python": sys.version.split()[0], "warp": wp.config.version,
                "device": str(wp.get_device(device)), "device_name": wp.get_device(device).name,
                "peak_host_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
