@@ -121,7 +121,8 @@ def verify_cage(V: np.ndarray, F: np.ndarray, model_V: np.ndarray, model_F: np.n
     # one BVH query per model vertex gives its distance to the cage and, when needed, its fast sign
     exact = len(model_V) * len(F) <= EXACT_WINDING_BUDGET
     nearest, _, fast_inside = nearest_on(cage, model_V, with_sign=not exact)
-    outside, method = _model_vertices_outside(V, F, model_V, model_F, None if exact else fast_inside)
+    outside, method = _model_vertices_outside(V, F, model_V, model_F, None if exact else fast_inside,
+                                              counts["cage_model_intersections"] == 0)
     counts["model_vertices_outside"] = int(outside.sum())
     details["outside_vertices"] = np.flatnonzero(outside)
     details["winding_method"] = method
@@ -148,9 +149,12 @@ def verify_cage(V: np.ndarray, F: np.ndarray, model_V: np.ndarray, model_F: np.n
     return Verification(bool(valid), counts, distances, details)
 
 
-def _model_vertices_outside(V, F, model_V, model_F, fast_inside: np.ndarray | None) -> tuple[np.ndarray, str]:
+def _model_vertices_outside(V, F, model_V, model_F, fast_inside: np.ndarray | None,
+                            no_intersections: bool) -> tuple[np.ndarray, str]:
     """Model vertices outside the cage; exact everywhere, or (given the fast signs) exact per
-    component, on a sample and wherever the fast sign says outside."""
+    component, on a sample and wherever the fast sign says outside. A component's verdict extends
+    to all its vertices only when nothing crosses the cage; otherwise the fast signs stand where
+    the exact sum was not taken."""
     n = len(model_V)
     if fast_inside is None:
         return exact_winding(model_V, V, F) < 0.5, "exact"
@@ -159,8 +163,8 @@ def _model_vertices_outside(V, F, model_V, model_F, fast_inside: np.ndarray | No
     sample = np.linspace(0, n - 1, min(SAMPLE_SIZE, n)).astype(np.int64)
     confirm = np.unique(np.concatenate([representatives, sample, np.flatnonzero(~fast_inside)]))
     exact_inside = exact_winding(model_V[confirm], V, F) >= 0.5
-    outside = np.zeros(n, dtype=bool)
+    outside = ~fast_inside
     outside[confirm] = ~exact_inside
-    # a component whose representative is outside is outside as a whole
-    outside |= np.isin(labels, labels[confirm[~exact_inside]])
+    if no_intersections:  # then a component lies wholly on one side of the closed cage
+        outside |= np.isin(labels, labels[confirm[~exact_inside]])
     return outside, "exact per component + fast winding number"
