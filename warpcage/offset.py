@@ -16,7 +16,7 @@ from .device import int_array, vec3d_array, vec3i_array
 from .queries import self_hits
 
 UNTANGLE_ROUNDS = 8
-MIN_OFFSET = 0.05  # of the mean edge length at the vertex
+MIN_OFFSET = 0.0  # of the mean edge length at the vertex; 0 is the paper's rule (0.05 made hook worse)
 
 WEIGHT_PRESETS = {
     "tight": (0.25, 0.25, 0.25, 0.25),
