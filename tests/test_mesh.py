@@ -414,3 +414,14 @@ def test_save_mesh_is_atomic_when_export_fails(tmp_path, monkeypatch, blob, erro
     assert path.exists() == existing
     # the existing file keeps its bytes, and no temporary file is left beside it
     assert folder_snapshot(tmp_path) == before
+
+
+def test_written_files_get_the_usual_permissions(tmp_path):
+    """The temporary file is 0600; the renamed result must be 0666 less the umask, like any file."""
+    V, F = box()
+    old = os.umask(0o022)
+    try:
+        save_mesh(tmp_path / "cage.obj", V, F)
+    finally:
+        os.umask(old)
+    assert (os.stat(tmp_path / "cage.obj").st_mode & 0o777) == 0o644

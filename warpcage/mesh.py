@@ -251,19 +251,32 @@ def save_mesh(path: str | os.PathLike, V, F) -> None:
     if ext not in WRITE_FORMATS:
         raise InputError(f"unknown output format '{ext}': use one of {', '.join(WRITE_FORMATS)}")
     check_output_path(path)
-    folder = os.path.dirname(os.path.abspath(path))
     V = np.asarray(V, dtype=np.float64)
     F = np.asarray(F, dtype=np.int64)
-    fd, tmp = tempfile.mkstemp(prefix=".warpcage-", suffix=ext, dir=folder)
+
+    def encode() -> bytes:
+        if ext == ".ply":
+            return _ply_bytes(V, F)  # trimesh's PLY writer rounds vertices to float32
+        # digits=17 keeps OBJ/OFF coordinates exact, so the written cage is the verified one.
+        kwargs = {"digits": 17} if ext in (".obj", ".off") else {}
+        return _as_bytes(trimesh.Trimesh(V, F, process=False).export(file_type=ext[1:], **kwargs))
+
+    atomic_write(path, encode)
+
+
+def atomic_write(path: str | os.PathLike, encode) -> None:
+    """Write ``encode()``'s bytes to ``path`` through a temporary file in the same folder, renamed
+    over ``path`` once complete; on any failure nothing is left and an existing file is unchanged.
+    The file gets the usual permissions (0666 less the umask), not the temporary file's 0600."""
+    path = os.fspath(path)
+    folder = os.path.dirname(os.path.abspath(path))
+    fd, tmp = tempfile.mkstemp(prefix=".warpcage-", suffix=os.path.splitext(path)[1], dir=folder)
     try:
         with os.fdopen(fd, "wb") as handle:
-            if ext == ".ply":
-                handle.write(_ply_bytes(V, F))  # trimesh's PLY writer rounds vertices to float32
-            else:
-                # digits=17 keeps OBJ/OFF coordinates exact, so the written cage is the verified one.
-                kwargs = {"digits": 17} if ext in (".obj", ".off") else {}
-                mesh = trimesh.Trimesh(V, F, process=False)
-                handle.write(_as_bytes(mesh.export(file_type=ext[1:], **kwargs)))
+            handle.write(encode())
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -40,17 +39,9 @@ class Report:
 
     def write(self, path: str | os.PathLike) -> None:
         """Write the JSON atomically."""
-        path = os.fspath(path)
-        folder = os.path.dirname(os.path.abspath(path))
-        fd, tmp = tempfile.mkstemp(prefix=".warpcage-", suffix=".json", dir=folder)
-        try:
-            with os.fdopen(fd, "w") as handle:
-                handle.write(self.to_json() + "\n")
-            os.replace(tmp, path)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
+        from .mesh import atomic_write
+
+        atomic_write(path, lambda: (self.to_json() + "\n").encode("utf-8"))
 
     def summary(self) -> str:
         """A few lines for the terminal."""
