@@ -351,14 +351,6 @@ def test_save_mesh_ply_round_trip_is_exact(tmp_path, blob):
     np.testing.assert_array_equal(V2, V)
 
 
-def test_save_mesh_ply_round_trip_keeps_faces_and_float32_positions(tmp_path, blob):
-    V, F = blob
-    save_mesh(tmp_path / "cage.ply", V, F)
-    V2, F2 = load_mesh(tmp_path / "cage.ply")
-    np.testing.assert_array_equal(F2, F)
-    np.testing.assert_allclose(V2, V, rtol=FLOAT32_EPS, atol=0)
-
-
 def test_save_mesh_stl_round_trip_keeps_triangles(tmp_path, blob):
     V, F = blob
     save_mesh(tmp_path / "cage.stl", V, F)

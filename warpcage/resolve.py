@@ -329,8 +329,7 @@ def _evaluate(V, F, fans: Fans, model: DeviceMesh, num_steps: int, is_bad: np.nd
     nearest, model_normal, start_inside = nearest_on(model, fans.start, with_sign=True)
     away = fans.start - nearest
     away_len = np.linalg.norm(away, axis=1)
-    n1 = np.where((start_inside | (away_len < 1e-12))[:, None], model_normal, away / np.maximum(away_len, 1e-300)[:, None])
-    n1 = np.where(start_inside[:, None], _unit(model_normal), _unit(n1))
+    n1 = _unit(np.where((start_inside | (away_len < 1e-12))[:, None], model_normal, away))
     start1 = np.where(start_inside[:, None], nearest, fans.start)
     n2 = _unit(n0 + n1)
     n2 = np.where((np.linalg.norm(n0 + n1, axis=1) < 1e-6)[:, None], n0, n2)
