@@ -107,11 +107,12 @@ def run(cases_dir: Path, device: str, out: Path, only: list[str] | None) -> None
         V, F = models[case["model"]]
         data = np.load(cases_dir / case["file"])
         kwargs = dict(weights=case["weights"], device=device, initial_cage=(data["cage_V"], data["cage_F"]), fallback=False)
-        warpcage.generate_cage(V, F, **kwargs)  # warm-up: kernels compiled and loaded
-        if device.startswith("cuda"):
-            wp.synchronize_device(device)
+        tic = time.perf_counter()
+        warpcage.generate_cage(V, F, **kwargs)  # warm-up: kernels compiled (first case) and loaded
+        wp.synchronize_device(device)
+        first_run = time.perf_counter() - tic
         result = warpcage.generate_cage(V, F, **kwargs)
-        record = {**case, "device": device, "strategy": "paper", "valid": result.valid,
+        record = {**case, "device": device, "strategy": "paper", "valid": result.valid, "first_run_seconds": first_run,
                   "seconds": result.report.seconds, "resolve": {k: result.report.resolve[k] for k in
                   ("iterations", "edge_splits", "face_splits", "vertex_moves", "stopped")}}
         cage_V, cage_F = result.numpy()
@@ -133,11 +134,29 @@ def run(cases_dir: Path, device: str, out: Path, only: list[str] | None) -> None
         positions[f"{case['model']}-{case['vertices']}-{case['weights']}"] = cage_V
         if device.startswith("cuda"):
             record["gpu_mem_high_mb"] = wp.get_mempool_used_mem_high(device) / 2**20
+        if case["model_faces"] < 50_000 and not any("warp_arrays" in r for r in records):
+            record["warp_arrays"] = _warp_arrays_stay_on(device, V, F, data)
         records.append(record)
         _write(out, device, records, positions)  # after every case, so that a cut-off run keeps its results
         warp_stages = sum(v for k, v in record["seconds"].items() if k in ("bvh", "offset", "resolve", "verify"))
         print(f"{case['model']:14s} {case['vertices']:6d} {case['weights']:5s} valid={record['valid']} "
               f"{record['strategy']:26s} V={len(cage_V):6d} warp stages {warp_stages:.3f}s {record['seconds']}", flush=True)
+
+
+def _warp_arrays_stay_on(device: str, V: np.ndarray, F: np.ndarray, data) -> dict:
+    """``wp.array`` input on ``device`` gives ``wp.array`` output on ``device``, and the same cage."""
+    import warp as wp
+    import warpcage
+
+    with wp.ScopedDevice(device):
+        V_wp = wp.array(V, dtype=wp.vec3d)
+        F_wp = wp.array(F.astype(np.int32), dtype=wp.vec3i)
+        initial = (wp.array(data["cage_V"], dtype=wp.vec3d), wp.array(data["cage_F"].astype(np.int32), dtype=wp.vec3i))
+        result = warpcage.generate_cage(V_wp, F_wp, initial_cage=initial, device=device, fallback=False)
+        reference = warpcage.generate_cage(V, F, initial_cage=(data["cage_V"], data["cage_F"]), device=device, fallback=False)
+    same = bool(np.array_equal(result.F.numpy(), reference.F) and np.array_equal(result.V.numpy(), reference.V))
+    return {"output_device": str(result.V.device), "output_type": type(result.V).__name__,
+            "valid": result.valid, "same_as_numpy_input": same}
 
 
 def _write(out: Path, device: str, records: list, positions: dict) -> None:

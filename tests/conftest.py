@@ -1,4 +1,4 @@
-"""Shared fixtures: the real-model folder and the Warp set-up for CPU tests."""
+"""Shared fixtures: the real-model folder and the Warp device under test."""
 
 from __future__ import annotations
 
@@ -10,6 +10,8 @@ import pytest
 import warp as wp
 
 MODELS_DIR = Path(os.environ.get("WARPCAGE_MODELS", Path(__file__).resolve().parents[1] / ".." / "shared" / "models")).resolve()
+# The Warp device the tests run on: the CPU in CI; ``WARPCAGE_TEST_DEVICE=cuda:0`` runs the same tests on a GPU.
+TEST_DEVICE = os.environ.get("WARPCAGE_TEST_DEVICE", "cpu")
 
 
 def pytest_configure(config):
@@ -30,7 +32,13 @@ def manifest(models_dir) -> dict:
     return {entry["name"]: entry for entry in json.loads((models_dir / "manifest.json").read_text())}
 
 
+@pytest.fixture(scope="session")
+def device() -> str:
+    """The Warp device under test (``WARPCAGE_TEST_DEVICE``, default ``cpu``)."""
+    return TEST_DEVICE
+
+
 @pytest.fixture(autouse=True)
-def cpu_device():
-    with wp.ScopedDevice("cpu"):
+def test_device():
+    with wp.ScopedDevice(TEST_DEVICE):
         yield

@@ -41,10 +41,10 @@ def loaded(models_dir):
 @pytest.mark.parametrize("weights", ["tight", "loose"])
 @pytest.mark.parametrize("size", [300, 1500])
 @pytest.mark.parametrize("name", CLOSED_MODELS + OPEN_OR_RAW_MODELS)
-def test_every_model_gets_a_valid_cage(loaded, name, size, weights):
+def test_every_model_gets_a_valid_cage(loaded, name, size, weights, device):
     """Closed, open, multi-part and raw models alike: a valid cage, confirmed by the audit."""
     V, F = loaded(name)
-    result = warpcage.generate_cage(V, F, vertices=size, weights=weights, device="cpu")
+    result = warpcage.generate_cage(V, F, vertices=size, weights=weights, device=device)
     report = result.report
     assert result.valid, report.status
     assert report.status == "valid"
@@ -56,31 +56,31 @@ def test_every_model_gets_a_valid_cage(loaded, name, size, weights):
     assert audit["valid"], audit
 
 
-def test_initial_cage_lands_near_target(loaded):
+def test_initial_cage_lands_near_target(loaded, device):
     """On closed inputs the decimated initial cage is within 2% of the vertex target."""
     for name in ("bunny", "hand_smpl", "hook"):
         V, F = loaded(name)
-        result = warpcage.generate_cage(V, F, vertices=1000, device="cpu")
+        result = warpcage.generate_cage(V, F, vertices=1000, device=device)
         assert abs(result.report.initial_cage["vertices"] - 1000) <= 20, name
 
 
-def test_face_target(loaded):
+def test_face_target(loaded, device):
     V, F = loaded("bunny")
-    result = warpcage.generate_cage(V, F, faces=800, device="cpu")
+    result = warpcage.generate_cage(V, F, faces=800, device=device)
     assert abs(result.report.initial_cage["faces"] - 800) <= 16
     assert result.valid
 
 
-def test_synthetic_blob_is_valid_and_audited():
+def test_synthetic_blob_is_valid_and_audited(device):
     V, F = perturbed_sphere(seed=3)
-    result = warpcage.generate_cage(V, F, vertices=80, device="cpu")
+    result = warpcage.generate_cage(V, F, vertices=80, device=device)
     assert result.valid, result.report.status
     assert audit_cage(result.V, result.F, *clean_mesh(V, F)[:2])["valid"]
 
 
-def test_report_fields():
+def test_report_fields(device):
     V, F = icosphere(3)
-    result = warpcage.generate_cage(V, F, vertices=60, device="cpu")
+    result = warpcage.generate_cage(V, F, vertices=60, device=device)
     d = result.report.as_dict()
     for key in ("valid", "status", "strategy", "input", "initial_cage", "final_cage", "resolve", "checks", "distances", "seconds"):
         assert key in d
@@ -89,22 +89,22 @@ def test_report_fields():
     assert 0 < d["distances"]["model_to_cage_max"] < 1
 
 
-def test_given_initial_cage_needs_no_decimation():
+def test_given_initial_cage_needs_no_decimation(device):
     V, F = icosphere(3)
     coarse = icosphere(1, radius=1.05)
-    result = warpcage.generate_cage(V, F, initial_cage=coarse, device="cpu")
+    result = warpcage.generate_cage(V, F, initial_cage=coarse, device=device)
     assert result.valid
     assert result.report.initial_cage["source"] == "given"
     assert result.report.seconds["decimate"] < 0.5
 
 
-def test_warp_arrays_in_and_out():
+def test_warp_arrays_in_and_out(device):
     V, F = icosphere(3)
-    V_wp = wp.array(V.astype(np.float32), dtype=wp.vec3, device="cpu")
-    F_wp = wp.array(F.reshape(-1).astype(np.int32), dtype=wp.int32, device="cpu")
-    result = warpcage.generate_cage(V_wp, F_wp, vertices=60, device="cpu")
+    V_wp = wp.array(V.astype(np.float32), dtype=wp.vec3, device=device)
+    F_wp = wp.array(F.reshape(-1).astype(np.int32), dtype=wp.int32, device=device)
+    result = warpcage.generate_cage(V_wp, F_wp, vertices=60, device=device)
     assert isinstance(result.V, wp.array) and isinstance(result.F, wp.array)
-    assert result.V.device == wp.get_device("cpu")
+    assert result.V.device == wp.get_device(device)
     assert result.V.dtype == wp.vec3d and result.F.dtype == wp.vec3i
     V_np, F_np = result.numpy()
     assert V_np.shape == (result.V.shape[0], 3) and F_np.shape == (result.F.shape[0], 3)
@@ -119,10 +119,10 @@ def test_warp_arrays_in_and_out():
     ({"vertices": 100, "faces": 100}, "exactly one"),
     ({"max_steps": 0}, "max_steps"),
 ])
-def test_bad_options_raise_input_error(kwargs, message):
+def test_bad_options_raise_input_error(kwargs, message, device):
     V, F = icosphere(2)
     with pytest.raises(InputError, match=message):
-        warpcage.generate_cage(V, F, device="cpu", **kwargs)
+        warpcage.generate_cage(V, F, device=device, **kwargs)
 
 
 def test_unknown_device_is_a_value_error():
@@ -131,10 +131,10 @@ def test_unknown_device_is_a_value_error():
         warpcage.generate_cage(V, F, vertices=40, device="tpu:7")
 
 
-def test_fallback_off_reports_failure_plainly(loaded):
+def test_fallback_off_reports_failure_plainly(loaded, device):
     """adis16480 at 300 vertices defeats the paper's method (its decimation self-intersects)."""
     V, F = loaded("adis16480")
-    result = warpcage.generate_cage(V, F, vertices=300, fallback=False, device="cpu", max_iterations=30)
+    result = warpcage.generate_cage(V, F, vertices=300, fallback=False, device=device, max_iterations=30)
     assert not result.valid
     assert result.report.strategy == "paper"
     assert "verification found" in result.report.status

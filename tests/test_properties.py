@@ -132,10 +132,10 @@ def check_result(result, V: np.ndarray, F: np.ndarray) -> None:
 
 @PROPERTY_SETTINGS
 @given(mesh=closed_meshes(), transform=transforms(), weights=weight_choices, target=targets)
-def test_valid_cages_pass_the_independent_audit(mesh, transform, weights, target):
+def test_valid_cages_pass_the_independent_audit(mesh, transform, weights, target, device):
     V, F = mesh
     V = apply(transform, V)
-    result = generate_cage(V, F, weights=weights, device="cpu", **target)
+    result = generate_cage(V, F, weights=weights, device=device, **target)
     event(f"valid: {result.valid}, made by: {result.report.strategy}")
     check_result(result, V, F)
 
@@ -172,14 +172,14 @@ def test_cli_leaves_a_valid_cage_or_no_file(mesh, transform, target, ext):
 
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(mesh=closed_meshes(families=("sphere", "blob")), R=rotations, offset=_vec3, target=st.integers(30, 120))
-def test_tiny_and_huge_models_get_valid_cages(mesh, R, offset, target):
+def test_tiny_and_huge_models_get_valid_cages(mesh, R, offset, target, device):
     # Every tolerance is relative to the model's size (decimation runs on a unit-size copy), so a
     # model scaled by 1e-4 or 1e4 gets a valid cage of the same size as at scale 1.
     V, F = mesh
     counts = {}
     for scale in (1.0, 1e-4, 1e4):
         W = apply((R, scale, np.asarray(offset) * 10 * scale), V)
-        result = generate_cage(W, F, vertices=target, device="cpu")
+        result = generate_cage(W, F, vertices=target, device=device)
         assert result.valid, (scale, result.report.status)
         check_result(result, W, F)
         counts[scale] = (result.report.initial_cage["vertices"], result.report.strategy)
@@ -188,13 +188,13 @@ def test_tiny_and_huge_models_get_valid_cages(mesh, R, offset, target):
 
 @pytest.mark.parametrize("scale_exponent", [-6, 10])
 @pytest.mark.parametrize("mesh", [perturbed_sphere(2, subdivisions=2), torus(1.0, 0.35, 12, 6)], ids=["blob", "torus"])
-def test_power_of_two_scaling_gives_the_scaled_cage(mesh, scale_exponent):
+def test_power_of_two_scaling_gives_the_scaled_cage(mesh, scale_exponent, device):
     # Scaling by a power of two is exact in floating point, and every tolerance is relative to the
     # model's size: the cage must be the unscaled one, scaled, bit for bit.
     V, F = mesh
     scale = 2.0 ** scale_exponent
-    reference_V, reference_F = generate_cage(V, F, vertices=40, device="cpu").numpy()
-    scaled = generate_cage(V * scale, F, vertices=40, device="cpu")
+    reference_V, reference_F = generate_cage(V, F, vertices=40, device=device).numpy()
+    scaled = generate_cage(V * scale, F, vertices=40, device=device)
     assert scaled.valid
     scaled_V, scaled_F = scaled.numpy()
     np.testing.assert_array_equal(scaled_F, reference_F)
@@ -206,16 +206,16 @@ def test_power_of_two_scaling_gives_the_scaled_cage(mesh, scale_exponent):
     pytest.param(1e-2),
     pytest.param(1e4),
 ])
-def test_rotated_torus_gets_a_valid_cage_at_every_scale(scale):
+def test_rotated_torus_gets_a_valid_cage_at_every_scale(scale, device):
     V, F = torus(1.0, 0.35, 12, 6)
     W = (V @ TORUS_ROTATION.T) * scale
-    result = generate_cage(W, F, vertices=30, device="cpu")
+    result = generate_cage(W, F, vertices=30, device=device)
     assert result.valid, result.report.status
     check_result(result, W, F)
 
 
 @pytest.mark.parametrize("case", ["paper", "fallback"])
-def test_same_input_gives_byte_identical_cages(tmp_path, case):
+def test_same_input_gives_byte_identical_cages(tmp_path, case, device):
     if case == "paper":
         V, F = perturbed_sphere(4, subdivisions=2, amplitude=0.4)
         options = {"vertices": 50, "weights": (0.1, 0.2, 0.3, 0.4)}
@@ -223,8 +223,8 @@ def test_same_input_gives_byte_identical_cages(tmp_path, case):
         V, F = torus(1.0, 0.35, 12, 6)
         V = V @ TORUS_ROTATION.T
         options = {"vertices": 30}
-    first = generate_cage(V, F, device="cpu", **options)
-    second = generate_cage(V.copy(), F.copy(), device="cpu", **options)
+    first = generate_cage(V, F, device=device, **options)
+    second = generate_cage(V.copy(), F.copy(), device=device, **options)
     assert first.valid and second.valid
     assert first.report.strategy == second.report.strategy == ("paper" if case == "paper" else "shrink-wrapped convex hull")
     (V1, F1), (V2, F2) = first.numpy(), second.numpy()

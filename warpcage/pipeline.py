@@ -136,6 +136,7 @@ def generate_cage(
     with wp.ScopedDevice(device):
         tic = time.perf_counter()
         model = device_mesh(model_V, model_F, winding=True)
+        wp.synchronize_device(device)  # CUDA builds the BVH asynchronously: charge it to this stage
         seconds["bvh"] = time.perf_counter() - tic
 
         tic = time.perf_counter()
