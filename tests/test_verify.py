@@ -69,15 +69,30 @@ def test_self_intersecting_cage(sphere):
     assert not check.valid and check.counts["self_intersections"] > 0
 
 
-def test_fast_winding_path_agrees(sphere, monkeypatch):
-    """Above the exact budget, the per-component path gives the same verdicts."""
+def test_fast_winding_count_matches_exact_count(sphere, monkeypatch):
+    """On a cage that cuts the model, the fast count (above the exact budget) equals the exact one."""
     V, F, model = sphere
+    cut = box((-0.9, -0.9, -0.9), (0.9, 0.9, 0.9))
+    exact = verify_cage(*cut, V, F, model)
     monkeypatch.setattr(verify_module, "EXACT_WINDING_BUDGET", 0)
-    good = verify_cage(*box((-1.5, -1.5, -1.5), (1.5, 1.5, 1.5)), V, F, model)
-    cut = verify_cage(*box((-0.9, -0.9, -0.9), (0.9, 0.9, 0.9)), V, F, model)
-    assert good.details["winding_method"] != "exact"
-    assert good.counts["model_vertices_outside"] == 0
-    assert cut.counts["model_vertices_outside"] > 0
+    fast = verify_cage(*cut, V, F, model)
+    assert exact.details["winding_method"] == "exact" and fast.details["winding_method"] != "exact"
+    assert 0 < fast.counts["model_vertices_outside"] == exact.counts["model_vertices_outside"]
+    np.testing.assert_array_equal(fast.details["outside_vertices"], exact.details["outside_vertices"])
+
+
+def test_clear_cage_decides_whole_components():
+    """A closed cage clear of a two-part model: exactly the part it leaves out counts as outside."""
+    A, FA = icosphere(2)
+    B = A + (4.0, 0.0, 0.0)
+    V, F = np.concatenate([A, B]), np.concatenate([FA, FA + len(A)])
+    model = device_mesh(V, F, winding=True)
+    check = verify_cage(*box((-1.5, -1.5, -1.5), (1.5, 1.5, 1.5)), V, F, model)
+    assert check.details["winding_method"] == "exact per component"
+    assert check.counts["cage_model_intersections"] == 0
+    np.testing.assert_array_equal(check.details["outside_vertices"], np.arange(len(A), len(V)))
+    both = verify_cage(*box((-1.5, -1.5, -1.5), (5.5, 1.5, 1.5)), V, F, model)
+    assert both.valid and both.counts["model_vertices_outside"] == 0
 
 
 def test_exact_winding_matches_numpy():

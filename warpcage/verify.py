@@ -4,11 +4,12 @@ Nothing here trusts the bookkeeping of step 3. A cage is valid when it is closed
 vertex-manifold, consistently and outwardly oriented, meets the model nowhere, meets itself nowhere,
 and every model vertex lies inside it by generalized winding number.
 
-Enclosure: the exact (float64, all-faces) winding number decides. It is evaluated at every model
-vertex when that is cheap (``EXACT_WINDING_BUDGET`` point-triangle pairs); otherwise the BVH fast
-winding number classifies every vertex and the exact one confirms one vertex per connected component
-of the model, a fixed sample, and every vertex the fast method puts outside. With no cage-model
-intersection, each model component lies wholly on one side of the closed cage, so this is exact too.
+Enclosure: the exact (float64, all-faces) winding number decides. When the cage is closed and meets
+the model nowhere, each connected component of the model lies wholly on one side of it, so one exact
+winding number per component (and a small fixed sample, as a guard) decides every vertex. Otherwise
+the cage is invalid anyway, and the count of outside vertices for the report is exact when that is
+cheap (``EXACT_WINDING_BUDGET`` point-triangle pairs), else the BVH fast winding number confirmed
+exactly wherever it says outside.
 """
 
 from __future__ import annotations
@@ -24,8 +25,9 @@ from .mesh import bbox_diagonal, signed_volume
 from .queries import faces_hitting, nearest_on
 from .topology import directed_edges, edge_counts, vertex_fan_count
 
-EXACT_WINDING_BUDGET = 8_000_000
+EXACT_WINDING_BUDGET = 8_000_000  # point-triangle pairs for an exact count on an invalid cage
 SAMPLE_SIZE = 1024
+COMPONENT_SAMPLE = 64
 
 
 @dataclass
@@ -119,10 +121,13 @@ def verify_cage(V: np.ndarray, F: np.ndarray, model_V: np.ndarray, model_F: np.n
     details["self_intersecting_faces"] = np.flatnonzero(self_hits >= 0)
 
     # one BVH query per model vertex gives its distance to the cage and, when needed, its fast sign
-    exact = len(model_V) * len(F) <= EXACT_WINDING_BUDGET
-    nearest, _, fast_inside = nearest_on(cage, model_V, with_sign=not exact)
-    outside, method = _model_vertices_outside(V, F, model_V, model_F, None if exact else fast_inside,
-                                              counts["cage_model_intersections"] == 0)
+    if closed and counts["cage_model_intersections"] == 0:
+        nearest = nearest_on(cage, model_V, with_sign=False)[0]
+        outside, method = _outside_by_component(V, F, model_V, model_F)
+    else:  # already invalid: count the outside vertices for the report
+        exact = len(model_V) * len(F) <= EXACT_WINDING_BUDGET
+        nearest, _, fast_inside = nearest_on(cage, model_V, with_sign=not exact)
+        outside, method = _model_vertices_outside(V, F, model_V, None if exact else fast_inside)
     counts["model_vertices_outside"] = int(outside.sum())
     details["outside_vertices"] = np.flatnonzero(outside)
     details["winding_method"] = method
@@ -149,22 +154,31 @@ def verify_cage(V: np.ndarray, F: np.ndarray, model_V: np.ndarray, model_F: np.n
     return Verification(bool(valid), counts, distances, details)
 
 
-def _model_vertices_outside(V, F, model_V, model_F, fast_inside: np.ndarray | None,
-                            no_intersections: bool) -> tuple[np.ndarray, str]:
-    """Model vertices outside the cage; exact everywhere, or (given the fast signs) exact per
-    component, on a sample and wherever the fast sign says outside. A component's verdict extends
-    to all its vertices only when nothing crosses the cage; otherwise the fast signs stand where
-    the exact sum was not taken."""
+def _outside_by_component(V, F, model_V, model_F) -> tuple[np.ndarray, str]:
+    """Model vertices outside a closed cage that meets the model nowhere, exactly.
+
+    A connected component of the model then lies wholly on one side of the cage, so the exact
+    winding number at one vertex per component decides the whole component; a fixed sample of
+    ``COMPONENT_SAMPLE`` vertices more is checked as well, as a guard on the argument.
+    """
+    n = len(model_V)
+    labels = connected_components(model_F, n)
+    _, representatives = np.unique(labels, return_index=True)  # isolated vertices are their own component
+    sample = np.linspace(0, n - 1, min(COMPONENT_SAMPLE, n)).astype(np.int64)
+    confirm = np.unique(np.concatenate([representatives, sample]))
+    confirm_outside = exact_winding(model_V[confirm], V, F) < 0.5
+    outside = np.isin(labels, labels[confirm[confirm_outside]])
+    return outside, "exact per component"
+
+
+def _model_vertices_outside(V, F, model_V, fast_inside: np.ndarray | None) -> tuple[np.ndarray, str]:
+    """Model vertices outside a cage that is open or meets the model: exact at every vertex, or
+    (given the fast signs) the fast sign confirmed exactly on a sample and wherever it says outside."""
     n = len(model_V)
     if fast_inside is None:
         return exact_winding(model_V, V, F) < 0.5, "exact"
-    labels = connected_components(model_F, n)
-    representatives = np.unique(labels[np.unique(model_F)])
     sample = np.linspace(0, n - 1, min(SAMPLE_SIZE, n)).astype(np.int64)
-    confirm = np.unique(np.concatenate([representatives, sample, np.flatnonzero(~fast_inside)]))
-    exact_inside = exact_winding(model_V[confirm], V, F) >= 0.5
+    confirm = np.unique(np.concatenate([sample, np.flatnonzero(~fast_inside)]))
     outside = ~fast_inside
-    outside[confirm] = ~exact_inside
-    if no_intersections:  # then a component lies wholly on one side of the closed cage
-        outside |= np.isin(labels, labels[confirm[~exact_inside]])
-    return outside, "exact per component + fast winding number"
+    outside[confirm] = exact_winding(model_V[confirm], V, F) < 0.5
+    return outside, "fast winding number, confirmed exactly where outside"
