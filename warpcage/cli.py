@@ -70,6 +70,8 @@ def build_parser() -> argparse.ArgumentParser:
                      help="iterations of intersection removal (default 200)")
     gen.add_argument("--time-limit", type=_positive_float, default=None, metavar="SECONDS",
                      help="stop intersection removal after this long (default: no limit)")
+    gen.add_argument("--no-tighten", dest="tighten", action="store_false",
+                     help="keep the cage as step 3 left it (default: pull in vertices standing far out)")
     gen.add_argument("--device", default=None, metavar="DEVICE",
                      help="Warp device: cpu, cuda, cuda:0, ... (default: CUDA when present, else cpu)")
     gen.add_argument("--report", metavar="REPORT.json", help="write the full report as JSON")
@@ -110,7 +112,8 @@ def _generate(args) -> int:
             print(f"warpcage: {source} ({len(V)} vertices, {len(F)} faces)", file=sys.stderr)
         result = generate_cage(
             V, F, vertices=args.vertices, faces=args.faces, weights=args.weights, max_steps=args.max_steps,
-            max_iterations=args.max_iterations, time_limit=args.time_limit, device=args.device, progress=progress,
+            max_iterations=args.max_iterations, time_limit=args.time_limit, device=args.device,
+            tighten=args.tighten, progress=progress,
         )
     except InputError as exc:
         return fail(str(exc), EXIT_USAGE)

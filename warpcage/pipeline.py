@@ -1,4 +1,4 @@
-"""``generate_cage``: load -> decimate -> offset -> resolve -> verify, and the report."""
+"""``generate_cage``: load -> decimate -> offset -> resolve -> tighten -> verify, and the report."""
 
 from __future__ import annotations
 
@@ -15,6 +15,7 @@ from .offset import offset_cage, parse_weights, untangle
 from .report import Report
 from .resolve import ResolveOptions, resolve_intersections
 from .shrinkwrap import shrinkwrap_cage
+from .tighten import tighten_outliers
 from .verify import verify_cage
 
 MAX_REPORTED_LOCATIONS = 200
@@ -55,6 +56,7 @@ def generate_cage(
     device: str | None = None,
     initial_cage=None,
     fallback: bool = True,
+    tighten: bool = True,
     progress=None,
 ) -> CageResult:
     """Build a cage around the triangle mesh ``(V, F)``.
@@ -80,6 +82,10 @@ def generate_cage(
     fallback : bool
         When the paper's method gives no valid cage, shrink-wrap the model's convex hull instead
         (needs pymeshlab); the report's ``strategy`` says which made the cage.
+    tighten : bool
+        After step 3, pull in the vertices that stand more than three times the cage's median
+        clearance away from the model, to that clearance (each move checked). Off gives the
+        paper's cage as step 3 left it.
     progress : callable(str), optional
         Told one line per stage and per iteration of step 3.
 
@@ -104,7 +110,7 @@ def generate_cage(
         vertices = 500
     options = {"vertices": vertices, "faces": faces, "weights": list(w), "max_steps": max_steps,
                "max_iterations": max_iterations, "max_growth": max_growth, "time_limit": time_limit,
-               "fallback": fallback}
+               "fallback": fallback, "tighten": tighten}
     report = Report(options=options, device=device, warp_version=wp.config.version)
 
     model_V, model_F, cleanup = clean_mesh(as_numpy_V(V), as_numpy_F(F))
@@ -156,6 +162,12 @@ def generate_cage(
         )
         report.resolve = resolved.as_dict()
         seconds["resolve"] = time.perf_counter() - tic
+
+        if tighten and resolved.stopped == "done":
+            tic = time.perf_counter()
+            cage_V, cage_F, report.tighten = tighten_outliers(cage_V, cage_F, model)
+            report.tighten["median_clearance"] /= bbox_diagonal(model_V)
+            seconds["tighten"] = time.perf_counter() - tic
 
         tic = time.perf_counter()
         say("verifying")

@@ -23,6 +23,7 @@ class Report:
     initial_cage: dict = field(default_factory=dict)  # vertices, faces, target, source
     final_cage: dict = field(default_factory=dict)
     resolve: dict = field(default_factory=dict)  # iterations, splits, moves, stop reason
+    tighten: dict = field(default_factory=dict)  # outlying vertices pulled in after step 3
     checks: dict = field(default_factory=dict)  # count of each problem found by verification
     distances: dict = field(default_factory=dict)
     remaining: dict = field(default_factory=dict)  # where the problems are, if any
@@ -57,6 +58,8 @@ class Report:
                 f"step 3: {r.get('iterations', 0)} iterations, {r.get('edge_splits', 0)} edge splits, "
                 f"{r.get('face_splits', 0)} face splits, {r.get('vertex_moves', 0)} vertex moves"
             )
+        if self.tighten.get("moved"):
+            lines.append(f"tightened: {self.tighten['moved']} of {self.tighten['outliers']} outlying vertices pulled in")
         if self.distances:
             d = self.distances
             lines.append(

@@ -13,9 +13,9 @@ import numpy as np
 
 from .device import DeviceMesh
 from .mesh import InputError, bbox_diagonal
-from .queries import faces_hitting, nearest_on
-from .resolve import applicable_fans, independent_fans, test_candidates, ResolveRecord
-from .topology import apply_fans, edge_counts, face_normals, vertex_fan_count, vertex_move_fans
+from .queries import faces_hitting
+from .tighten import pull_in
+from .topology import edge_counts, face_normals, vertex_fan_count
 
 SHRINK_STEPS = 16
 SHRINK_ROUNDS = 12
@@ -103,41 +103,6 @@ def inflate(V: np.ndarray, F: np.ndarray, model: DeviceMesh, diag: float) -> np.
     return out
 
 
-def shrink(V: np.ndarray, F: np.ndarray, model: DeviceMesh, clearance: float, rng) -> tuple[np.ndarray, np.ndarray, int]:
-    """Move vertices towards the model, each to the closest tested position that keeps its star
-    clear of the model and of the cage. Returns the new ``V``, ``F`` (the same triangles, re-made
-    star by star) and the number of moves made."""
-    moves = 0
-    record = ResolveRecord()
-    for _ in range(SHRINK_ROUNDS):
-        remaining = np.arange(len(V))
-        moved_this_round = 0
-        while len(remaining):
-            fans = vertex_move_fans(V, F, remaining)
-            chosen = independent_fans(fans, np.zeros(len(fans)), len(V), rng)
-            fans = fans.subset(chosen)
-            remaining = np.setdiff1d(remaining, fans.apex_vertex)
-            nearest, normal, _ = nearest_on(model, fans.start, with_sign=True)
-            target = nearest + clearance * normal
-            # candidates from the current position (k = 0) to the target (k = SHRINK_STEPS - 1)
-            path = target - fans.start
-            starts, dirs, step = fans.start - path / SHRINK_STEPS, path / SHRINK_STEPS, np.ones(len(fans))
-            hits, _, usable = test_candidates(V, F, fans, starts, dirs, step, SHRINK_STEPS, model)
-            clear = usable & (hits == 0)
-            # the furthest clear step along the path
-            last = SHRINK_STEPS - 1 - np.argmax(clear[:, ::-1], axis=1)
-            go = clear.any(axis=1) & (last > 0)
-            fans, last = fans.subset(np.flatnonzero(go)), last[go]
-            apex = starts[go] + dirs[go] * (last + 1)[:, None]
-            keep = applicable_fans(V, F, fans, apex, record)
-            V, F, _ = apply_fans(V, F, fans.subset(keep), apex[keep])
-            moved_this_round += len(keep)
-        moves += moved_this_round
-        if moved_this_round < 0.02 * len(V):
-            break
-    return V, F, moves
-
-
 def shrinkwrap_cage(model_V: np.ndarray, model_F: np.ndarray, model: DeviceMesh, target_vertices: int, hull=None):
     """A valid-by-construction cage of about ``target_vertices`` vertices around the model.
 
@@ -154,5 +119,6 @@ def shrinkwrap_cage(model_V: np.ndarray, model_F: np.ndarray, model: DeviceMesh,
     V, F = hull if hull is not None else hull_cage(model_V, model_F, target_vertices)
     V = inflate(V, F, model, diag)
     edge = float(np.mean(np.linalg.norm(V[F[:, 1]] - V[F[:, 0]], axis=1)))
-    V, F, moves = shrink(V, F, model, clearance=0.25 * edge, rng=np.random.default_rng(0))
+    V, F, moves = pull_in(V, F, model, 0.25 * edge, np.arange(len(V)), rounds=SHRINK_ROUNDS, steps=SHRINK_STEPS,
+                          rng=np.random.default_rng(0), min_fraction=0.02)
     return V, F, {"strategy": "shrink-wrapped convex hull", "hull_vertices": len(V), "moves": moves}
