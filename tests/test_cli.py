@@ -21,7 +21,7 @@ from warpcage.mesh import load_mesh
 
 IS_ROOT = hasattr(os, "geteuid") and os.geteuid() == 0
 OPTIONS = ("--vertices", "--faces", "--weights", "--max-steps", "--max-iterations", "--time-limit", "--device",
-           "--report", "--keep-invalid")
+           "--report", "--keep-invalid", "--no-tighten")
 
 
 def run_cli(capsys, *argv: str) -> tuple[int, str, str]:
@@ -143,6 +143,22 @@ def test_report_json(capsys, tmp_path, model):
     assert report["input"]["path"] == os.path.abspath(model)
     V, F = load_mesh(cage)
     assert report["final_cage"] == {"vertices": len(V), "faces": len(F)}
+
+
+def test_no_tighten_keeps_step_3_cage(capsys, tmp_path):
+    """Spot at 60 vertices has an outlying vertex: pulled in by default, left where it is with the flag."""
+    reports = {}
+    for flag in ((), ("--no-tighten",)):
+        cage, report_path = tmp_path / "cage.obj", tmp_path / f"report{len(flag)}.json"
+        code, _, err = run_cli(capsys, "-o", str(cage), "--vertices", "60", "--device", "cpu", "-q",
+                               "--report", str(report_path), *flag)
+        assert code == cli.EXIT_VALID, err
+        reports[bool(flag)] = json.loads(report_path.read_text())
+    assert reports[False]["options"]["tighten"] is True and reports[False]["tighten"]["moved"] > 0
+    assert "tighten" in reports[False]["seconds"]
+    assert reports[True]["options"]["tighten"] is False and reports[True]["tighten"] == {}
+    assert "tighten" not in reports[True]["seconds"]
+    assert reports[False]["distances"]["cage_to_model_max"] < 0.5 * reports[True]["distances"]["cage_to_model_max"]
 
 
 def test_bundled_model_is_the_default(capsys, tmp_path):
