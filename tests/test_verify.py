@@ -111,3 +111,19 @@ def test_connected_components():
     labels = connected_components(F, 16 + 42)
     assert len(np.unique(labels)) == 3
     assert len(np.unique(labels[:8])) == 1 and labels[0] != labels[8]
+
+
+def test_connected_components_of_shuffled_parts():
+    """Five parts with their vertices shuffled together, and two isolated vertices: each vertex is
+    labelled with the least index of its part."""
+    parts = [icosphere(2), box(), icosphere(1), torus(), box()]
+    part_of = np.concatenate([np.full(len(V), i) for i, (V, _) in enumerate(parts)] + [[5, 6]])
+    offsets = np.cumsum([0] + [len(V) for V, _ in parts])
+    F = np.concatenate([f + o for (_, f), o in zip(parts, offsets)])
+    n = len(part_of)
+    new_index = np.random.default_rng(3).permutation(n)
+    labels = connected_components(new_index[F], n)
+    new_part = np.empty(n, dtype=np.int64)
+    new_part[new_index] = part_of
+    least = np.array([np.flatnonzero(new_part == p).min() for p in range(7)])
+    np.testing.assert_array_equal(labels, least[new_part])

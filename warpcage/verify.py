@@ -20,10 +20,11 @@ import numpy as np
 import warp as wp
 
 from .device import DeviceMesh, device_mesh, vec3d_array
+from .kernels.components import hook_faces, jump_pointers
 from .kernels.winding import winding_numbers
 from .mesh import bbox_diagonal, signed_volume
 from .queries import faces_hitting, nearest_on
-from .topology import directed_edges, edge_counts, vertex_fan_count
+from .topology import edge_counts, vertex_fan_count
 
 EXACT_WINDING_BUDGET = 8_000_000  # point-triangle pairs for an exact count on an invalid cage
 SAMPLE_SIZE = 1024
@@ -65,20 +66,23 @@ def exact_winding(points: np.ndarray, V: np.ndarray, F: np.ndarray) -> np.ndarra
 
 
 def connected_components(F: np.ndarray, num_vertices: int) -> np.ndarray:
-    """Component label per vertex (vertices linked by edges), by vectorised union-find."""
-    edges = directed_edges(F)
-    parent = np.arange(num_vertices)
+    """Component label per vertex ``(num_vertices,)``: the least vertex index of its component
+    (vertices linked by edges of ``F``); computed on the current Warp device."""
+    parent = wp.array(np.arange(num_vertices, dtype=np.int32), dtype=wp.int32)
+    if len(F) == 0:
+        return parent.numpy().astype(np.int64)
+    tris = wp.array(np.ascontiguousarray(F, dtype=np.int32), dtype=wp.vec3i)
+    changed = wp.zeros(1, dtype=wp.int32)
     while True:
-        pu, pv = parent[edges[:, 0]], parent[edges[:, 1]]
-        differ = pu != pv
-        if not differ.any():
-            return parent
-        np.minimum.at(parent, np.maximum(pu, pv)[differ], np.minimum(pu, pv)[differ])
-        while True:  # path compression until every vertex points at a root
-            grand = parent[parent]
-            if np.array_equal(grand, parent):
+        changed.zero_()
+        wp.launch(hook_faces, dim=len(F), inputs=[tris, parent, changed])
+        if not changed.numpy()[0]:
+            return parent.numpy().astype(np.int64)
+        while True:  # jump until every vertex points at a root
+            changed.zero_()
+            wp.launch(jump_pointers, dim=num_vertices, inputs=[parent, changed])
+            if not changed.numpy()[0]:
                 break
-            parent = grand
 
 
 def verify_cage(V: np.ndarray, F: np.ndarray, model_V: np.ndarray, model_F: np.ndarray, model: DeviceMesh) -> Verification:
