@@ -138,7 +138,7 @@ def run(cases_dir: Path, device: str, out: Path, only: list[str] | None) -> None
             record["warp_arrays"] = _warp_arrays_stay_on(device, V, F, data)
         records.append(record)
         _write(out, device, records, positions)  # after every case, so that a cut-off run keeps its results
-        warp_stages = sum(v for k, v in record["seconds"].items() if k in ("bvh", "offset", "resolve", "verify"))
+        warp_stages = sum(v for k, v in record["seconds"].items() if k in ("bvh", "offset", "resolve", "tighten", "verify"))
         print(f"{case['model']:14s} {case['vertices']:6d} {case['weights']:5s} valid={record['valid']} "
               f"{record['strategy']:26s} V={len(cage_V):6d} warp stages {warp_stages:.3f}s {record['seconds']}", flush=True)
 
@@ -186,7 +186,7 @@ def compare(a_path: Path, b_path: Path) -> None:
             va, vb = pos_a[name], pos_b[name]
             dv = f"{np.abs(va - vb).max() / np.linalg.norm(va.max(0) - va.min(0)):.1e}"
         speed = {k: round(r["seconds"][k] / max(s["seconds"].get(k, 0), 1e-9), 1) for k in
-                 ("offset", "resolve", "verify") if k in r["seconds"]}
+                 ("bvh", "offset", "resolve", "tighten", "verify") if k in r["seconds"]}
         print(f"{'-'.join(map(str, key)):28s} {str(r['valid']):>5s}/{str(s['valid']):5s} "
               f"{r['cage_vertices']:6d}/{s['cage_vertices']:6d} {'same' if same_F else 'diff':>6s} {dv:>16s}  {speed}")
 
