@@ -77,7 +77,7 @@ DEFAULT_CASES = REPO_ROOT / "scripts" / "bench_cases.json"
 DEFAULT_MODELS = REPO_ROOT.parent / "shared" / "models"
 METHODS = ("warpcage-cpu", "warpcage-cuda", "nested_cages", "lazy_cage")
 REFERENCE_METHODS = ("warpcage-cpu", "warpcage-cuda")  # the ratio columns divide by these
-STAGES = ("load", "decimate", "bvh", "offset", "resolve", "verify", "fallback", "verify_fallback", "total")
+STAGES = ("load", "decimate", "bvh", "offset", "resolve", "tighten", "verify", "fallback", "verify_fallback", "total")
 PACKAGES = ("warpcage", "warp-lang", "numpy", "trimesh", "pymeshlab", "nested-cages", "gpytoolbox", "matplotlib")
 ERROR_TAIL_CHARS = 3000
 
