@@ -766,6 +766,8 @@ def render_markdown(payload: dict) -> str:
             self_check = "valid" if r.get("self_valid") else "invalid"
             lines.append(f"| {r['case']} | {r['method']} | {r.get('strategy')} | {self_check} | " + " | ".join(cells) + " |")
 
+    lines += _paper_table(payload)
+
     failures = [r for r in records if r.get("status") != "ok" or r.get("valid") is False or r.get("note")]
     if failures:
         lines += ["", "## Failures and notes", ""]
@@ -781,6 +783,29 @@ def render_markdown(payload: dict) -> str:
                 detail += f" (its untimed first run took {r['first_run_s']:.1f} s)"
             lines.append(f"- {r['case']} / {r['method']}: {r.get('status')}: {detail}")
     return "\n".join(lines) + "\n"
+
+
+def _paper_table(payload: dict) -> list[str]:
+    """Table 1 of the paper beside this run's warpcage times: other models, other machine."""
+    specs = [c for c in payload.get("cases", []) if c.get("paper_seconds") is not None]
+    if not specs:
+        return []
+    warm = {(r["case"], r["method"]): r.get("warm_s") for r in payload["records"] if r.get("status") == "ok"}
+    methods = sorted({m for _, m in warm if m.startswith("warpcage")})
+    lines = ["", "## Beside the paper's Table 1", "",
+             "Table 1 of Toth and Kunkli (2018): their models on an Intel i7 at 4.4 GHz. This run: the stand-in "
+             "models above, on the machine above. Only the orders of magnitude compare.", "",
+             "| case | paper model: faces -> cage faces | paper s | Nested Cages in the paper, s | stand-in: faces -> cage faces | "
+             + " | ".join(f"{m} warm s" for m in methods) + " |",
+             "|" + "---|" * (5 + len(methods))]
+    for c in specs:
+        nested = c.get("paper_nested_cages_seconds")
+        model_faces = next((r.get("model_faces") for r in payload["records"] if r["case"] == c["name"]), None)
+        cells = [_fmt(warm.get((c["name"], m)), ".2f") for m in methods]
+        lines.append(f"| {c['name']} | {c.get('paper_model')}: {c.get('paper_input_faces')} -> {c.get('paper_cage_faces')} | "
+                     f"{c['paper_seconds']:g} | {'failed' if nested is None else f'{nested:g}'} | "
+                     f"{c.get('model')}: {model_faces} -> {c.get('faces')} | " + " | ".join(cells) + " |")
+    return lines
 
 
 def render_chart(payload: dict, path: Path) -> bool:
