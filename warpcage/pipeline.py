@@ -166,6 +166,8 @@ def generate_cage(
         if tighten and resolved.stopped == "done":
             tic = time.perf_counter()
             cage_V, cage_F, report.tighten = tighten_outliers(cage_V, cage_F, model)
+            if report.tighten["moved"]:
+                say(f"pulled in {report.tighten['moved']} of {report.tighten['outliers']} outlying vertices")
             report.tighten["median_clearance"] /= bbox_diagonal(model_V)
             seconds["tighten"] = time.perf_counter() - tic
 
