@@ -41,6 +41,7 @@ CASES = [  # (model, target vertices, weights)
       for size in (300, 1500) for weights in ("tight", "loose")],
 ]
 SCALE_CASES = [("igea_x4", 10_000, "tight"), ("igea_x16", 20_000, "tight")]
+WARP_STAGES = ("bvh", "offset", "resolve", "tighten", "verify")  # load and decimate are host work
 
 
 def subdivide(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -138,7 +139,7 @@ def run(cases_dir: Path, device: str, out: Path, only: list[str] | None) -> None
             record["warp_arrays"] = _warp_arrays_stay_on(device, V, F, data)
         records.append(record)
         _write(out, device, records, positions)  # after every case, so that a cut-off run keeps its results
-        warp_stages = sum(v for k, v in record["seconds"].items() if k in ("bvh", "offset", "resolve", "tighten", "verify"))
+        warp_stages = sum(v for k, v in record["seconds"].items() if k in WARP_STAGES)
         print(f"{case['model']:14s} {case['vertices']:6d} {case['weights']:5s} valid={record['valid']} "
               f"{record['strategy']:26s} V={len(cage_V):6d} warp stages {warp_stages:.3f}s {record['seconds']}", flush=True)
 
@@ -186,7 +187,7 @@ def compare(a_path: Path, b_path: Path) -> None:
             va, vb = pos_a[name], pos_b[name]
             dv = f"{np.abs(va - vb).max() / np.linalg.norm(va.max(0) - va.min(0)):.1e}"
         speed = {k: round(r["seconds"][k] / max(s["seconds"].get(k, 0), 1e-9), 1) for k in
-                 ("bvh", "offset", "resolve", "tighten", "verify") if k in r["seconds"]}
+                 WARP_STAGES if k in r["seconds"]}
         print(f"{'-'.join(map(str, key)):28s} {str(r['valid']):>5s}/{str(s['valid']):5s} "
               f"{r['cage_vertices']:6d}/{s['cage_vertices']:6d} {'same' if same_F else 'diff':>6s} {dv:>16s}  {speed}")
 

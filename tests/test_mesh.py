@@ -333,7 +333,7 @@ def blob():
     return V * np.pi + 1.0 / 3.0, F
 
 
-@pytest.mark.parametrize("ext", [".obj", ".off"])
+@pytest.mark.parametrize("ext", [".obj", ".off", ".ply"])
 def test_save_mesh_round_trip_is_exact(tmp_path, blob, ext):
     V, F = blob
     path = tmp_path / f"cage{ext}"
@@ -341,14 +341,6 @@ def test_save_mesh_round_trip_is_exact(tmp_path, blob, ext):
     V2, F2 = load_mesh(path)
     np.testing.assert_array_equal(V2, V)
     np.testing.assert_array_equal(F2, F)
-
-
-def test_save_mesh_ply_round_trip_is_exact(tmp_path, blob):
-    V, F = blob
-    save_mesh(tmp_path / "cage.ply", V, F)
-    V2, F2 = load_mesh(tmp_path / "cage.ply")
-    np.testing.assert_array_equal(F2, F)
-    np.testing.assert_array_equal(V2, V)
 
 
 def test_save_mesh_stl_round_trip_keeps_triangles(tmp_path, blob):

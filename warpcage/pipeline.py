@@ -114,7 +114,8 @@ def generate_cage(
     report = Report(options=options, device=device, warp_version=wp.config.version)
 
     model_V, model_F, cleanup = clean_mesh(as_numpy_V(V), as_numpy_F(F))
-    report.input = {"vertices": len(model_V), "faces": len(model_F), "bbox_diagonal": bbox_diagonal(model_V),
+    diag = bbox_diagonal(model_V)
+    report.input = {"vertices": len(model_V), "faces": len(model_F), "bbox_diagonal": diag,
                     **cleanup.as_dict()}
     seconds["load"] = time.perf_counter() - tic
 
@@ -148,7 +149,7 @@ def generate_cage(
         tic = time.perf_counter()
         offset_V, _, offset_distance = offset_cage(cage_V, cage_F, w)
         cage_V, pulled_back = untangle(cage_V, offset_V, cage_F)
-        report.initial_cage["mean_offset"] = float(offset_distance.mean() / bbox_diagonal(model_V))
+        report.initial_cage["mean_offset"] = float(offset_distance.mean() / diag)
         report.initial_cage["offsets_pulled_back"] = pulled_back
         seconds["offset"] = time.perf_counter() - tic
 
@@ -168,7 +169,7 @@ def generate_cage(
             cage_V, cage_F, report.tighten = tighten_outliers(cage_V, cage_F, model)
             if report.tighten["moved"]:
                 say(f"pulled in {report.tighten['moved']} of {report.tighten['outliers']} outlying vertices")
-            report.tighten["median_clearance"] /= bbox_diagonal(model_V)
+            report.tighten["median_clearance"] /= diag
             seconds["tighten"] = time.perf_counter() - tic
 
         tic = time.perf_counter()
