@@ -9,11 +9,15 @@ within ``COPLANAR_TOLERANCE`` of a triangle's plane is on it (2D tests decide), 
 near-coplanar neighbours, common on flat CAD faces, from reading as intersecting.
 
 Shared vertices: when both sides come from one mesh (cage self-intersection) an edge is not tested
-against a triangle that shares one of its vertices; two triangles sharing a vertex or an edge can then
-only intersect through an edge that shares nothing with the other, which is tested.
+against a triangle that shares one of its vertices (they touch there by construction); two
+triangles sharing a vertex or an edge then intersect beyond it through an edge that shares nothing
+with the other, which is tested, or by lying in one plane with an edge of one entering the angle of
+the other at the shared vertex (an overlap, or a fold of 180 degrees), which is tested too.
 """
 
 import warp as wp
+
+from .quality import is_sliver
 
 # ---------------------------------------------------------------------------------------------
 # Predicates
@@ -156,6 +160,61 @@ def _shares(i: int, j: int, t: wp.vec3i) -> bool:
 
 
 @wp.func
+def _corner(p0: wp.vec3d, p1: wp.vec3d, p2: wp.vec3d, k: int) -> wp.vec3d:
+    if k == 0:
+        return p0
+    if k == 1:
+        return p1
+    return p2
+
+
+@wp.func
+def _in_wedge(p: wp.vec3d, v: wp.vec3d, e1: wp.vec3d, e2: wp.vec3d, axis: int) -> bool:
+    """Whether the direction ``p - v``, in the plane of the wedge at ``v`` between the directions
+    ``e1 - v`` and ``e2 - v`` (a triangle's angle, below 180 degrees), lies in the closed wedge."""
+    o = _drop_axis(v, axis)
+    q = _drop_axis(p, axis)
+    x = _drop_axis(e1, axis)
+    y = _drop_axis(e2, axis)
+    side = _orient2(o, x, y)
+    s1 = _orient2(o, x, q)
+    s2 = _orient2(o, q, y)
+    zero = wp.float64(0.0)
+    if side > zero:
+        return s1 >= zero and s2 >= zero
+    return s1 <= zero and s2 <= zero
+
+
+@wp.func
+def _overlap_beyond_shared(
+    a0: wp.vec3d, a1: wp.vec3d, a2: wp.vec3d, ia: wp.vec3i,
+    b0: wp.vec3d, b1: wp.vec3d, b2: wp.vec3d, ib: wp.vec3i,
+) -> bool:
+    """Whether an edge of A from a vertex it shares with B runs into B's angle there, in B's plane.
+
+    Faces of one mesh that share a vertex meet there by construction; they overlap beyond it
+    exactly when (coplanar) one's edge from the shared vertex enters the other's angle, or when a
+    non-shared edge crosses the other face, which the edge tests find. An edge both faces share
+    is skipped: a fold of 180 degrees shows as the other edge entering the angle.
+    """
+    axis = _normal_axis(b0, b1, b2)
+    for i in range(3):
+        for j in range(3):
+            if ia[i] == ib[j]:
+                v = _corner(a0, a1, a2, i)
+                e1 = _corner(b0, b1, b2, (j + 1) % 3)
+                e2 = _corner(b0, b1, b2, (j + 2) % 3)
+                for step in range(1, 3):
+                    k = (i + step) % 3
+                    shared = ia[k] == ib[0] or ia[k] == ib[1] or ia[k] == ib[2]
+                    p = _corner(a0, a1, a2, k)
+                    if not shared and _on_plane(p, b0, b1, b2) == wp.float64(0.0):
+                        if _in_wedge(p, v, e1, e2, axis):
+                            return True
+    return False
+
+
+@wp.func
 def triangles_intersect(
     a0: wp.vec3d, a1: wp.vec3d, a2: wp.vec3d, ia: wp.vec3i,
     b0: wp.vec3d, b1: wp.vec3d, b2: wp.vec3d, ib: wp.vec3i,
@@ -163,8 +222,10 @@ def triangles_intersect(
 ) -> bool:
     """Closed triangle-triangle test as six edge-triangle tests.
 
-    With ``skip_shared`` set, an edge is skipped against a triangle it shares a vertex id with;
-    ids are ignored otherwise.
+    With ``skip_shared`` set, the triangles are faces of one mesh: an edge is skipped against a
+    triangle it shares a vertex id with (they touch there by construction), and faces that share
+    vertices are tested for overlap beyond them instead (:func:`_overlap_beyond_shared`); ids are
+    ignored otherwise.
     """
     if skip_shared == 0 or not _shares(ia[0], ia[1], ib):
         if segment_hits_triangle(a0, a1, b0, b1, b2):
@@ -184,6 +245,8 @@ def triangles_intersect(
     if skip_shared == 0 or not _shares(ib[2], ib[0], ia):
         if segment_hits_triangle(b2, b0, a0, a1, a2):
             return True
+    if skip_shared != 0:
+        return _overlap_beyond_shared(a0, a1, a2, ia, b0, b1, b2, ib) or _overlap_beyond_shared(b0, b1, b2, ib, a0, a1, a2, ia)
     return False
 
 
@@ -297,6 +360,7 @@ def evaluate_fans(
     num_steps: int,
     pad: float,
     touch: float,
+    model_signed: int,
     out_model_hits: wp.array(dtype=wp.int32),
     out_bad_area: wp.array(dtype=wp.float64),
     out_self_hits: wp.array(dtype=wp.int32),
@@ -309,9 +373,9 @@ def evaluate_fans(
     candidate ``(s, d, k)`` puts the apex at ``apex_start[i] + (k + 1) * apex_step[s] * apex_dirs[i]``
     with ``i = s * num_dirs + d``. Outputs per candidate: fan triangles hitting the model and their
     area, triangles hitting the rest of the cage, and triangles folded over their outer neighbour
-    (or degenerate: twice the area below 1e-6 of the squared perimeter, e.g. two nearly coincident
-    vertices), and whether the apex is inside the model or within ``touch`` of it (by the
-    model's fast winding number; the model needs ``support_winding_number=True``).
+    (or slivers: an angle below ``MIN_ANGLE_DEGREES``, :mod:`.quality`), and whether the apex is
+    inside the model (by the model's fast winding number, when
+    ``model_signed``; the model needs ``support_winding_number=True``) or within ``touch`` of it.
     """
     c = wp.tid()
     s = c // (num_dirs * num_steps)
@@ -330,8 +394,7 @@ def evaluate_fans(
         ids = wp.vec3i(pair[0], pair[1], apex_id[s])
         normal = wp.cross(y - x, apex - x)
         length = wp.length(normal)
-        edge = wp.length(y - x) + wp.length(apex - x) + wp.length(apex - y)
-        if length <= wp.float64(1.0e-6) * edge * edge or wp.dot(normal, fan_outer_normal[j]) <= wp.float64(-0.95) * length:
+        if is_sliver(x, y, apex) or wp.dot(normal, fan_outer_normal[j]) <= wp.float64(-0.95) * length:
             folds += 1
         if triangle_hits_mesh(model, model_points, model_tris, face_owner, -1, x, y, apex, ids, 0, pad) >= 0:
             model_hits += 1
@@ -346,7 +409,7 @@ def evaluate_fans(
     if self_hits == 0 and folds == 0:  # only a usable candidate needs the (costlier) sign query
         apex32 = wp.vec3(float(apex[0]), float(apex[1]), float(apex[2]))
         query = wp.mesh_query_point_sign_winding_number(model, apex32, 1.0e30)
-        if query.sign < 0.0:
+        if query.sign < 0.0 and model_signed != 0:
             apex_inside = 1
         elif query.result:
             if wp.length(wp.mesh_eval_position(model, query.face, query.u, query.v) - apex32) <= touch:

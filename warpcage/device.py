@@ -61,6 +61,7 @@ class DeviceMesh:
     num_vertices: int
     num_faces: int
     pad: float  # broad-phase padding, covers float32 rounding of the BVH boxes
+    signed: bool = True  # inside/outside is meaningful (closed); on an open model only distances are
 
     @property
     def id(self):

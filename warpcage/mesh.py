@@ -32,6 +32,8 @@ class CleanupRecord:
     degenerate_faces: int = 0
     duplicate_faces: int = 0
     reoriented: bool = False
+    closed: bool = False  # every edge in two faces, consistently oriented
+    flat: bool = False  # all vertices on one plane
     extra: dict = field(default_factory=dict)
 
     def as_dict(self) -> dict:
@@ -43,6 +45,8 @@ class CleanupRecord:
             "degenerate_faces_removed": self.degenerate_faces,
             "duplicate_faces_removed": self.duplicate_faces,
             "reoriented": self.reoriented,
+            "closed": self.closed,
+            "flat": self.flat,
             **self.extra,
         }
 
@@ -143,7 +147,7 @@ def clean_mesh(V, F) -> tuple[np.ndarray, np.ndarray, CleanupRecord]:
     Raises
     ------
     InputError
-        For invalid arrays, or when nothing with a non-zero area is left, or the mesh is flat.
+        For invalid arrays, or when nothing with a non-zero area is left.
     """
     V, F = check_arrays(V, F)
     record = CleanupRecord(input_vertices=len(V), input_faces=len(F))
@@ -171,7 +175,7 @@ def clean_mesh(V, F) -> tuple[np.ndarray, np.ndarray, CleanupRecord]:
     record.duplicate_faces = len(F) - len(first)
     F = F[first]
 
-    if len(F) and _is_closed(F) and signed_volume(V, F) < 0.0:
+    if len(F) and is_closed(F) and signed_volume(V, F) < 0.0:
         F = F[:, ::-1].copy()
         record.reoriented = True
 
@@ -183,8 +187,8 @@ def clean_mesh(V, F) -> tuple[np.ndarray, np.ndarray, CleanupRecord]:
         raise InputError("every face is degenerate (zero area)")
 
     V, F, record.unreferenced_vertices = _drop_unreferenced(V, F)
-    if _is_planar(V):
-        raise InputError("the mesh is flat (2D): a cage needs a volume to enclose")
+    record.closed = is_closed(F)
+    record.flat = is_planar(V)  # flat sheets get a thin shell from the envelope start
     return V, F, record
 
 
@@ -201,7 +205,7 @@ def closed_cage(V, F) -> tuple[np.ndarray, np.ndarray]:
     """
     V, F = check_arrays(V, F)
     V, F, _ = _drop_unreferenced(V, F)
-    if not _is_closed(F):
+    if not is_closed(F):
         raise InputError("the initial cage must be closed, edge-manifold and consistently oriented")
     if signed_volume(V, F) < 0.0:
         F = F[:, ::-1].copy()
@@ -215,14 +219,14 @@ def _drop_unreferenced(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.nda
     return V[used], remap[F], int((~used).sum())
 
 
-def _is_planar(V: np.ndarray) -> bool:
+def is_planar(V: np.ndarray) -> bool:
     """All vertices on one plane (in any orientation), up to 1e-9 of the mesh's extent."""
     centered = V - V.mean(axis=0)
     eigenvalues = np.linalg.eigvalsh(centered.T @ centered)  # squared singular values, ascending
     return bool(np.sqrt(max(eigenvalues[0], 0.0)) <= 1e-9 * np.sqrt(max(eigenvalues[-1], 1e-300)))
 
 
-def _is_closed(F: np.ndarray) -> bool:
+def is_closed(F: np.ndarray) -> bool:
     """Every undirected edge has exactly two faces and every directed edge appears once."""
     return bool(np.all(edge_counts(F)[1] == 2) and np.all(edge_counts(F, directed=True)[1] == 1))
 

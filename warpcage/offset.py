@@ -120,3 +120,12 @@ def untangle(V_initial: np.ndarray, V_offset: np.ndarray, F: np.ndarray) -> tupl
         scale[tangled_vertices] = 0.0
         V = V_initial + scale[:, None] * (V_offset - V_initial)
     return V, int((scale < 1.0).sum())
+
+
+def shorten_offsets(V: np.ndarray, normals: np.ndarray, distance: np.ndarray, by: float) -> np.ndarray:
+    """Offset positions ``(n, 3)`` with every distance ``(n,)`` shortened by ``by`` (not below 0).
+
+    An initial cage that already stands ``by`` away from the model (the envelope start) keeps the
+    paper's distance ``|v - v_a|`` from the model rather than from itself.
+    """
+    return V + normals * np.maximum(distance - by, 0.0)[:, None]

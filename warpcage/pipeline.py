@@ -1,22 +1,27 @@
-"""``generate_cage``: load -> decimate -> offset -> resolve -> tighten -> verify, and the report."""
+"""``generate_cage``: load -> start -> offset -> resolve -> tighten -> verify, and the report.
+
+The start (step 1) is tried in the order of :func:`warpcage.starts.plan` until one gives a valid
+cage; steps 2-4 and verification are the same for every start but the hull.
+"""
 
 from __future__ import annotations
 
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
 import warp as wp
 
-from .decimate import decimate, target_faces
 from .device import as_numpy_F, as_numpy_V, device_mesh, resolve_device, vec3d_array, vec3i_array
 from .mesh import InputError, bbox_diagonal, clean_mesh, closed_cage
-from .offset import offset_cage, parse_weights, untangle
+from .offset import offset_cage, parse_weights, shorten_offsets, untangle
 from .report import Report
 from .resolve import ResolveOptions, resolve_intersections
 from .shrinkwrap import shrinkwrap_cage
+from .starts import envelope_start, paper_start, plan
 from .tighten import tighten_outliers
-from .verify import verify_cage
+from .verify import connected_components, verify_cage
 
 MAX_REPORTED_LOCATIONS = 200
 
@@ -42,6 +47,37 @@ class CageResult:
         return as_numpy_V(self.V), as_numpy_F(self.F).astype(np.int64)
 
 
+class Stopwatch:
+    """Seconds per named stage; ``with watch.stage("resolve"): ...`` adds to that stage."""
+
+    def __init__(self):
+        self.seconds: dict[str, float] = {}
+
+    @contextmanager
+    def stage(self, name: str):
+        tic = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.seconds[name] = self.seconds.get(name, 0.0) + time.perf_counter() - tic
+
+    def total(self) -> float:
+        return sum(self.seconds.values())
+
+
+@dataclass
+class Settings:
+    """The options of one run that every attempt shares."""
+
+    vertices: int | None
+    faces: int | None
+    weights: tuple
+    resolve: ResolveOptions
+    time_limit: float | None
+    tighten: bool
+    offset: bool
+
+
 def generate_cage(
     V,
     F,
@@ -49,12 +85,14 @@ def generate_cage(
     vertices: int | None = None,
     faces: int | None = None,
     weights="tight",
+    strategy: str = "auto",
     max_steps: int = 16,
     max_iterations: int = 200,
     max_growth: float = 8.0,
     time_limit: float | None = None,
     device: str | None = None,
     initial_cage=None,
+    offset: bool = True,
     fallback: bool = True,
     tighten: bool = True,
     progress=None,
@@ -71,17 +109,24 @@ def generate_cage(
         Target size of the initial cage, in vertices or in faces (not both). Default 500 vertices.
     weights : "tight", "loose" or four numbers
         Face-point weights ``(w1, w2, w3, w4)`` of step 2; they set how far the cage sits.
+    strategy : "auto", "paper", "envelope" or "hull"
+        The start of the cage (step 1): the decimated model (the paper's), the decimated envelope
+        of the model, or the shrink-wrapped convex hull. ``auto`` tries the paper's start where it
+        can work, then the envelope, then the hull (see :func:`warpcage.starts.plan`).
     max_steps : int
         Push steps tried per local correction in step 3.
     max_iterations, max_growth, time_limit
-        Budgets of step 3: iterations, cage faces as a multiple of the initial cage's, seconds.
+        Budgets of step 3: iterations, cage faces as a multiple of the initial cage's, seconds
+        (over all attempts).
     device : str, optional
         Warp device (``"cpu"``, ``"cuda:0"``); default CUDA when present.
     initial_cage : (V0, F0), optional
-        A coarse closed mesh to start from instead of decimating the model.
+        A coarse closed mesh to start from instead of any strategy's start.
+    offset : bool
+        Offset the start along its normals (step 2). ``initial_cage=..., offset=False`` takes a
+        cage as it is, and only removes intersections, tightens and verifies.
     fallback : bool
-        When the paper's method gives no valid cage, shrink-wrap the model's convex hull instead
-        (needs pymeshlab); the report's ``strategy`` says which made the cage.
+        Try the next start of the plan when one gives no valid cage; off tries only the first.
     tighten : bool
         After step 3, pull in the vertices that stand more than three times the cage's median
         clearance away from the model, to that clearance (each move checked). Off gives the
@@ -98,123 +143,166 @@ def generate_cage(
     InputError
         Bad arrays or options (the CLI turns it into exit code 2).
     """
-    seconds = {}
-    tic = time.perf_counter()
+    watch = Stopwatch()
     say = progress or (lambda message: None)
-    device = resolve_device(device)
-    device_input = isinstance(V, wp.array)
-    w = parse_weights(weights)
-    if max_steps < 1:
-        raise InputError(f"max_steps must be at least 1; got {max_steps}")
-    if vertices is None and faces is None and initial_cage is None:
-        vertices = 500
-    options = {"vertices": vertices, "faces": faces, "weights": list(w), "max_steps": max_steps,
-               "max_iterations": max_iterations, "max_growth": max_growth, "time_limit": time_limit,
-               "fallback": fallback, "tighten": tighten}
-    report = Report(options=options, device=device, warp_version=wp.config.version)
-
-    model_V, model_F, cleanup = clean_mesh(as_numpy_V(V), as_numpy_F(F))
-    diag = bbox_diagonal(model_V)
-    report.input = {"vertices": len(model_V), "faces": len(model_F), "bbox_diagonal": diag,
-                    **cleanup.as_dict()}
-    seconds["load"] = time.perf_counter() - tic
-
-    tic = time.perf_counter()
-    if initial_cage is not None:
-        cage_V, cage_F = closed_cage(as_numpy_V(initial_cage[0]), as_numpy_F(initial_cage[1]))
-        report.initial_cage = {"source": "given", "target": None}
-    else:
-        target = target_faces(model_F, vertices, faces)
-        report.initial_cage = {"target": vertices if vertices is not None else faces,
-                               "target_kind": "vertices" if vertices is not None else "faces",
-                               "target_faces": target}
-        if target >= len(model_F):
-            # decimation is optional in the method: a model already coarser than asked is its own start
-            say(f"the model has {len(model_F)} faces, no more than the {target} asked: not decimating")
-            cage_V, cage_F = model_V, model_F
-            report.initial_cage["source"] = "the model itself (target not below its size)"
-        else:
-            say(f"decimating {len(model_F)} faces to about {target}")
-            cage_V, cage_F = decimate(model_V, model_F, target)
-            report.initial_cage["source"] = "quadric edge collapse"
-    report.initial_cage.update(vertices=len(cage_V), faces=len(cage_F))
-    seconds["decimate"] = time.perf_counter() - tic
+    with watch.stage("load"):
+        device = resolve_device(device)
+        device_input = isinstance(V, wp.array)
+        w = parse_weights(weights)
+        if max_steps < 1:
+            raise InputError(f"max_steps must be at least 1; got {max_steps}")
+        if vertices is None and faces is None and initial_cage is None:
+            vertices = 500
+        settings = Settings(vertices, faces, w, ResolveOptions(max_steps=max_steps, max_iterations=max_iterations,
+                            max_growth=max_growth), time_limit, tighten, offset)
+        report = Report(options={"vertices": vertices, "faces": faces, "weights": list(w), "strategy": strategy,
+                                 "max_steps": max_steps, "max_iterations": max_iterations, "max_growth": max_growth,
+                                 "time_limit": time_limit, "offset": offset, "fallback": fallback, "tighten": tighten},
+                        device=device, warp_version=wp.config.version)
+        model_V, model_F, cleanup = clean_mesh(as_numpy_V(V), as_numpy_F(F))
+        given = None if initial_cage is None else closed_cage(as_numpy_V(initial_cage[0]), as_numpy_F(initial_cage[1]))
+        report.input = {"vertices": len(model_V), "faces": len(model_F), "bbox_diagonal": bbox_diagonal(model_V),
+                        **cleanup.as_dict()}
 
     with wp.ScopedDevice(device):
-        tic = time.perf_counter()
-        model = device_mesh(model_V, model_F, winding=True)
-        wp.synchronize_device(device)  # CUDA builds the BVH asynchronously: charge it to this stage
-        seconds["bvh"] = time.perf_counter() - tic
+        with watch.stage("bvh"):
+            model = device_mesh(model_V, model_F, winding=True)
+            model.signed = cleanup.closed  # an open model has no inside: only its distance counts
+            components = int(len(np.unique(connected_components(model_F, len(model_V)))))
+            wp.synchronize_device(device)  # CUDA builds the BVH asynchronously: charge it to this stage
+        report.input["components"] = components
+        starts = ["given"] if given is not None else plan(strategy, cleanup.closed, cleanup.flat, components, len(model_F))
+        if not fallback:
+            starts = starts[:1]
+        attempts = []
+        for start in starts:
+            say(f"start: {start}")
+            attempt = _attempt(start, model_V, model_F, model, given, settings, watch, say)
+            attempts.append(attempt)
+            report.attempts.append(attempt.summary())
+            if attempt.check.valid:
+                break
+            say(f"no valid cage from the {start} start ({', '.join(attempt.check.problems())})")
+        kept = next((a for a in attempts if a.check.valid), None) or min(attempts, key=lambda a: a.problem_count())
+        out_V, out_F = (vec3d_array(kept.V), vec3i_array(kept.F)) if device_input else (kept.V, kept.F)
 
-        tic = time.perf_counter()
-        offset_V, _, offset_distance = offset_cage(cage_V, cage_F, w)
-        cage_V, pulled_back = untangle(cage_V, offset_V, cage_F)
-        report.initial_cage["mean_offset"] = float(offset_distance.mean() / diag)
-        report.initial_cage["offsets_pulled_back"] = pulled_back
-        seconds["offset"] = time.perf_counter() - tic
+    _fill_report(report, kept, model_V, watch)
+    return CageResult(out_V, out_F, kept.check.valid, report)
 
-        tic = time.perf_counter()
-        say(f"resolving intersections of a {len(cage_V)}-vertex cage")
-        cage_V, cage_F, resolved = resolve_intersections(
-            cage_V, cage_F, model,
-            ResolveOptions(max_steps=max_steps, max_iterations=max_iterations, max_growth=max_growth,
-                           time_limit=None if time_limit is None else max(0.0, time_limit - sum(seconds.values()))),
-            progress=say,
-        )
-        report.resolve = resolved.as_dict()
-        seconds["resolve"] = time.perf_counter() - tic
 
-        if tighten and resolved.stopped == "done":
-            tic = time.perf_counter()
-            cage_V, cage_F, report.tighten = tighten_outliers(cage_V, cage_F, model)
-            if report.tighten["moved"]:
-                say(f"pulled in {report.tighten['moved']} of {report.tighten['outliers']} outlying vertices")
-            report.tighten["median_clearance"] /= diag
-            seconds["tighten"] = time.perf_counter() - tic
+@dataclass
+class Attempt:
+    """One start taken through steps 2-4 and verification."""
 
-        tic = time.perf_counter()
+    strategy: str
+    V: np.ndarray
+    F: np.ndarray
+    check: object  # Verification
+    initial_cage: dict
+    resolve: dict
+    tighten: dict
+    stopped: str
+    seconds: dict
+
+    def problem_count(self) -> int:
+        return sum(v for v in self.check.counts.values() if isinstance(v, (int, np.integer)) and not isinstance(v, bool) and v > 0)
+
+    def summary(self) -> dict:
+        return {"strategy": self.strategy, "valid": self.check.valid, "vertices": len(self.V), "faces": len(self.F),
+                "stopped": self.stopped, "problems": self.check.problems(),
+                "seconds": {k: round(v, 4) for k, v in self.seconds.items()}}
+
+
+def _attempt(start, model_V, model_F, model, given, settings: Settings, watch: Stopwatch, say) -> Attempt:
+    """Make a cage from one start and verify it."""
+    mine = Stopwatch()
+    diag = bbox_diagonal(model_V)
+    resolved_dict, tightened, stopped = {}, {}, "done"
+    with mine.stage("start"):
+        V, F, initial = _start(start, model_V, model_F, model, given, settings, say)
+    initial.update(vertices=len(V), faces=len(F))
+    if start == "hull" or not initial.get("usable", True):
+        if not initial.get("usable", True):
+            stopped = "the start is not a closed manifold"
+    else:
+        with mine.stage("offset"):
+            V, initial = _offset(V, F, initial, settings, diag)
+        with mine.stage("resolve"):
+            say(f"resolving intersections of a {len(V)}-vertex cage")
+            left = None if settings.time_limit is None else max(0.0, settings.time_limit - watch.total() - mine.total())
+            options = ResolveOptions(**{**settings.resolve.__dict__, "time_limit": left})
+            V, F, resolved = resolve_intersections(V, F, model, options, progress=say)
+        resolved_dict, stopped = resolved.as_dict(), resolved.stopped
+        if settings.tighten and stopped == "done":
+            with mine.stage("tighten"):
+                V, F, tightened = tighten_outliers(V, F, model)
+            tightened["median_clearance"] /= diag
+            if tightened["moved"]:
+                say(f"pulled in {tightened['moved']} of {tightened['outliers']} outlying vertices")
+    with mine.stage("verify"):
         say("verifying")
-        check = verify_cage(cage_V, cage_F, model_V, model_F, model)
-        seconds["verify"] = time.perf_counter() - tic
-        report.attempts.append(_attempt("paper", check, cage_V, cage_F, resolved.stopped))
-        report.strategy = "paper"
+        check = verify_cage(V, F, model_V, model_F, model)
+    for name, seconds in mine.seconds.items():
+        key = name if name != "start" else ("decimate" if start in ("paper", "envelope") else start)
+        watch.seconds[key] = watch.seconds.get(key, 0.0) + seconds
+    return Attempt(start, V, np.asarray(F, dtype=np.int64), check, initial, resolved_dict, tightened, stopped,
+                   mine.seconds)
 
-        if not check.valid and fallback:
-            tic = time.perf_counter()
-            size = vertices if vertices is not None else (faces // 2 if faces is not None else len(cage_V))
-            say(f"no valid cage by the paper's method ({', '.join(check.problems())}); shrink-wrapping the convex hull")
-            wrap_V, wrap_F, wrapped = shrinkwrap_cage(model_V, model_F, model, max(int(size), 4))
-            seconds["fallback"] = time.perf_counter() - tic
-            tic = time.perf_counter()
-            wrap_check = verify_cage(wrap_V, wrap_F, model_V, model_F, model)
-            seconds["verify_fallback"] = time.perf_counter() - tic
-            report.attempts.append(_attempt(wrapped["strategy"], wrap_check, wrap_V, wrap_F, "done"))
-            report.fallback = wrapped
-            if wrap_check.valid:
-                cage_V, cage_F, check = wrap_V, wrap_F, wrap_check
-                report.strategy = wrapped["strategy"]
-        out_V, out_F = (vec3d_array(cage_V), vec3i_array(cage_F)) if device_input else (cage_V, cage_F)
 
+def _start(start, model_V, model_F, model, given, settings: Settings, say):
+    """The initial cage ``(V, F, record)`` of one start."""
+    if start == "given":
+        return given[0], given[1], {"source": "given", "target": None}
+    target = {"target": settings.vertices if settings.vertices is not None else settings.faces,
+              "target_kind": "vertices" if settings.vertices is not None else "faces"}
+    if start == "paper":
+        say(f"decimating {len(model_F)} faces to the target")
+        V, F, record = paper_start(model_V, model_F, settings.vertices, settings.faces)
+    elif start == "envelope":
+        say("building the envelope of the model")
+        V, F, record = envelope_start(model, model_V, model_F, settings.vertices, settings.faces)
+    else:
+        say("shrink-wrapping the convex hull")
+        size = settings.vertices if settings.vertices is not None else max(int(settings.faces) // 2, 4)
+        V, F, record = shrinkwrap_cage(model_V, model_F, model, max(int(size), 4))
+        record["source"] = record.pop("strategy")
+    return V, F, {**target, **record}
+
+
+def _offset(V, F, initial: dict, settings: Settings, diag: float):
+    """Step 2, and the pull-back of offsets that cross; the envelope's clearance counts towards
+    the paper's distance (the envelope already stands that far from the model)."""
+    if not settings.offset:
+        return V, {**initial, "mean_offset": 0.0, "offsets_pulled_back": 0}
+    offset_V, normals, distance = offset_cage(V, F, settings.weights)
+    if "clearance" in initial:
+        offset_V = shorten_offsets(V, normals, distance, initial["clearance"] * diag)
+    V_out, pulled_back = untangle(V, offset_V, F)
+    moved = np.linalg.norm(V_out - V, axis=1)
+    return V_out, {**initial, "mean_offset": float(moved.mean() / diag), "offsets_pulled_back": pulled_back}
+
+
+def _fill_report(report: Report, kept: Attempt, model_V, watch: Stopwatch) -> None:
+    check = kept.check
+    report.strategy = kept.strategy
+    report.initial_cage = kept.initial_cage
+    report.resolve = kept.resolve
+    report.tighten = kept.tighten
     report.valid = check.valid
     report.checks = check.counts
     report.checks["winding_method"] = check.details["winding_method"]
+    report.quality = check.quality
     report.distances = check.distances
-    report.final_cage = {"vertices": len(cage_V), "faces": len(cage_F)}
-    report.seconds = {k: round(v, 4) for k, v in seconds.items()}
-    report.seconds["total"] = round(sum(seconds.values()), 4)
+    report.final_cage = {"vertices": len(kept.V), "faces": len(kept.F)}
+    report.seconds = {k: round(v, 4) for k, v in watch.seconds.items()}
+    report.seconds["total"] = round(watch.total(), 4)
     if check.valid:
         report.status = "valid"
     else:
-        report.status = f"step 3 stopped ({resolved.stopped}); verification found " + ", ".join(check.problems())
-        if fallback:
-            report.status += "; the shrink-wrap fallback failed too"
-        report.remaining = _locations(cage_V, cage_F, model_V, check.details)
-    return CageResult(out_V, out_F, check.valid, report)
-
-
-def _attempt(strategy: str, check, V, F, stopped: str) -> dict:
-    return {"strategy": strategy, "valid": check.valid, "vertices": len(V), "faces": len(F), "stopped": stopped,
-            "problems": check.problems()}
+        tried = ", ".join(f"{a['strategy']} ({a['stopped']}: {', '.join(a['problems']) or 'no problems'})"
+                          for a in report.attempts)
+        report.status = f"no start gave a valid cage; tried {tried}"
+        report.remaining = _locations(kept.V, kept.F, model_V, check.details)
 
 
 def _locations(V, F, model_V, details) -> dict:

@@ -47,7 +47,11 @@ def segments_hitting(target: DeviceMesh, V: np.ndarray, segments: np.ndarray) ->
 
 
 def nearest_on(target: DeviceMesh, points: np.ndarray, with_sign: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Closest points ``(k, 3)``, their face normals ``(k, 3)`` and inside flags ``(k,)``."""
+    """Closest points ``(k, 3)``, their face normals ``(k, 3)`` and inside flags ``(k,)``.
+
+    The inside flags are all false where ``target`` is not ``signed`` (an open model has no inside).
+    """
+    with_sign = with_sign and target.signed
     k = len(points)
     nearest = wp.empty(k, dtype=wp.vec3d)
     normal = wp.empty(k, dtype=wp.vec3d)

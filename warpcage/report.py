@@ -25,6 +25,7 @@ class Report:
     resolve: dict = field(default_factory=dict)  # iterations, splits, moves, stop reason
     tighten: dict = field(default_factory=dict)  # outlying vertices pulled in after step 3
     checks: dict = field(default_factory=dict)  # count of each problem found by verification
+    quality: dict = field(default_factory=dict)  # triangle quality of the cage (smallest angle, ...)
     distances: dict = field(default_factory=dict)
     remaining: dict = field(default_factory=dict)  # where the problems are, if any
     seconds: dict = field(default_factory=dict)  # per stage
@@ -66,8 +67,13 @@ class Report:
                 f"distance model->cage max {d['model_to_cage_max']:.4f}, mean {d['model_to_cage_mean']:.4f} "
                 f"(of bbox diagonal)"
             )
-        if self.strategy and self.strategy != "paper":
-            lines.append(f"made by the fallback: {self.strategy} (the paper's method left {', '.join(self.attempts[0]['problems'])})")
+        if self.strategy:
+            earlier = [f"{a['strategy']}: {', '.join(a['problems']) or a['stopped']}" for a in self.attempts
+                       if a["strategy"] != self.strategy]
+            lines.append(f"start: {self.strategy}" + (f" (tried before: {'; '.join(earlier)})" if earlier else ""))
+        if self.quality:
+            q = self.quality
+            lines.append(f"triangles: smallest angle {q['min_angle']:.1f} deg, largest edge ratio {q['max_edge_ratio']:.1f}")
         lines.append("time " + ", ".join(f"{k} {v:.2f}s" for k, v in self.seconds.items()) + f" on {self.device}")
         if not self.valid:
             lines.append(f"failed: {self.status}")

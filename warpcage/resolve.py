@@ -403,7 +403,7 @@ def test_candidates(V, F, fans: Fans, starts, dirs, step, num_steps: int, model:
                 vec3d_array(starts), vec3d_array(dirs), wp.array(np.asarray(step, dtype=np.float64), dtype=wp.float64),
                 int_array(fans.apex_vertex), int_array(fans.pair_offsets),
                 wp.array(np.ascontiguousarray(fans.pairs, dtype=np.int32), dtype=wp.vec2i),
-                vec3d_array(outer_normal), num_dirs, int(num_steps), cage.pad, touch,
+                vec3d_array(outer_normal), num_dirs, int(num_steps), cage.pad, touch, int(model.signed),
             ],
             outputs=[model_hits, bad_area, self_hits, folds, apex_inside],
         )

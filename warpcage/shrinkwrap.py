@@ -15,7 +15,7 @@ from .device import DeviceMesh
 from .mesh import InputError, bbox_diagonal
 from .queries import faces_hitting
 from .tighten import pull_in
-from .topology import edge_counts, face_normals, vertex_fan_count
+from .topology import face_normals, is_closed_manifold
 
 SHRINK_STEPS = 16
 SHRINK_ROUNDS = 12
@@ -77,15 +77,9 @@ def hull_cage(V: np.ndarray, F: np.ndarray, target_vertices: int) -> tuple[np.nd
         )
         out = ms.current_mesh()
         rV, rF = np.asarray(out.vertex_matrix(), dtype=np.float64), np.asarray(out.face_matrix(), dtype=np.int64)
-        if _is_closed_manifold(rF, len(rV)):
+        if is_closed_manifold(rF, len(rV)):
             return rV * scale + centre, rF
     return hV * scale + centre, hF
-
-
-def _is_closed_manifold(F: np.ndarray, num_vertices: int) -> bool:
-    if len(F) < 4 or not (np.all(edge_counts(F)[1] == 2) and np.all(edge_counts(F, directed=True)[1] == 1)):
-        return False
-    return bool(np.all(vertex_fan_count(F, num_vertices)[np.unique(F)] == 1))
 
 
 def inflate(V: np.ndarray, F: np.ndarray, model: DeviceMesh, diag: float) -> np.ndarray:

@@ -270,3 +270,11 @@ def vertex_fan_count(F: np.ndarray, num_vertices: int) -> np.ndarray:
     keys, base = pair_keys(np.stack([vertex_of_corner, label_by_corner], 1))
     cycles = np.unique(keys) // base
     return np.bincount(cycles, minlength=num_vertices)
+
+
+def is_closed_manifold(F: np.ndarray, num_vertices: int) -> bool:
+    """At least 4 faces, every edge in exactly two faces and once in each direction, and one fan
+    of faces around every referenced vertex."""
+    if len(F) < 4 or not (np.all(edge_counts(F)[1] == 2) and np.all(edge_counts(F, directed=True)[1] == 1)):
+        return False
+    return bool(np.all(vertex_fan_count(F, num_vertices)[np.unique(F)] == 1))

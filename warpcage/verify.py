@@ -1,8 +1,10 @@
 """The always-on checks behind ``valid``, computed from scratch on the final cage.
 
 Nothing here trusts the bookkeeping of step 3. A cage is valid when it is closed, edge- and
-vertex-manifold, consistently and outwardly oriented, meets the model nowhere, meets itself nowhere,
-and every model vertex lies inside it by generalized winding number.
+vertex-manifold, consistently and outwardly oriented, has no degenerate or sliver triangle and no two
+vertices at one position (:mod:`warpcage.quality`), meets the model nowhere, meets itself nowhere
+(faces that share a vertex or an edge included: they may not overlap or fold onto each other), and
+every model vertex lies inside it by generalized winding number.
 
 Enclosure: the exact (float64, all-faces) winding number decides. When the cage is closed and meets
 the model nowhere, each connected component of the model lies wholly on one side of it, so one exact
@@ -22,7 +24,9 @@ import warp as wp
 from .device import DeviceMesh, device_mesh, vec3d_array
 from .kernels.components import hook_faces, jump_pointers
 from .kernels.winding import winding_numbers
-from .mesh import bbox_diagonal, signed_volume
+from .kernels.quality import MIN_ANGLE_DEGREES
+from .mesh import bbox_diagonal, is_closed, signed_volume
+from .quality import cage_quality
 from .queries import faces_hitting, nearest_on
 from .topology import edge_counts, vertex_fan_count
 
@@ -36,6 +40,7 @@ class Verification:
     valid: bool
     counts: dict
     distances: dict
+    quality: dict = field(default_factory=dict)
     details: dict = field(default_factory=dict)
 
     def problems(self) -> list[str]:
@@ -49,6 +54,9 @@ class Verification:
             "cage_model_intersections": "cage faces intersecting the model",
             "model_vertices_outside": "model vertices outside the cage",
             "self_intersections": "self-intersecting cage faces",
+            "degenerate_faces": "degenerate faces",
+            "sliver_faces": f"faces with an angle under {MIN_ANGLE_DEGREES} degrees",
+            "duplicate_vertices": "vertices at a duplicate position",
         }
         out = [f"{c[key]} {label}" for key, label in names.items() if c.get(key, 0) > 0]
         if not c.get("outward", True):
@@ -91,8 +99,9 @@ def verify_cage(V: np.ndarray, F: np.ndarray, model_V: np.ndarray, model_F: np.n
     Returns
     -------
     Verification
-        ``valid``, the count of every problem, and distances relative to the model's bounding-box
-        diagonal.
+        ``valid``, the count of every problem, triangle quality, and distances relative to the
+        model's bounding-box diagonal, measured at the model's vertices (model to cage) and at the
+        cage's vertices (cage to model); the volume ratio only for a closed model.
     """
     V = np.asarray(V, dtype=np.float64)
     F = np.asarray(F, dtype=np.int64)
@@ -114,6 +123,10 @@ def verify_cage(V: np.ndarray, F: np.ndarray, model_V: np.ndarray, model_F: np.n
         counts["unreferenced_vertices"] = int(len(V) - len(np.unique(F)))
     volume = signed_volume(V, F)
     counts["outward"] = bool(closed and volume > 0.0)
+    diag = bbox_diagonal(model_V)
+    quality = cage_quality(V, F, diag)
+    for key in ("degenerate_faces", "sliver_faces", "duplicate_vertices"):
+        counts[key] = quality[key]
 
     hits = faces_hitting(model, V, F, np.arange(len(F)))
     counts["cage_model_intersections"] = int((hits >= 0).sum())
@@ -136,10 +149,9 @@ def verify_cage(V: np.ndarray, F: np.ndarray, model_V: np.ndarray, model_F: np.n
     details["outside_vertices"] = np.flatnonzero(outside)
     details["winding_method"] = method
 
-    diag = bbox_diagonal(model_V)
     to_cage = np.linalg.norm(nearest - model_V, axis=1)
     to_model = np.linalg.norm(nearest_on(model, V, with_sign=False)[0] - V, axis=1)
-    model_volume = signed_volume(model_V, model_F)
+    model_volume = signed_volume(model_V, model_F) if is_closed(model_F) else 0.0  # an open model has none
     distances = {
         "model_to_cage_max": float(to_cage.max() / diag),
         "model_to_cage_mean": float(to_cage.mean() / diag),
@@ -154,8 +166,11 @@ def verify_cage(V: np.ndarray, F: np.ndarray, model_V: np.ndarray, model_F: np.n
         and counts["cage_model_intersections"] == 0
         and counts["self_intersections"] == 0
         and counts["model_vertices_outside"] == 0
+        and counts["degenerate_faces"] == 0
+        and counts["sliver_faces"] == 0
+        and counts["duplicate_vertices"] == 0
     )
-    return Verification(bool(valid), counts, distances, details)
+    return Verification(bool(valid), counts, distances, quality, details)
 
 
 def _outside_by_component(V, F, model_V, model_F) -> tuple[np.ndarray, str]:

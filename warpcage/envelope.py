@@ -1,0 +1,163 @@
+"""The envelope start: a closed, manifold outer shell around any triangle set.
+
+The paper's start (decimating the model) needs a model that decimates to a closed manifold: open
+surfaces, multi-part and overlapping models, non-manifold scans and flat sheets do not. The
+envelope works on all of them, because it uses the model only as a set of triangles:
+
+1. the unsigned distance to the model (its BVH) is sampled near the level set ``d = clearance``
+   by Warp's sparse marching cubes (a Lipschitz octree, so the cost grows with the envelope's
+   area, not with the grid's volume or the model's size), and the level set is extracted;
+2. the level set has an outer sheet and, inside solids and cavities, inner sheets: only the
+   sheets that lie inside no other sheet are kept, so cavities are filled;
+3. the result is outward-oriented and closed; it is then decimated to the target size like the
+   model is in the paper's start (``warpcage.decimate``).
+
+The clearance and the grid follow the target cage size (:func:`envelope_scale`): the grid
+resolves the cage's edge length several times over, and the clearance keeps the decimated shell
+out of the model except in a few places that step 3 then repairs.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import warp as wp
+import warp.geometry
+
+from .device import DeviceMesh
+from .kernels.envelope import unsigned_distance
+from .mesh import signed_volume
+from .topology import is_closed_manifold
+from .verify import connected_components, exact_winding
+
+CELLS_PER_EDGE = 6.0  # grid cells per target cage edge length
+CLEARANCE_PER_EDGE = 0.25  # envelope clearance, in target cage edge lengths
+MIN_CLEARANCE_CELLS = 1.5  # ... and at least this many grid cells, so that the grid resolves it
+MAX_CELLS = 1024  # grid cells along the longest side, at most
+
+
+@dataclass
+class EnvelopeScale:
+    """Grid cell width and clearance of an envelope, in the model's units."""
+
+    cell: float
+    clearance: float
+
+
+def envelope_scale(area: float, extent: np.ndarray, target_vertices: int) -> EnvelopeScale:
+    """Cell width and clearance for a cage of ``target_vertices`` over a surface of ``area``.
+
+    A closed mesh of n vertices has about 2n faces; near-equilateral faces of side L cover
+    ``2n L^2 sqrt(3) / 4``, which gives the target edge length L.
+    """
+    edge = np.sqrt(2.0 * area / (max(target_vertices, 4) * np.sqrt(3.0)))
+    longest = float(np.max(extent))
+    cell = max(edge / CELLS_PER_EDGE, longest / MAX_CELLS)
+    clearance = max(CLEARANCE_PER_EDGE * edge, MIN_CLEARANCE_CELLS * cell)
+    cell = min(cell, clearance / MIN_CLEARANCE_CELLS)
+    return EnvelopeScale(float(cell), float(clearance))
+
+
+def level_set(model: DeviceMesh, lower: np.ndarray, upper: np.ndarray, scale: EnvelopeScale) -> tuple[np.ndarray, np.ndarray]:
+    """Every sheet of ``{x : d(x, model) = clearance}`` in the box ``[lower, upper]``, as ``(V, F)``.
+
+    ``lower``, ``upper`` : (3,) must lie further than the clearance from the model.
+    """
+    max_distance = float(np.linalg.norm(upper - lower))
+
+    def distance(points: wp.array) -> wp.array:
+        out = wp.empty(points.shape[0], dtype=float, device=points.device)
+        wp.launch(unsigned_distance, dim=points.shape[0], inputs=[model.id, points, max_distance], outputs=[out],
+                  device=points.device)
+        return out
+
+    n = np.maximum(np.ceil((upper - lower) / scale.cell).astype(int), 1) + 1
+    upper = lower + (n - 1) * scale.cell
+    verts, indices = warp.geometry.sparse_marching_cubes(
+        distance, int(n[0]), int(n[1]), int(n[2]), lower=wp.vec3(*lower.astype(np.float32)),
+        upper=wp.vec3(*upper.astype(np.float32)), threshold=scale.clearance, lipschitz_bound=1.0)
+    V = verts.numpy().astype(np.float64)
+    F = indices.numpy().astype(np.int64).reshape(-1, 3)
+    return V, F
+
+
+def outer_sheets(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
+    """Keep the connected components of the closed mesh ``(V, F)`` that lie inside no other one.
+
+    Returns
+    -------
+    V, F : the kept components (unreferenced vertices dropped)
+    dropped : number of components dropped (inner sheets of solids, cavities)
+    """
+    labels = connected_components(F, len(V))
+    face_label = labels[F[:, 0]]
+    ids, representative = np.unique(face_label, return_index=True)
+    if len(ids) == 1:
+        return V, F, 0
+    low = np.array([V[F[face_label == c]].reshape(-1, 3).min(axis=0) for c in ids])
+    high = np.array([V[F[face_label == c]].reshape(-1, 3).max(axis=0) for c in ids])
+    keep = np.ones(len(ids), dtype=bool)
+    for i, c in enumerate(ids):
+        point = V[F[representative[i], 0]][None]
+        for j, d in enumerate(ids):  # only a component whose box holds this one's can hold it
+            if i == j or not (np.all(low[j] <= low[i]) and np.all(high[i] <= high[j])):
+                continue
+            if abs(exact_winding(point, V, F[face_label == d])[0]) >= 0.5:
+                keep[i] = False
+                break
+    kept = np.isin(face_label, ids[keep])
+    used, F_kept = np.unique(F[kept], return_inverse=True)
+    return V[used], F_kept.reshape(-1, 3), int((~keep).sum())
+
+
+def weld_degenerate(V: np.ndarray, F: np.ndarray, tolerance: float) -> tuple[np.ndarray, np.ndarray]:
+    """Merge vertices closer than ``tolerance`` (marching cubes puts two on a grid corner that
+    lies on the level set) and drop the faces that collapse."""
+    key = np.round(V / tolerance).astype(np.int64)
+    _, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    F = inverse.reshape(-1)[F]
+    F = F[(F[:, 0] != F[:, 1]) & (F[:, 1] != F[:, 2]) & (F[:, 2] != F[:, 0])]
+    used, F = np.unique(F, return_inverse=True)
+    return V[first][used], F.reshape(-1, 3)
+
+
+def envelope(model: DeviceMesh, model_V: np.ndarray, model_F: np.ndarray, target_vertices: int):
+    """A closed, outward, manifold shell around the model, at a clearance set by the cage size.
+
+    Parameters
+    ----------
+    model : DeviceMesh of the model (its float32 BVH answers the distance queries)
+    model_V : (n, 3) float array
+    model_F : (m, 3) int array
+    target_vertices : int, size of the cage that will be made from the envelope
+
+    Returns
+    -------
+    V : (k, 3) float64 array
+    F : (l, 3) int64 array
+    record : dict, cell width and clearance (relative to the bounding-box diagonal), grid size,
+        sheets dropped, vertices and faces
+    """
+    low, high = model_V.min(axis=0), model_V.max(axis=0)
+    diag = float(np.linalg.norm(high - low))
+    A, B, C = model_V[model_F[:, 0]], model_V[model_F[:, 1]], model_V[model_F[:, 2]]
+    area = 0.5 * float(np.linalg.norm(np.cross(B - A, C - A), axis=1).sum())
+    # a flat sheet is enclosed by a shell of twice its area; a solid by about its own
+    scale = envelope_scale(max(area, 1e-12 * diag * diag), high - low, target_vertices)
+    margin = scale.clearance + 2.0 * scale.cell
+    V, F = level_set(model, low - margin, high + margin, scale)
+    V, F = weld_degenerate(V, F, 1e-6 * scale.cell)
+    V, F, dropped = outer_sheets(V, F)
+    if signed_volume(V, F) < 0:
+        F = F[:, ::-1].copy()
+    record = {
+        "cell": scale.cell / diag,
+        "clearance": scale.clearance / diag,
+        "grid": [int(np.ceil((high[k] - low[k] + 2 * margin) / scale.cell)) for k in range(3)],
+        "inner_sheets_dropped": dropped,
+        "vertices": len(V),
+        "faces": len(F),
+        "closed_manifold": is_closed_manifold(F, len(V)),
+    }
+    return V, F, record

@@ -1,0 +1,63 @@
+"""Triangle quality of a cage: slivers, degenerate faces and vertices at one position.
+
+A cage for deformation must have no degenerate triangle (coordinates divide by areas) and no
+two vertices at one place. Each count here fails verification; the figures go into the report.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import warp as wp
+
+from .device import vec3d_array, vec3i_array
+from .kernels.quality import MIN_ANGLE_DEGREES, triangle_quality
+
+ALTITUDE_TOLERANCE = 1e-6  # a triangle lower than this (of the model's bounding-box diagonal) is degenerate
+DUPLICATE_TOLERANCE = 1e-9  # vertices closer than this (of the diagonal) share a position
+
+
+def duplicate_positions(V: np.ndarray, tolerance: float) -> int:
+    """Number of vertices of ``V`` (n, 3) within ``tolerance`` (per coordinate) of an earlier one.
+
+    Rounding to a grid of cell ``2 * tolerance`` shifted by 0 or 1 cell-half along each axis: two
+    points closer than ``tolerance`` per coordinate share a cell of at least one of the 8 grids.
+    """
+    if len(V) < 2:
+        return 0
+    cell = 2.0 * tolerance
+    duplicate = np.zeros(len(V), dtype=bool)
+    for shift in np.ndindex(2, 2, 2):
+        keys = np.floor(V / cell + 0.5 * np.asarray(shift)).astype(np.int64)
+        _, first, inverse = np.unique(keys, axis=0, return_index=True, return_inverse=True)
+        duplicate |= first[inverse.reshape(-1)] != np.arange(len(V))
+    return int(duplicate.sum())
+
+
+def cage_quality(V: np.ndarray, F: np.ndarray, diag: float) -> dict:
+    """Triangle quality of the mesh ``(V, F)``, lengths relative to ``diag``.
+
+    Returns
+    -------
+    dict
+        ``min_angle`` (degrees), ``max_edge_ratio`` (longest over shortest edge of a face),
+        ``min_altitude`` (of ``diag``), the stated ``min_angle_allowed``, and the counts that fail
+        verification: ``sliver_faces`` (an angle below it), ``degenerate_faces`` (an altitude
+        below ``ALTITUDE_TOLERANCE``), ``duplicate_vertices``.
+    """
+    n = len(F)
+    angle = wp.empty(n, dtype=wp.float64)
+    altitude = wp.empty(n, dtype=wp.float64)
+    ratio = wp.empty(n, dtype=wp.float64)
+    if n:
+        wp.launch(triangle_quality, dim=n, inputs=[vec3d_array(V), vec3i_array(F)], outputs=[angle, altitude, ratio])
+    angle, altitude, ratio = angle.numpy(), altitude.numpy() / diag, ratio.numpy()
+    degenerate = altitude < ALTITUDE_TOLERANCE
+    return {
+        "min_angle": float(angle.min()) if n else 0.0,
+        "max_edge_ratio": float(ratio.max()) if n else 0.0,
+        "min_altitude": float(altitude.min()) if n else 0.0,
+        "min_angle_allowed": MIN_ANGLE_DEGREES,
+        "sliver_faces": int((~degenerate & (angle < MIN_ANGLE_DEGREES)).sum()),
+        "degenerate_faces": int(degenerate.sum()),
+        "duplicate_vertices": duplicate_positions(np.asarray(V, dtype=np.float64), DUPLICATE_TOLERANCE * diag),
+    }

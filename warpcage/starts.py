@@ -1,0 +1,74 @@
+"""Initial cages (step 1), one function per start, and the order in which ``auto`` tries them.
+
+- ``paper``: quadric edge collapse of the model itself (Toth and Kunkli). It needs a model that
+  decimates to a closed manifold around it: one closed, manifold, non-flat component.
+- ``envelope``: a closed shell around the model at a clearance set by the cage size
+  (:mod:`warpcage.envelope`), decimated the same way. It works on any triangle set; its cost
+  follows the shell's area, not the model's face count.
+- ``hull``: the shrink-wrapped convex hull (:mod:`warpcage.shrinkwrap`), the last resort; it
+  ignores the weights, and is made valid by construction rather than by steps 2-3.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .decimate import decimate, target_faces
+from .envelope import envelope
+from .mesh import InputError
+from .topology import is_closed_manifold
+
+STRATEGIES = ("auto", "paper", "envelope", "hull")
+ENVELOPE_FIRST_FACES = 400_000  # above this many model faces decimating the model costs more than the envelope
+
+
+def plan(strategy: str, closed: bool, flat: bool, components: int, faces: int) -> list[str]:
+    """The starts to try, in order, for a model with these properties.
+
+    ``auto`` tries the paper's start only where it can work (one closed, non-flat component) and
+    where it is not the costlier one (large models go to the envelope first), then the envelope,
+    then the hull. A named strategy is tried alone.
+    """
+    if strategy not in STRATEGIES:
+        raise InputError(f"unknown strategy '{strategy}': use one of {', '.join(STRATEGIES)}")
+    if strategy != "auto":
+        return [strategy]
+    if not closed or flat or components > 1:
+        return ["envelope", "hull"]
+    if faces > ENVELOPE_FIRST_FACES:
+        return ["envelope", "paper", "hull"]
+    return ["paper", "envelope", "hull"]
+
+
+def paper_start(model_V, model_F, vertices, faces) -> tuple[np.ndarray, np.ndarray, dict]:
+    """The model decimated to the target (or the model itself when it is not larger).
+
+    Returns ``(V, F, record)``; ``record["usable"]`` is false when the result is not a closed
+    manifold (then steps 2-3 cannot make a cage of it).
+    """
+    target = target_faces(model_F, vertices, faces)
+    record = {"target_faces": target}
+    if target >= len(model_F):  # decimation is optional in the method
+        V, F = model_V, model_F
+        record["source"] = "the model itself (target not below its size)"
+    else:
+        V, F = decimate(model_V, model_F, target)
+        record["source"] = "quadric edge collapse of the model"
+    record["usable"] = is_closed_manifold(F, len(V))
+    return V, F, record
+
+
+def envelope_start(model, model_V, model_F, vertices, faces) -> tuple[np.ndarray, np.ndarray, dict]:
+    """The envelope of the model, decimated to the target. Returns ``(V, F, record)``."""
+    size = vertices if vertices is not None else max(int(faces) // 2, 4)
+    V, F, shell = envelope(model, model_V, model_F, size)
+    record = {"source": "quadric edge collapse of the envelope", "envelope": shell,
+              "clearance": shell["clearance"]}
+    if not shell["closed_manifold"] or len(F) < 4:
+        record["usable"] = False
+        return V, F, record
+    target = target_faces(F, vertices, faces)
+    record["target_faces"] = target
+    V, F = decimate(V, F, target)
+    record["usable"] = is_closed_manifold(F, len(V))
+    return V, F, record
