@@ -239,3 +239,30 @@ def test_two_disjoint_boxes_vs_overlapping_boxes():
         V = np.concatenate([a[0], other[0]])
         F = np.concatenate([a[1], other[1] + 8])
         assert bool(np.any(self_hits(V, F, np.arange(len(F))) >= 0)) == expected
+
+
+@pytest.mark.parametrize(
+    "B, expected",
+    [
+        pytest.param([[1.0, 0, 0], [0, 0, 0], [0.5, 0.5, 0]], True, id="folded-onto-each-other"),
+        pytest.param([[1.0, 0, 0], [0, 0, 0], [0.5, -1.0, 0]], False, id="flat-neighbours"),
+        pytest.param([[1.0, 0, 0], [0, 0, 0], [0.5, 0.5, 0.5]], False, id="sharp-fold-not-coplanar"),
+    ],
+)
+def test_faces_sharing_an_edge_overlap_only_when_folded(B, expected):
+    """Two faces of one mesh sharing an edge meet along it; lying in one plane on the same side of
+    it, they overlap (every edge-triangle test is skipped there, so only the overlap test sees it)."""
+    V = np.array([[0.0, 0, 0], [1, 0, 0], [0.5, 1, 0]] + B)
+    F = np.array([[0, 1, 2], [4, 3, 5]])
+    V_welded = V[[0, 1, 2, 5]]
+    F_welded = np.array([[0, 1, 2], [1, 0, 3]])
+    assert bool(np.any(self_hits(V_welded, F_welded, np.arange(2)) >= 0)) == expected
+    assert np.all(self_hits(V, F, np.arange(2)) >= 0)  # without shared ids they touch, which counts
+
+
+def test_faces_sharing_a_vertex_in_one_plane():
+    V = np.array([[0.0, 0, 0], [2, 0, 0], [2, 1, 0], [1, 0.1, 0], [1, 0.4, 0], [-1, 0, 0], [-1, -1, 0]])
+    inside = np.array([[0, 1, 2], [0, 3, 4]])  # the second lies in the first's angle
+    apart = np.array([[0, 1, 2], [0, 5, 6]])  # opposite angles at the shared vertex
+    assert np.all(self_hits(V, inside, np.arange(2)) >= 0)
+    assert not np.any(self_hits(V, apart, np.arange(2)) >= 0)

@@ -220,7 +220,7 @@ def test_clean_mesh_leaves_a_clean_mesh_alone():
     assert record.as_dict() == {
         "input_vertices": len(V), "input_faces": len(F), "merged_vertices": 0,
         "unreferenced_vertices_removed": 0, "degenerate_faces_removed": 0, "duplicate_faces_removed": 0,
-        "reoriented": False,
+        "reoriented": False, "closed": True, "flat": False,
     }
     assert face_keys(V2, F2) == face_keys(V, F)
 

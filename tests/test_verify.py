@@ -127,3 +127,60 @@ def test_connected_components_of_shuffled_parts():
     new_part[new_index] = part_of
     least = np.array([np.flatnonzero(new_part == p).min() for p in range(7)])
     np.testing.assert_array_equal(labels, least[new_part])
+
+
+def _box_with_split_bottom(point):
+    """The box cage around the unit sphere with its bottom face (0, 2, 1) split at ``point``."""
+    V, F = box((-1.5, -1.5, -1.5), (1.5, 1.5, 1.5))
+    V = np.concatenate([V, [point]])
+    F = np.concatenate([F[1:], [[0, 2, 8], [2, 1, 8], [1, 0, 8]]])
+    return V, F
+
+
+@pytest.mark.parametrize(
+    "point, problem",
+    [
+        pytest.param([0.0, -1.5, -1.5], "degenerate_faces", id="zero-area-face"),  # on the edge 0-1
+        pytest.param([0.0, -1.49, -1.5], "sliver_faces", id="sliver"),  # 0.4 degrees at vertices 0 and 1
+    ],
+)
+def test_bad_triangles_fail_verification(sphere, point, problem):
+    V, F, model = sphere
+    cage_V, cage_F = _box_with_split_bottom(point)
+    check = verify_cage(cage_V, cage_F, V, F, model)
+    assert not check.valid
+    assert check.counts[problem] == 1
+    assert check.counts["boundary_edges"] == 0 and check.counts["cage_model_intersections"] == 0
+    assert check.quality["min_angle"] < check.quality["min_angle_allowed"]
+
+
+def test_duplicate_vertex_positions_fail_verification(sphere):
+    V, F, model = sphere
+    cage_V, cage_F = box((-1.5, -1.5, -1.5), (1.5, 1.5, 1.5))
+    other_V, other_F = box((1.5, 1.5, 1.5), (2.5, 2.5, 2.5))  # a second box, corner on the first's
+    check = verify_cage(np.concatenate([cage_V, other_V]), np.concatenate([cage_F, other_F + 8]), V, F, model)
+    assert not check.valid and check.counts["duplicate_vertices"] == 1
+
+
+def test_coplanar_fold_of_faces_sharing_an_edge_fails(sphere):
+    """The top of the box as a fan around a vertex pushed, in its plane, past an edge: faces that
+    share an edge then lie on each other (no edge of one crosses the other)."""
+    V, F, model = sphere
+    cage_V, cage_F = box((-1.5, -1.5, -1.5), (1.5, 1.5, 1.5))
+    top = [4, 5, 7, 6]  # the z = 1.5 square, counter-clockwise from above
+    fan = [[top[k], top[(k + 1) % 4], 8] for k in range(4)]
+    cage_F = np.concatenate([cage_F[[0, 1, 4, 5, 6, 7, 8, 9, 10, 11]], fan])
+    centre_V = np.concatenate([cage_V, [[0.0, 0.0, 1.5]]])
+    assert verify_cage(centre_V, cage_F, V, F, model).valid
+    folded_V = np.concatenate([cage_V, [[2.0, 0.0, 1.5]]])  # beyond the edge 5-7 at x = 1.5
+    check = verify_cage(folded_V, cage_F, V, F, model)
+    assert not check.valid and check.counts["self_intersections"] >= 2
+
+
+def test_volume_ratio_only_for_closed_models(sphere):
+    V, F, _ = sphere
+    cage_V, cage_F = box((-1.5, -1.5, -1.5), (1.5, 1.5, 1.5))
+    closed = verify_cage(cage_V, cage_F, V, F, device_mesh(V, F, winding=True))
+    opened = verify_cage(cage_V, cage_F, V, F[1:], device_mesh(V, F[1:], winding=True))
+    assert closed.distances["cage_volume_ratio"] == pytest.approx(27.0 / (4 / 3 * np.pi), rel=0.05)
+    assert opened.distances["cage_volume_ratio"] is None

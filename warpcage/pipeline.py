@@ -14,6 +14,7 @@ import numpy as np
 import warp as wp
 
 from .device import as_numpy_F, as_numpy_V, device_mesh, resolve_device, vec3d_array, vec3i_array
+from .flips import remove_slivers
 from .mesh import InputError, bbox_diagonal, clean_mesh, closed_cage
 from .offset import offset_cage, parse_weights, shorten_offsets, untangle
 from .report import Report
@@ -227,6 +228,7 @@ def _attempt(start, model_V, model_F, model, given, settings: Settings, watch: S
     else:
         with mine.stage("offset"):
             V, initial = _offset(V, F, initial, settings, diag)
+            V, F, initial["sliver_repair"] = remove_slivers(V, F)
         with mine.stage("resolve"):
             say(f"resolving intersections of a {len(V)}-vertex cage")
             left = None if settings.time_limit is None else max(0.0, settings.time_limit - watch.total() - mine.total())

@@ -1,0 +1,89 @@
+"""Strategies: the plan of ``auto``, every strategy's cage passing the independent audit, and
+the errors for unknown strategies."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import warpcage
+from warpcage.audit import audit_cage
+from warpcage.mesh import InputError
+from warpcage.starts import plan
+
+from synthetic import perturbed_sphere
+from test_envelope import INPUTS
+
+pytest.importorskip("pymeshlab")
+
+
+@pytest.mark.parametrize(
+    "closed, flat, components, faces, expected",
+    [
+        (True, False, 1, 10_000, ["paper", "envelope", "hull"]),
+        (False, False, 1, 10_000, ["envelope", "hull"]),  # open: the paper's start cannot work
+        (True, False, 3, 10_000, ["envelope", "hull"]),  # several parts
+        (True, True, 1, 10_000, ["envelope", "hull"]),
+        (True, False, 1, 5_000_000, ["envelope", "paper", "hull"]),  # decimating the model costs more
+    ],
+)
+def test_auto_plan(closed, flat, components, faces, expected):
+    assert plan("auto", closed, flat, components, faces) == expected
+
+
+def test_named_strategy_is_tried_alone():
+    assert plan("hull", True, False, 1, 100) == ["hull"]
+
+
+def test_unknown_strategy_is_an_input_error():
+    V, F = perturbed_sphere(0, subdivisions=2)
+    with pytest.raises(InputError, match="unknown strategy 'fast'"):
+        warpcage.generate_cage(V, F, vertices=50, strategy="fast", device="cpu")
+
+
+@pytest.mark.parametrize("strategy", ["paper", "envelope", "hull"])
+def test_every_strategy_gives_an_audited_cage(strategy):
+    V, F = perturbed_sphere(3, subdivisions=3)
+    result = warpcage.generate_cage(V, F, vertices=80, strategy=strategy, device="cpu")
+    assert result.valid, result.report.status
+    assert result.report.strategy == strategy
+    assert [a["strategy"] for a in result.report.attempts] == [strategy]
+    assert audit_cage(*result.numpy(), V, F)["valid"]
+    assert result.report.quality["min_angle"] >= result.report.quality["min_angle_allowed"]
+
+
+@pytest.mark.parametrize("name", INPUTS)
+def test_auto_cages_every_kind_of_input_from_the_envelope(name):
+    V, F = INPUTS[name]()
+    result = warpcage.generate_cage(V, F, vertices=100, device="cpu")
+    assert result.valid, result.report.status
+    assert result.report.strategy == "envelope"  # no wasted attempt at the paper's start
+    assert result.report.attempts[0]["strategy"] == "envelope"
+    assert audit_cage(*result.numpy(), V, F)["valid"]
+
+
+def test_weights_still_set_the_distance_on_the_envelope_start():
+    V, F = INPUTS["open"]()
+    tight = warpcage.generate_cage(V, F, vertices=100, weights="tight", device="cpu").report
+    loose = warpcage.generate_cage(V, F, vertices=100, weights="loose", device="cpu").report
+    assert tight.strategy == loose.strategy == "envelope"
+    assert loose.distances["model_to_cage_mean"] > 1.2 * tight.distances["model_to_cage_mean"]
+
+
+def test_stalled_start_falls_through_to_the_next(monkeypatch):
+    """When the first start gives no valid cage, the next one in the plan is tried and kept."""
+    import warpcage.pipeline as pipeline
+
+    real = pipeline.paper_start
+
+    def broken(model_V, model_F, vertices, faces):
+        V, F, record = real(model_V, model_F, vertices, faces)
+        return 0.5 * V, F, record  # shrunk into the model: step 3 cannot finish in one iteration
+
+    monkeypatch.setattr(pipeline, "paper_start", broken)
+    V, F = perturbed_sphere(5, subdivisions=3)
+    result = warpcage.generate_cage(V, F, vertices=80, max_iterations=1, device="cpu")
+    assert [a["strategy"] for a in result.report.attempts] == ["paper", "envelope"]
+    assert [a["valid"] for a in result.report.attempts] == [False, True]
+    assert result.valid and result.report.strategy == "envelope"
+    assert result.report.resolve["iterations"] <= 1 or result.report.initial_cage["source"].endswith("envelope")

@@ -1,0 +1,151 @@
+"""Edge flips and collapses that remove slivers from a cage before step 3.
+
+Quadric edge collapse and the offset leave a few slivers on thin parts and sharp creases. No valid
+cage may keep a triangle under the minimum angle of :mod:`warpcage.kernels.quality` (step 3 and
+the tighten step never make one), so before step 3:
+
+- a *cap* (one angle near 180 degrees) gets its longest edge flipped, where that raises the smaller
+  of the two faces' smallest angles and barely bends the surface (the faces nearly coplanar);
+- a *needle* (one edge much shorter than the others) gets that edge collapsed to its midpoint,
+  where the two ends share no neighbour but the two opposite vertices (so the cage stays a
+  closed manifold).
+
+Either may make the cage meet the model or itself in a few places, which step 3 then repairs.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .topology import unique_edges
+
+FLIP_BELOW_DEGREES = 5.0  # faces with a smaller angle get their longest edge flipped, where it helps
+MAX_BEND_DEGREES = 30.0  # ... and where the two faces' normals differ by less than this
+FLIP_ROUNDS = 8
+NEEDLE_RATIO = 0.2  # a sliver whose shortest edge is below this fraction of its middle one is a needle
+
+
+def _min_angles(V: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """Smallest angle (degrees) of each face of ``F`` (m, 3)."""
+    a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
+    lengths = np.sort(np.stack([np.linalg.norm(b - a, axis=1), np.linalg.norm(c - b, axis=1),
+                                np.linalg.norm(a - c, axis=1)], axis=1), axis=1)
+    twice_area = np.linalg.norm(np.cross(b - a, c - a), axis=1)
+    sine = np.clip(twice_area / np.maximum(lengths[:, 1] * lengths[:, 2], 1e-300), 0.0, 1.0)
+    return np.degrees(np.arcsin(sine))
+
+
+def _unit_normal(V, tri):
+    n = np.cross(V[tri[1]] - V[tri[0]], V[tri[2]] - V[tri[0]])
+    return n / max(np.linalg.norm(n), 1e-300)
+
+
+def flip_slivers(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, int]:
+    """Flip the longest edge of sliver faces of the closed mesh ``(V, F)`` where it helps.
+
+    Returns
+    -------
+    F : (m, 3) int64 array, the same vertices and face count, orientation kept
+    flips : int
+    """
+    F = np.array(F, dtype=np.int64)
+    flips = 0
+    cos_bend = np.cos(np.radians(MAX_BEND_DEGREES))
+    for _ in range(FLIP_ROUNDS):
+        angles = _min_angles(V, F)
+        slivers = np.flatnonzero(angles < FLIP_BELOW_DEGREES)
+        if not len(slivers):
+            break
+        face_of = {(int(F[f, k]), int(F[f, (k + 1) % 3])): f for f in range(len(F)) for k in range(3)}
+        edges = {tuple(e) for e in unique_edges(F).tolist()}
+        touched = np.zeros(len(F), dtype=bool)
+        done = 0
+        for f in slivers[np.argsort(angles[slivers])]:
+            if touched[f]:
+                continue
+            tri = F[f]
+            k = int(np.argmax([np.linalg.norm(V[tri[(j + 1) % 3]] - V[tri[j]]) for j in range(3)]))
+            u, w, a = int(tri[k]), int(tri[(k + 1) % 3]), int(tri[(k + 2) % 3])
+            g = face_of.get((w, u))
+            if g is None or touched[g]:
+                continue
+            b = int(next(x for x in F[g] if x != u and x != w))
+            if a == b or (min(a, b), max(a, b)) in edges:
+                continue
+            new = np.array([[u, b, a], [b, w, a]])
+            if _min_angles(V, new).min() <= min(angles[f], angles[g]):
+                continue
+            before = _unit_normal(V, tri) + _unit_normal(V, F[g])
+            n1, n2 = _unit_normal(V, new[0]), _unit_normal(V, new[1])
+            if n1 @ n2 < cos_bend or n1 @ before <= 0 or n2 @ before <= 0:
+                continue
+            F[f], F[g] = new
+            touched[[f, g]] = True
+            edges.discard((min(u, w), max(u, w)))
+            edges.add((min(a, b), max(a, b)))
+            done += 1
+        flips += done
+        if not done:
+            break
+    return F, flips
+
+
+def collapse_needles(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
+    """Collapse the short edge of needle faces (smallest angle under ``FLIP_BELOW_DEGREES``) of
+    the closed manifold ``(V, F)`` to its midpoint, where the link condition holds.
+
+    Returns
+    -------
+    V : (n', 3) float64 array, unreferenced vertices dropped
+    F : (m', 3) int64 array
+    collapses : int
+    """
+    V, F = np.array(V, dtype=np.float64), np.array(F, dtype=np.int64)
+    angles = _min_angles(V, F)
+    merged = np.arange(len(V))
+    dead = np.zeros(len(F), dtype=bool)
+    touched = np.zeros(len(V), dtype=bool)
+    collapses = 0
+    neighbours = [set() for _ in range(len(V))]
+    for a, b in unique_edges(F).tolist():
+        neighbours[a].add(b)
+        neighbours[b].add(a)
+    for f in np.flatnonzero(angles < FLIP_BELOW_DEGREES):
+        tri = F[f]
+        lengths = [np.linalg.norm(V[tri[(j + 1) % 3]] - V[tri[j]]) for j in range(3)]
+        k = int(np.argmin(lengths))
+        p, q = int(tri[k]), int(tri[(k + 1) % 3])
+        if lengths[k] > NEEDLE_RATIO * sorted(lengths)[1] or touched[[p, q]].any():
+            continue
+        if len(neighbours[p] & neighbours[q]) != 2:  # the link condition of an interior edge
+            continue
+        ring = neighbours[p] | neighbours[q]
+        if touched[list(ring)].any():
+            continue
+        V[p] = 0.5 * (V[p] + V[q])
+        merged[q] = p
+        touched[[p, q]] = True
+        touched[list(ring)] = True
+        dead |= np.isin(F, [p, q]).sum(axis=1) == 2
+        collapses += 1
+    if not collapses:
+        return V, F, 0
+    F = merged[F[~dead]]
+    used, F = np.unique(F, return_inverse=True)
+    return V[used], F.reshape(-1, 3), collapses
+
+
+def remove_slivers(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray, dict]:
+    """:func:`flip_slivers` and :func:`collapse_needles`, in turn, while they change something.
+
+    Returns ``(V, F, record)``, the record counting flips, collapses and the slivers left.
+    """
+    flips = collapses = 0
+    for _ in range(FLIP_ROUNDS):
+        F, flipped = flip_slivers(V, F)
+        V, F, collapsed = collapse_needles(V, F)
+        flips, collapses = flips + flipped, collapses + collapsed
+        if not collapsed:
+            break
+    left = int((_min_angles(V, F) < FLIP_BELOW_DEGREES).sum())
+    return V, F, {"flips": flips, "collapses": collapses, "slivers_left": left}
