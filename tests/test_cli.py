@@ -251,12 +251,7 @@ BAD_INPUTS = [
                  "non-finite", id="nan-coordinates"),
     pytest.param(lambda d, m: [_write(d / "inf.obj", _TET.replace("v 0 0 1", "v 0 0 inf") + _TET_FACES), "-o", _out(d)],
                  "non-finite", id="inf-coordinates"),
-    pytest.param(lambda d, m: [_write(d / "flat.obj", "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nf 1 2 3\nf 1 3 4\n"),
-                               "-o", _out(d)], "flat", id="flat-mesh"),
-    pytest.param(lambda d, m: [_write(d / "tilted.obj", "v 0 0 0\nv 1 0 0\nv 1 1 1\nv 0 1 1\nf 1 2 3\nf 1 3 4\n"),
-                               "-o", _out(d), "--device", "cpu"], "flat", id="flat-tilted-mesh"),
-    pytest.param(lambda d, m: [_write(d / "triangle.obj", "v 0 0 0\nv 1 0.5 0.2\nv 0.3 1 0.7\nf 1 2 3\n"),
-                               "-o", _out(d), "--device", "cpu"], "flat", id="single-tilted-triangle"),
+    pytest.param(lambda d, m: [m, "-o", _out(d), "--strategy", "fast"], "invalid choice", id="unknown-strategy"),
     pytest.param(lambda d, m: [m, "-o", _locked_folder(d) + "/cage.obj"], "not writable",
                  id="unwritable-output-folder",
                  marks=pytest.mark.skipif(IS_ROOT, reason="permissions do not bind root")),
@@ -356,7 +351,8 @@ def test_no_valid_cage_exits_1_and_writes_no_cage(capsys, tmp_path, model, monke
     report = json.loads(report_path.read_text())
     assert report["valid"] is False and report["status"] != "valid"
     assert "1 self-intersecting cage faces" in report["status"]
-    assert [a["valid"] for a in report["attempts"]] == [False, False]  # the paper's method, then the fallback
+    assert [a["strategy"] for a in report["attempts"]] == ["paper", "envelope", "hull"]  # every start of the plan
+    assert [a["valid"] for a in report["attempts"]] == [False, False, False]
     assert report["output"] == ""  # nothing was written
 
 
@@ -466,3 +462,30 @@ def test_process_quiet_prints_nothing_on_stdout(tmp_path, model):
                        cwd=tmp_path)
     assert done.returncode == 0, done.stderr
     assert done.stdout == ""
+
+
+@pytest.mark.parametrize(
+    "text",
+    [
+        pytest.param("v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nf 1 2 3\nf 1 3 4\n", id="flat-square"),
+        pytest.param("v 0 0 0\nv 1 0.5 0.2\nv 0.3 1 0.7\nf 1 2 3\n", id="single-tilted-triangle"),
+    ],
+)
+def test_flat_inputs_get_a_thin_shell(tmp_path, text):
+    source = _write(tmp_path / "flat.obj", text)
+    out = tmp_path / "cage.obj"
+    report = tmp_path / "report.json"
+    code = cli.main(["generate", source, "-o", str(out), "--vertices", "40", "--device", "cpu", "-q",
+                 "--report", str(report)])
+    assert code == 0 and out.is_file()
+    data = json.loads(report.read_text())
+    assert data["valid"] and data["strategy"] == "envelope" and data["input"]["flat"]
+
+
+@pytest.mark.parametrize("strategy", ["paper", "envelope", "hull"])
+def test_strategy_option_names_the_start(tmp_path, strategy):
+    out, report = tmp_path / "cage.obj", tmp_path / "report.json"
+    code = cli.main(["generate", "-o", str(out), "--vertices", "100", "--strategy", strategy, "--device", "cpu", "-q",
+                 "--report", str(report)])
+    data = json.loads(report.read_text())
+    assert code == 0 and data["strategy"] == strategy and [a["strategy"] for a in data["attempts"]] == [strategy]

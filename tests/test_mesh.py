@@ -301,25 +301,29 @@ _SQUARE_F = np.array([[0, 1, 2], [0, 2, 3]])
 @pytest.mark.parametrize(
     "V, F, fragment",
     [
-        pytest.param(np.array([[0.0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]]), _SQUARE_F, "flat", id="flat-z"),
-        pytest.param(np.array([[0.0, 0, 0], [0, 1, 0], [0, 1, 1], [0, 0, 1]]) * 1e-4 + 7.0, _SQUARE_F, "flat",
-                     id="flat-x-small-offset"),
         pytest.param(np.ones((4, 3)), _SQUARE_F, "no extent", id="coincident"),
         pytest.param(np.array([[0.0, 0, 0], [1, 0, 0], [2, 0, 0], [0, 0, 1]]), np.array([[0, 1, 2], [0, 0, 3]]),
                      "degenerate", id="all-degenerate"),
-        pytest.param(
-            np.array([[0.0, 0, 0], [1, 0, 0], [1, 1, 1], [0, 1, 1]]), _SQUARE_F, "flat",
-            id="flat-tilted",
-        ),
-        pytest.param(
-            np.array([[0.0, 0, 0], [1, 0.5, 0.2], [0.3, 1, 0.7]]), np.array([[0, 1, 2]]), "flat",
-            id="single-tilted-triangle",
-        ),
     ],
 )
-def test_clean_mesh_rejects_meshes_without_volume(V, F, fragment):
+def test_clean_mesh_rejects_meshes_without_area(V, F, fragment):
     with pytest.raises(InputError, match=fragment):
         clean_mesh(V, F)
+
+
+@pytest.mark.parametrize(
+    "V, F",
+    [
+        pytest.param(np.array([[0.0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]]), _SQUARE_F, id="flat-z"),
+        pytest.param(np.array([[0.0, 0, 0], [0, 1, 0], [0, 1, 1], [0, 0, 1]]) * 1e-4 + 7.0, _SQUARE_F,
+                     id="flat-x-small-offset"),
+        pytest.param(np.array([[0.0, 0, 0], [1, 0.5, 0.2], [0.3, 1, 0.7]]), np.array([[0, 1, 2]]),
+                     id="single-tilted-triangle"),
+    ],
+)
+def test_clean_mesh_marks_flat_meshes(V, F):
+    _, F2, record = clean_mesh(V, F)
+    assert record.flat and not record.closed and len(F2) == len(F)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -64,6 +64,10 @@ def build_parser() -> argparse.ArgumentParser:
     size.add_argument("--faces", type=_positive_int, metavar="N", help="target face count of the initial cage")
     gen.add_argument("--weights", default="tight", metavar="W",
                      help="face-point weights: 'tight' (1/4 each), 'loose' (0.02,0.02,0.95,0.01) or a,b,c,d summing to 1")
+    gen.add_argument("--strategy", default="auto", choices=["auto", "paper", "envelope", "hull"],
+                     help="start of the cage: the decimated model (paper), the decimated envelope of the model, "
+                          "or the shrink-wrapped convex hull; auto (default) tries paper where it can work, "
+                          "then envelope, then hull")
     gen.add_argument("--max-steps", type=_positive_int, default=16, metavar="K",
                      help="push steps tried per local correction (default 16)")
     gen.add_argument("--max-iterations", type=_positive_int, default=200, metavar="K",
@@ -113,7 +117,7 @@ def _generate(args) -> int:
         result = generate_cage(
             V, F, vertices=args.vertices, faces=args.faces, weights=args.weights, max_steps=args.max_steps,
             max_iterations=args.max_iterations, time_limit=args.time_limit, device=args.device,
-            tighten=args.tighten, progress=progress,
+            tighten=args.tighten, strategy=args.strategy, progress=progress,
         )
     except InputError as exc:
         return fail(str(exc), EXIT_USAGE)
