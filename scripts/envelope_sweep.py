@@ -1,0 +1,189 @@
+"""Every start on every kind of mesh: the shared models at several sizes, and a sweep of variants
+against lazy_cage in the same run.
+
+``models``: every model of the models folder at 150, 300, 1500 and 3000 target vertices, tight and
+loose: strategy, verdict (the pipeline's and the independent audit's), distances, smallest angle,
+time. ``sweep``: the shared models, their variants (``scripts/variants.py``: holes, half, overlapping
+copy, flattened, noise) and the sample meshes that pymeshlab ships, each at min(1000, 40% of its
+faces) cage faces, by warpcage and by gpytoolbox's ``lazy_cage``, both checked by the same
+evaluation as the benchmark (``scripts/benchmark.py``).
+
+Usage::
+
+    python scripts/envelope_sweep.py models [--out docs/benchmarks/envelope] [--models a,b]
+    python scripts/envelope_sweep.py sweep [--out docs/benchmarks/envelope] [--no-peer]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from benchmark import evaluate_cage, make_runner  # noqa: E402
+from variants import VARIANTS  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+MODELS = Path(os.environ.get("WARPCAGE_MODELS", ROOT / ".." / "shared" / "models")).resolve()
+TARGETS = [150, 300, 1500, 3000]
+
+
+def _cases_of_models(names):
+    import warpcage
+
+    for name in names:
+        V, F = warpcage.load_mesh(MODELS / f"{name}.ply")
+        yield name, V, F
+
+
+def _sample_meshes():
+    import pymeshlab
+    import warpcage
+
+    folder = Path(pymeshlab.__file__).parent / "tests" / "sample_meshes"
+    for path in sorted(folder.glob("*")):
+        if path.suffix in (".obj", ".ply", ".stl", ".off"):
+            try:
+                yield f"pymeshlab/{path.stem}", *warpcage.load_mesh(path)
+            except warpcage.InputError:
+                continue
+
+
+def run_models(args) -> dict:
+    import warpcage
+
+    names = args.models.split(",") if args.models else [m["name"] for m in json.loads((MODELS / "manifest.json").read_text())]
+    rows = []
+    for name, V, F in _cases_of_models(names):
+        for target in TARGETS:
+            for weights in ("tight", "loose"):
+                tic = time.perf_counter()
+                result = warpcage.generate_cage(V, F, vertices=target, weights=weights, device="cpu")
+                seconds = time.perf_counter() - tic
+                cage_V, cage_F = result.numpy()
+                evaluation = evaluate_cage(cage_V, cage_F, V, F)
+                report = result.report
+                rows.append({"model": name, "faces": len(F), "target": target, "weights": weights,
+                             "strategy": report.strategy, "attempts": [a["strategy"] for a in report.attempts],
+                             "valid": bool(result.valid), "audit_valid": evaluation["audit"]["valid"],
+                             "vertices": len(cage_V), "model_to_cage_max": evaluation.get("model_to_cage_max"),
+                             "model_to_cage_mean": evaluation.get("model_to_cage_mean"),
+                             "min_angle": report.quality.get("min_angle"), "seconds": round(seconds, 3)})
+                print(json.dumps(rows[-1]), flush=True)
+    return {"rows": rows}
+
+
+def run_sweep(args) -> dict:
+    import warpcage
+
+    warp_run = make_runner("warpcage-cpu")
+    peer = None if args.no_peer else make_runner("lazy_cage")
+    names = [m["name"] for m in json.loads((MODELS / "manifest.json").read_text()) if m["faces"] <= args.max_faces]
+    rows = []
+
+    def cases():
+        for name, V, F in _cases_of_models(names):
+            yield name, V, F
+            for variant, make in VARIANTS.items():
+                yield f"{name}/{variant}", *make(V, F)
+        yield from _sample_meshes()
+
+    for name, V, F in cases():
+        faces = int(min(1000, 0.4 * len(F)))
+        row = {"model": name, "faces": len(F), "cage_faces": faces}
+        for method, run in (("warpcage", warp_run), ("lazy_cage", peer)):
+            if run is None:
+                continue
+            tic = time.perf_counter()
+            try:
+                cage_V, cage_F, extra = run(V, F, faces)
+                seconds = time.perf_counter() - tic
+                evaluation = evaluate_cage(cage_V, cage_F, V, F)
+                row[method] = {"seconds": round(seconds, 3), "valid": evaluation["audit"]["valid"],
+                               "max": evaluation.get("model_to_cage_max"), "mean": evaluation.get("model_to_cage_mean"),
+                               **({"strategy": extra["strategy"], "self_valid": extra["self_valid"]} if extra else {})}
+            except Exception as exc:  # a peer that fails is a result too
+                row[method] = {"seconds": round(time.perf_counter() - tic, 3), "valid": False,
+                               "error": f"{type(exc).__name__}: {str(exc)[:120]}"}
+        rows.append(row)
+        print(json.dumps(row), flush=True)
+    return {"rows": rows, "summary": summarize_sweep(rows)}
+
+
+def summarize_sweep(rows) -> dict:
+    ours = [r["warpcage"] for r in rows]
+    valid = [o for o in ours if o["valid"]]
+    both = [r for r in rows if r["warpcage"]["valid"] and r.get("lazy_cage", {}).get("valid")]
+    out = {
+        "models": len(rows),
+        "valid": len(valid),
+        "hull": sum(o.get("strategy") == "hull" for o in valid),
+        "strategies": {s: sum(o.get("strategy") == s for o in valid) for s in ("paper", "envelope", "hull")},
+        "median_max": float(np.median([o["max"] for o in valid])) if valid else None,
+    }
+    if both:
+        out["both_valid"] = len(both)
+        out["peer_valid"] = sum(bool(r.get("lazy_cage", {}).get("valid")) for r in rows)
+        out["median_max_peer"] = float(np.median([r["lazy_cage"]["max"] for r in both]))
+        out["median_max_ours_same_models"] = float(np.median([r["warpcage"]["max"] for r in both]))
+        out["tighter"] = sum(r["warpcage"]["max"] < r["lazy_cage"]["max"] for r in both)
+        out["median_time_ratio_peer_over_ours"] = float(np.median([r["lazy_cage"]["seconds"] / r["warpcage"]["seconds"] for r in both]))
+    return out
+
+
+def _machine() -> str:
+    return f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, {platform.system()}, Python {platform.python_version()}, Warp CPU device"
+
+
+def write(out: Path, kind: str, payload: dict) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    payload = {"machine": _machine(), "date": time.strftime("%Y-%m-%d"), **payload}
+    (out / f"{kind}.json").write_text(json.dumps(payload, indent=1) + "\n")
+    lines = [f"# {'Shared models at every size' if kind == 'models' else 'Sweep against lazy_cage'}", "",
+             f"Machine: {payload['machine']}. Date: {payload['date']}. Distances: max/mean from the model's vertices "
+             "to the cage, of the bounding-box diagonal; `audit`: the independent check (`warpcage.audit`).", ""]
+    if kind == "models":
+        lines += ["| model | faces | target | weights | strategy (attempts) | valid / audit | vertices | max | mean | min angle | s |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|"]
+        for r in payload["rows"]:
+            lines.append(f"| {r['model']} | {r['faces']} | {r['target']} | {r['weights']} | {r['strategy']} ({', '.join(r['attempts'])}) "
+                         f"| {r['valid']} / {r['audit_valid']} | {r['vertices']} | {r['model_to_cage_max']:.4f} | "
+                         f"{r['model_to_cage_mean']:.4f} | {r['min_angle']:.1f} | {r['seconds']:.2f} |")
+    else:
+        s = payload["summary"]
+        lines += ["```", json.dumps(s, indent=1), "```", "",
+                  "| model | faces | cage faces | warpcage strategy | valid | max | s | lazy_cage valid | max | s |",
+                  "|---|---|---|---|---|---|---|---|---|---|"]
+        for r in payload["rows"]:
+            w, p = r["warpcage"], r.get("lazy_cage", {})
+            lines.append(f"| {r['model']} | {r['faces']} | {r['cage_faces']} | {w.get('strategy', '-')} | {w['valid']} | "
+                         f"{w.get('max') or float('nan'):.4f} | {w['seconds']:.2f} | {p.get('valid', '-')} | "
+                         f"{p.get('max') or float('nan'):.4f} | {p.get('seconds', float('nan')):.2f} |")
+    (out / f"{kind}.md").write_text("\n".join(lines) + "\n")
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("kind", choices=["models", "sweep"])
+    parser.add_argument("--out", type=Path, default=ROOT / "docs" / "benchmarks" / "envelope")
+    parser.add_argument("--models", default=None, help="comma-separated names (models run)")
+    parser.add_argument("--no-peer", action="store_true", help="skip lazy_cage (sweep run)")
+    parser.add_argument("--max-faces", type=int, default=60_000, help="largest shared model in the sweep")
+    args = parser.parse_args()
+    import warp as wp
+
+    wp.config.log_level = wp.LOG_WARNING
+    payload = run_models(args) if args.kind == "models" else run_sweep(args)
+    write(args.out, args.kind, payload)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
