@@ -141,3 +141,14 @@ def test_fallback_off_reports_failure_plainly(loaded, device):
     remaining = result.report.remaining
     assert remaining["intersecting_faces"]["count"] == result.report.checks["cage_model_intersections"]
     assert len(remaining["intersecting_faces"]["centroids"]) == min(200, remaining["intersecting_faces"]["count"])
+
+
+def test_a_valid_cage_given_without_offset_comes_back_unchanged():
+    V, F = icosphere(2)
+    first = warpcage.generate_cage(V, F, vertices=60, device="cpu")
+    assert first.valid
+    again = warpcage.generate_cage(V, F, initial_cage=first.numpy(), offset=False, tighten=False, device="cpu")
+    assert again.valid and again.report.strategy == "given"
+    assert np.array_equal(again.numpy()[0], first.numpy()[0]) and np.array_equal(again.numpy()[1], first.numpy()[1])
+    moved = warpcage.generate_cage(V, F, initial_cage=first.numpy(), tighten=False, device="cpu")
+    assert not np.array_equal(moved.numpy()[0], first.numpy()[0])  # the default offsets it again

@@ -228,7 +228,8 @@ def _attempt(start, model_V, model_F, model, given, settings: Settings, watch: S
     else:
         with mine.stage("offset"):
             V, initial = _offset(V, F, initial, settings, diag)
-            V, F, initial["sliver_repair"] = remove_slivers(V, F)
+            if settings.offset:  # a cage taken as it is is not re-meshed either
+                V, F, initial["sliver_repair"] = remove_slivers(V, F)
         with mine.stage("resolve"):
             say(f"resolving intersections of a {len(V)}-vertex cage")
             left = None if settings.time_limit is None else max(0.0, settings.time_limit - watch.total() - mine.total())
