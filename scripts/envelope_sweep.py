@@ -81,7 +81,6 @@ def run_models(args) -> dict:
 
 
 def run_sweep(args) -> dict:
-    import warpcage
 
     warp_run = make_runner("warpcage-cpu")
     peer = None if args.no_peer else make_runner("lazy_cage")
