@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from warpcage.device import device_mesh
-from warpcage.envelope import envelope, envelope_scale, outer_sheets
+from warpcage.envelope import MAX_SHELL_VERTICES, envelope, envelope_scale, outer_sheets
 from warpcage.mesh import clean_mesh, signed_volume
 from warpcage.queries import faces_hitting, nearest_on
 from warpcage.topology import is_closed_manifold
@@ -64,7 +64,7 @@ def test_envelope_is_a_closed_shell_around_the_model(name):
     V, F, _ = clean_mesh(*INPUTS[name]())
     model = device_mesh(V, F, winding=True)
     EV, EF, record = envelope(model, V, F, 150)
-    assert record["closed_manifold"] and is_closed_manifold(EF, len(EV))
+    assert record["closed"] and is_closed_manifold(EF, len(EV))
     assert signed_volume(EV, EF) > 0
     assert not np.any(faces_hitting(model, EV, EF, np.arange(len(EF))) >= 0)
     assert np.all(exact_winding(V, EV, EF) > 0.5)
@@ -95,3 +95,5 @@ def test_scale_follows_the_target_size():
     fine = envelope_scale(1.0, np.ones(3), 400)
     assert fine.cell == pytest.approx(coarse.cell / 2) and fine.clearance == pytest.approx(coarse.clearance / 2)
     assert coarse.clearance >= 1.5 * coarse.cell
+    huge = envelope_scale(1.0, np.ones(3), 1_000_000)  # the shell stays bounded in size
+    assert 1.0 / huge.cell ** 2 <= 1.01 * MAX_SHELL_VERTICES

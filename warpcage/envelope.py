@@ -27,13 +27,12 @@ import warp.geometry
 
 from .device import DeviceMesh
 from .kernels.envelope import unsigned_distance
-from .mesh import signed_volume
-from .topology import is_closed_manifold
+from .mesh import is_closed, signed_volume
 from .verify import connected_components, exact_winding
 
-CELLS_PER_EDGE = 6.0  # grid cells per target cage edge length
-CLEARANCE_PER_EDGE = 0.25  # envelope clearance, in target cage edge lengths
-MIN_CLEARANCE_CELLS = 1.5  # ... and at least this many grid cells, so that the grid resolves it
+CELLS_PER_EDGE = 8.0  # grid cells per target cage edge length
+MIN_CLEARANCE_CELLS = 1.5  # clearance in grid cells: the marching cubes surface stays off the model
+MAX_SHELL_VERTICES = 120_000  # about this many shell vertices at most: coarser cells for large cages
 MAX_CELLS = 1024  # grid cells along the longest side, at most
 
 
@@ -49,14 +48,14 @@ def envelope_scale(area: float, extent: np.ndarray, target_vertices: int) -> Env
     """Cell width and clearance for a cage of ``target_vertices`` over a surface of ``area``.
 
     A closed mesh of n vertices has about 2n faces; near-equilateral faces of side L cover
-    ``2n L^2 sqrt(3) / 4``, which gives the target edge length L.
+    ``2n L^2 sqrt(3) / 4``, which gives the target edge length L. The grid resolves L
+    ``CELLS_PER_EDGE`` times over, but not finer than a shell of about ``MAX_SHELL_VERTICES``
+    vertices (marching cubes puts about one vertex per ``cell^2`` of surface) nor than
+    ``MAX_CELLS`` cells across; the clearance is ``MIN_CLEARANCE_CELLS`` cells.
     """
     edge = np.sqrt(2.0 * area / (max(target_vertices, 4) * np.sqrt(3.0)))
-    longest = float(np.max(extent))
-    cell = max(edge / CELLS_PER_EDGE, longest / MAX_CELLS)
-    clearance = max(CLEARANCE_PER_EDGE * edge, MIN_CLEARANCE_CELLS * cell)
-    cell = min(cell, clearance / MIN_CLEARANCE_CELLS)
-    return EnvelopeScale(float(cell), float(clearance))
+    cell = max(edge / CELLS_PER_EDGE, np.sqrt(area / MAX_SHELL_VERTICES), float(np.max(extent)) / MAX_CELLS)
+    return EnvelopeScale(float(cell), float(MIN_CLEARANCE_CELLS * cell))
 
 
 def level_set(model: DeviceMesh, lower: np.ndarray, upper: np.ndarray, scale: EnvelopeScale) -> tuple[np.ndarray, np.ndarray]:
@@ -111,11 +110,13 @@ def outer_sheets(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray, 
     return V[used], F_kept.reshape(-1, 3), int((~keep).sum())
 
 
-def weld_degenerate(V: np.ndarray, F: np.ndarray, tolerance: float) -> tuple[np.ndarray, np.ndarray]:
-    """Merge vertices closer than ``tolerance`` (marching cubes puts two on a grid corner that
-    lies on the level set) and drop the faces that collapse."""
-    key = np.round(V / tolerance).astype(np.int64)
-    _, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
+def weld_degenerate(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Merge vertices at one position (marching cubes puts one on a grid corner that lies exactly
+    on the level set for each edge there) and drop the faces that collapse."""
+    rows = np.ascontiguousarray(V).view(np.dtype((np.void, V.dtype.itemsize * 3))).reshape(-1)
+    _, first, inverse = np.unique(rows, return_index=True, return_inverse=True)
+    if len(first) == len(V):
+        return V, F
     F = inverse.reshape(-1)[F]
     F = F[(F[:, 0] != F[:, 1]) & (F[:, 1] != F[:, 2]) & (F[:, 2] != F[:, 0])]
     used, F = np.unique(F, return_inverse=True)
@@ -137,7 +138,8 @@ def envelope(model: DeviceMesh, model_V: np.ndarray, model_F: np.ndarray, target
     V : (k, 3) float64 array
     F : (l, 3) int64 array
     record : dict, cell width and clearance (relative to the bounding-box diagonal), grid size,
-        sheets dropped, vertices and faces
+        sheets dropped, vertices and faces, and whether it is closed (every edge in two faces, once
+        each way); the start checks the decimated shell for manifold vertices too
     """
     low, high = model_V.min(axis=0), model_V.max(axis=0)
     diag = float(np.linalg.norm(high - low))
@@ -147,7 +149,7 @@ def envelope(model: DeviceMesh, model_V: np.ndarray, model_F: np.ndarray, target
     scale = envelope_scale(max(area, 1e-12 * diag * diag), high - low, target_vertices)
     margin = scale.clearance + 2.0 * scale.cell
     V, F = level_set(model, low - margin, high + margin, scale)
-    V, F = weld_degenerate(V, F, 1e-6 * scale.cell)
+    V, F = weld_degenerate(V, F)
     V, F, dropped = outer_sheets(V, F)
     if signed_volume(V, F) < 0:
         F = F[:, ::-1].copy()
@@ -158,6 +160,6 @@ def envelope(model: DeviceMesh, model_V: np.ndarray, model_F: np.ndarray, target
         "inner_sheets_dropped": dropped,
         "vertices": len(V),
         "faces": len(F),
-        "closed_manifold": is_closed_manifold(F, len(V)),
+        "closed": bool(len(F) >= 4 and is_closed(F)),
     }
     return V, F, record

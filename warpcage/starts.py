@@ -64,7 +64,7 @@ def envelope_start(model, model_V, model_F, vertices, faces) -> tuple[np.ndarray
     V, F, shell = envelope(model, model_V, model_F, size)
     record = {"source": "quadric edge collapse of the envelope", "envelope": shell,
               "clearance": shell["clearance"]}
-    if not shell["closed_manifold"] or len(F) < 4:
+    if not shell["closed"]:
         record["usable"] = False
         return V, F, record
     target = target_faces(F, vertices, faces)
