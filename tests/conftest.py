@@ -9,6 +9,8 @@ from pathlib import Path
 import pytest
 import warp as wp
 
+from warpcage.device import init_warp
+
 MODELS_DIR = Path(os.environ.get("WARPCAGE_MODELS", Path(__file__).resolve().parents[1] / ".." / "shared" / "models")).resolve()
 # The Warp device the tests run on: the CPU in CI; ``WARPCAGE_TEST_DEVICE=cuda:0`` runs the same tests on a GPU.
 TEST_DEVICE = os.environ.get("WARPCAGE_TEST_DEVICE", "cpu")
@@ -16,7 +18,7 @@ TEST_DEVICE = os.environ.get("WARPCAGE_TEST_DEVICE", "cpu")
 
 def pytest_configure(config):
     wp.config.log_level = wp.LOG_WARNING
-    wp.init()
+    init_warp()  # wp.init() without Warp's note that there is no CUDA driver
 
 
 @pytest.fixture(scope="session")

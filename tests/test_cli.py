@@ -11,7 +11,9 @@ import sys
 import numpy as np
 import pytest
 import trimesh
+import warp as wp
 
+import warpcage.mesh
 import warpcage.pipeline
 from snapshots import folder_snapshot
 from synthetic import perturbed_sphere
@@ -61,7 +63,7 @@ def error_line(err: str) -> str:
     errors = [line for line in lines if "error:" in line]
     assert len(errors) == 1, err
     assert lines[-1] == errors[0], err
-    if lines[-1].startswith("warpcage generate: error:"):  # argparse: usage lines, then the error
+    if lines[-1].startswith(("warpcage generate: error:", "warpcage render: error:")):  # argparse: usage, error
         assert lines[0].startswith("usage:") and all(line.startswith(" ") for line in lines[1:-1]), err
     else:
         assert lines[-1].startswith("warpcage: error: ") and len(lines) == 1, err
@@ -324,6 +326,33 @@ def test_bad_input_exits_2_with_one_line_and_writes_nothing(capsys, tmp_path, mo
     assert after == before
 
 
+PROC_FILE = "/proc/warpcage-cage.obj"  # a folder where permissions say "writable" and creating fails
+
+EARLY_ERRORS = [
+    pytest.param(["--weights", "0.5,0.5,0.5,0.5"], "sum to 1", id="weights"),
+    pytest.param(["--device", "tpu"], "unknown or unavailable device", id="device"),
+    pytest.param(["--device", "cuda:99"], "unknown or unavailable device", id="device-absent"),
+    pytest.param(["--vertices", "3"], "at least 4", id="vertices-3"),
+    pytest.param(["-o", str(PROC_FILE)], "not writable", id="proc-output",
+                 marks=pytest.mark.skipif(not os.path.isdir("/proc/self"), reason="needs Linux's /proc")),
+]
+
+
+@pytest.mark.parametrize("extra, fragment", EARLY_ERRORS)
+def test_bad_options_and_outputs_are_found_before_the_model_is_read(capsys, tmp_path, model, monkeypatch, extra,
+                                                                     fragment):
+    def no_loading(path):
+        raise AssertionError("the model was read before the options were checked")
+
+    monkeypatch.setattr(warpcage.mesh, "load_mesh", no_loading)
+    before = folder_snapshot(tmp_path)
+    code, _, err = run_cli(capsys, model, "-o", _out(tmp_path), *extra, "-q")
+    assert code == cli.EXIT_USAGE, err
+    assert fragment in error_line(err)
+    assert folder_snapshot(tmp_path) == before
+    assert not os.path.exists(PROC_FILE)
+
+
 # ---------------------------------------------------------------------------------------------
 # no valid cage: exit 1
 
@@ -423,12 +452,19 @@ def test_help_lists_every_option(capsys):
         assert option in out, option
 
 
+def test_help_says_a_time_limit_makes_runs_machine_dependent(capsys):
+    _, out, _ = run_cli(capsys, "--help")
+    text = " ".join(out.split())
+    assert "--time-limit" in text and "machine's speed" in text
+
+
 def test_top_level_help_and_missing_command(capsys):
     capsys.readouterr()
     with pytest.raises(SystemExit) as info:
         cli.main(["--help"])
     assert info.value.code == 0
-    assert "generate" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "generate" in out and "render" in out
     with pytest.raises(SystemExit) as info:
         cli.main([])
     assert info.value.code == cli.EXIT_USAGE
@@ -466,3 +502,24 @@ def test_process_quiet_prints_nothing_on_stdout(tmp_path, model):
                        cwd=tmp_path)
     assert done.returncode == 0, done.stderr
     assert done.stdout == ""
+
+
+CUDA_AVAILABLE = wp.is_cuda_available()
+
+
+@pytest.mark.parametrize("device", [["--device", "cpu"], [], ["--device", "cpu", "-q"]], ids=["cpu", "default", "quiet"])
+def test_process_says_nothing_about_cuda_unless_asked(tmp_path, model, device):
+    if not device and CUDA_AVAILABLE:
+        pytest.skip("the default device is a GPU here")
+    done = _run_module(model, "-o", str(tmp_path / "cage.obj"), "--vertices", "60", *device, cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    assert "CUDA" not in done.stderr and "CUDA" not in done.stdout
+
+
+@pytest.mark.skipif(CUDA_AVAILABLE, reason="CUDA is available here")
+def test_process_asking_for_missing_cuda_is_one_line(tmp_path, model):
+    done = _run_module(model, "-o", str(tmp_path / "cage.obj"), "--device", "cuda:0", cwd=tmp_path)
+    assert done.returncode == cli.EXIT_USAGE
+    assert done.stderr.strip().splitlines() == [
+        "warpcage: error: unknown or unavailable device 'cuda:0': no CUDA driver or GPU found (available: cpu)"]
+    assert not (tmp_path / "cage.obj").exists()

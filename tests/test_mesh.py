@@ -13,8 +13,12 @@ from synthetic import box, icosphere, perturbed_sphere, tetrahedron
 from warpcage.mesh import (
     InputError,
     check_arrays,
+    check_output_path,
+    check_writable,
     clean_mesh,
     load_mesh,
+    mesh_arrays,
+    numeric_array,
     save_mesh,
     signed_volume,
 )
@@ -198,6 +202,11 @@ def _inf_vertex():
         pytest.param(_tet_with(F=np.zeros((0, 3), dtype=int)), "no faces", id="no-faces"),
         pytest.param(_tet_with(F=np.array([[0.0, 1.0, 2.5]])), "integers", id="F-fractional"),
         pytest.param(_tet_with(F=np.array([[0.0, 1.0, np.nan]])), "integers", id="F-nan"),
+        pytest.param(_tet_with(V=[[0, 0, 0], [1, 0], [0, 1, 0], [0, 0, 1]]), "array of numbers", id="V-ragged"),
+        pytest.param(_tet_with(V=np.array([["a", "b", "c"]] * 4)), "array of numbers", id="V-strings"),
+        pytest.param(_tet_with(V=trimesh.creation.box()), "array of numbers", id="V-a-mesh-beside-F"),
+        pytest.param(_tet_with(F=np.ones((4, 3), dtype=bool)), "array of numbers", id="F-bools"),
+        pytest.param(_tet_with(F=[[0, 2, 1], [0, 1]]), "array of numbers", id="F-ragged"),
     ],
 )
 def test_check_arrays_rejects(arrays, fragment):
@@ -207,6 +216,43 @@ def test_check_arrays_rejects(arrays, fragment):
     # clean_mesh validates through check_arrays too
     with pytest.raises(InputError, match=fragment):
         clean_mesh(*arrays)
+
+
+def test_numeric_array_keeps_numbers_and_names_the_argument():
+    np.testing.assert_array_equal(numeric_array([[1, 2, 3]], "V", np.float64), [[1.0, 2.0, 3.0]])
+    assert numeric_array(np.arange(3, dtype=np.int32), "F").dtype == np.int32
+    with pytest.raises(InputError, match="^W must be an array of numbers"):
+        numeric_array(object(), "W")
+
+
+# ---------------------------------------------------------------------------------------------
+# mesh_arrays: a trimesh.Trimesh in place of (V, F)
+
+
+def test_mesh_arrays_takes_a_trimesh_apart():
+    mesh = trimesh.Trimesh(*icosphere(1), process=False)
+    V, F = mesh_arrays(mesh)
+    assert V.dtype == np.float64
+    np.testing.assert_array_equal(V, mesh.vertices)
+    np.testing.assert_array_equal(F, mesh.faces)
+
+
+def test_mesh_arrays_passes_arrays_through():
+    V, F = tetrahedron()
+    V2, F2 = mesh_arrays(V, F)
+    assert V2 is V and F2 is F
+
+
+@pytest.mark.parametrize("args, fragment", [
+    pytest.param((tetrahedron()[0],), "F is missing", id="V-alone"),
+    pytest.param((trimesh.creation.box(), tetrahedron()[1]), "trimesh.Trimesh alone", id="mesh-and-F"),
+    pytest.param((tetrahedron()[0], trimesh.creation.box()), "trimesh.Trimesh alone", id="mesh-as-F"),
+    pytest.param((trimesh.Scene([trimesh.creation.box()]),), "F is missing", id="scene"),
+])
+def test_mesh_arrays_says_what_to_pass(args, fragment):
+    with pytest.raises(InputError, match=fragment) as info:
+        mesh_arrays(*args)
+    assert "\n" not in str(info.value)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -397,6 +443,33 @@ def test_save_mesh_is_atomic_when_export_fails(tmp_path, monkeypatch, blob, erro
     assert path.exists() == existing
     # the existing file keeps its bytes, and no temporary file is left beside it
     assert folder_snapshot(tmp_path) == before
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc/self"), reason="needs Linux's /proc")
+def test_check_output_path_tries_the_folder_itself():
+    """Permissions say /proc is writable for root; only making a file there shows it is not."""
+    with pytest.raises(InputError, match="not writable: /proc"):
+        check_output_path("/proc/cage.obj")
+
+
+def test_check_writable_leaves_the_folder_as_it_was(tmp_path):
+    (tmp_path / "model.ply").write_bytes(b"model")
+    before = folder_snapshot(tmp_path)
+    check_writable(tmp_path / "picture.png", [tmp_path / "model.ply"])
+    assert folder_snapshot(tmp_path) == before and sorted(os.listdir(tmp_path)) == ["model.ply"]
+
+
+@pytest.mark.parametrize("name, fragment", [
+    pytest.param("model.ply", "picture path is the input file", id="an-input"),
+    pytest.param("sub/../model.ply", "picture path is the input file", id="an-input-spelled-otherwise"),
+    pytest.param("sub", "picture path is a directory", id="a-directory"),
+    pytest.param("missing/picture.png", "picture folder does not exist", id="missing-folder"),
+])
+def test_check_writable_rejects(tmp_path, name, fragment):
+    (tmp_path / "model.ply").write_bytes(b"model")
+    (tmp_path / "sub").mkdir()
+    with pytest.raises(InputError, match=fragment):
+        check_writable(tmp_path / name, [tmp_path / "model.ply"], what="picture")
 
 
 def test_written_files_get_the_usual_permissions(tmp_path):

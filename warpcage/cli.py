@@ -1,17 +1,23 @@
-"""Command-line front end: ``warpcage generate``.
+"""Command-line front end: ``warpcage generate`` and ``warpcage render``.
 
-Exit codes: 0 a valid cage was written; 1 no valid cage could be made (nothing is written at ``-o``
-unless ``--keep-invalid``); 2 bad input or usage. Errors are one line, never a traceback.
+Exit codes: 0 success (for ``generate``: a valid cage was written); 1 no valid cage could be made
+(nothing is written at ``-o`` unless ``--keep-invalid``), or an internal error; 2 bad input or usage,
+found before any work. Errors are one line, never a traceback.
+
+Each subcommand has its own ``_add_<name>_parser(sub)``, which registers the function that runs it.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 from importlib import resources
 
 EXIT_VALID, EXIT_INVALID, EXIT_USAGE = 0, 1, 2
+UP_AXES = ("x", "y", "z", "-x", "-y", "-z")
+MAX_PICTURE_SIDE = 4096
 
 
 def bundled_model() -> str:
@@ -34,9 +40,30 @@ def _positive_float(text: str) -> float:
         value = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected a number, got '{text}'") from None
-    if not value > 0:
+    if not value > 0 or not math.isfinite(value):
         raise argparse.ArgumentTypeError(f"must be positive, got {text}")
     return value
+
+
+def _finite_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got '{text}'") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"must be finite, got {text}")
+    return value
+
+
+def _picture_size(text: str) -> tuple[int, int]:
+    """``WxH`` in pixels, each side 1..MAX_PICTURE_SIDE."""
+    parts = text.lower().split("x")
+    if len(parts) != 2 or not all(part.strip().isdigit() for part in parts):
+        raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT in pixels such as 800x600, got '{text}'")
+    width, height = (int(part) for part in parts)
+    if not (1 <= width <= MAX_PICTURE_SIDE and 1 <= height <= MAX_PICTURE_SIDE):
+        raise argparse.ArgumentTypeError(f"each side must be 1..{MAX_PICTURE_SIDE} pixels, got '{text}'")
+    return width, height
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -45,6 +72,12 @@ def build_parser() -> argparse.ArgumentParser:
         description="Build verified cages for triangle meshes (Toth and Kunkli's method, on NVIDIA Warp).",
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    _add_generate_parser(sub)
+    _add_render_parser(sub)
+    return parser
+
+
+def _add_generate_parser(sub) -> None:
     gen = sub.add_parser(
         "generate",
         help="build a cage around a mesh",
@@ -69,7 +102,8 @@ def build_parser() -> argparse.ArgumentParser:
     gen.add_argument("--max-iterations", type=_positive_int, default=200, metavar="K",
                      help="iterations of intersection removal (default 200)")
     gen.add_argument("--time-limit", type=_positive_float, default=None, metavar="SECONDS",
-                     help="stop intersection removal after this long (default: no limit)")
+                     help="stop intersection removal after this long (default: no limit); with a limit the "
+                          "cage depends on the machine's speed and load, so runs may differ")
     gen.add_argument("--no-tighten", dest="tighten", action="store_false",
                      help="keep the cage as step 3 left it (default: pull in vertices standing far out)")
     gen.add_argument("--device", default=None, metavar="DEVICE",
@@ -78,52 +112,76 @@ def build_parser() -> argparse.ArgumentParser:
     gen.add_argument("--keep-invalid", action="store_true",
                      help="write the best attempt at -o even when it is not a valid cage")
     gen.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")
-    return parser
+    gen.set_defaults(run=_generate)
+
+
+def _add_render_parser(sub) -> None:
+    ren = sub.add_parser(
+        "render",
+        help="draw a model and its cage into a PNG picture",
+        description=(
+            "Draw MODEL opaque and CAGE translucent with its edges, in software (no display, no GPU), "
+            "and write a PNG. Exit 0: picture written; 2: bad input or usage."
+        ),
+    )
+    ren.add_argument("model", metavar="MODEL", help="the model's mesh file")
+    ren.add_argument("cage", metavar="CAGE", help="the cage's mesh file, e.g. from 'warpcage generate'")
+    ren.add_argument("-o", "--output", required=True, metavar="PICTURE.png", help="where to write the picture")
+    ren.add_argument("--size", type=_picture_size, default=(800, 600), metavar="WxH",
+                     help=f"picture size in pixels (default 800x600, at most {MAX_PICTURE_SIDE} each way)")
+    ren.add_argument("--elev", type=_finite_float, default=20.0, metavar="DEGREES",
+                     help="view angle above the plane normal to the up axis (default 20)")
+    ren.add_argument("--azim", type=_finite_float, default=-35.0, metavar="DEGREES",
+                     help="view angle around the up axis (default -35; 0 looks from the axis after --up "
+                          "in the cycle x, y, z, e.g. from +z for --up y)")
+    ren.add_argument("--up", choices=UP_AXES, default="y", help="the models' up axis (default y)")
+    ren.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")
+    ren.set_defaults(run=_render)
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    return _generate(args)
+    return args.run(args)
+
+
+def _fail(message: str, code: int) -> int:
+    print(f"warpcage: error: {message}", file=sys.stderr)
+    return code
 
 
 def _generate(args) -> int:
     from .mesh import InputError, check_output_path, load_mesh, save_mesh
-
-    def fail(message: str, code: int) -> int:
-        print(f"warpcage: error: {message}", file=sys.stderr)
-        return code
 
     def progress(message: str) -> None:
         if not args.quiet:
             print(f"  {message}", file=sys.stderr, flush=True)
 
     source = args.input or bundled_model()
+    options = dict(vertices=args.vertices, faces=args.faces, weights=args.weights, max_steps=args.max_steps,
+                   max_iterations=args.max_iterations, time_limit=args.time_limit, device=args.device,
+                   tighten=args.tighten)
     try:
+        # everything that can be wrong with the command is found before the model is read
         check_output_path(args.output, source)
         if args.report:
             _check_report_path(args.report, source, args.output)
-        V, F = load_mesh(source)
         import warp as wp
 
         wp.config.log_level = wp.LOG_WARNING
+        from .options import check_options
         from .pipeline import generate_cage
 
+        check_options(**options)
+        V, F = load_mesh(source)
         if not args.quiet:
             print(f"warpcage: {source} ({len(V)} vertices, {len(F)} faces)", file=sys.stderr)
-        result = generate_cage(
-            V, F, vertices=args.vertices, faces=args.faces, weights=args.weights, max_steps=args.max_steps,
-            max_iterations=args.max_iterations, time_limit=args.time_limit, device=args.device,
-            tighten=args.tighten, progress=progress,
-        )
+        result = generate_cage(V, F, **options, progress=progress)
     except InputError as exc:
-        return fail(str(exc), EXIT_USAGE)
-    except ValueError as exc:  # e.g. an unknown device
-        return fail(str(exc).splitlines()[0], EXIT_USAGE)
+        return _fail(str(exc), EXIT_USAGE)
     except KeyboardInterrupt:
-        return fail("interrupted; nothing written", EXIT_INVALID)
+        return _fail("interrupted; nothing written", EXIT_INVALID)
     except Exception as exc:  # a bug: still one line, and nothing written
-        first_line = (str(exc).strip().splitlines() or [""])[0]
-        return fail(f"internal error ({type(exc).__name__}: {first_line}); nothing written", EXIT_INVALID)
+        return _fail(f"internal error ({_first_line(exc)}); nothing written", EXIT_INVALID)
 
     report = result.report
     report.input["path"] = os.path.abspath(source)
@@ -135,7 +193,7 @@ def _generate(args) -> int:
         if args.report:
             report.write(args.report)
     except OSError as exc:
-        return fail(f"could not write the output: {exc.strerror or exc}", EXIT_INVALID)
+        return _fail(f"could not write the output: {exc.strerror or exc}", EXIT_INVALID)
     if not args.quiet:
         print(report.summary())
     if not result.valid:
@@ -147,18 +205,49 @@ def _generate(args) -> int:
     return EXIT_VALID
 
 
+def _render(args) -> int:
+    from .mesh import InputError, check_arrays, check_writable, load_mesh
+
+    try:
+        if os.path.splitext(args.output)[1].lower() != ".png":
+            raise InputError(f"the picture is written as PNG: name it *.png, not {args.output}")
+        check_writable(args.output, [args.model, args.cage], what="picture")
+        model = check_arrays(*load_mesh(args.model))
+        cage = check_arrays(*load_mesh(args.cage))
+    except InputError as exc:
+        return _fail(str(exc), EXIT_USAGE)
+    try:
+        import numpy as np
+
+        from .png import write_png
+        from .render import fit_camera, render
+
+        width, height = args.size
+        camera = fit_camera(np.concatenate([model[0], cage[0]]), width, height, up=args.up, elev=args.elev,
+                            azim=args.azim)
+        write_png(args.output, render(model, cage, camera, up=args.up))
+    except KeyboardInterrupt:
+        return _fail("interrupted; nothing written", EXIT_INVALID)
+    except OSError as exc:
+        return _fail(f"could not write the picture: {exc.strerror or exc}", EXIT_INVALID)
+    except Exception as exc:  # a bug: still one line, and nothing written
+        return _fail(f"internal error ({_first_line(exc)}); nothing written", EXIT_INVALID)
+    if not args.quiet:
+        print(f"wrote {args.output} ({width}x{height})")
+    return EXIT_VALID
+
+
+def _first_line(exc: BaseException) -> str:
+    """``Type: first line of the message`` of an exception."""
+    return f"{type(exc).__name__}: {(str(exc).strip().splitlines() or [''])[0]}"
+
+
 def _check_report_path(path: str, source: str, output: str) -> None:
-    from .mesh import InputError
+    from .mesh import InputError, check_writable
 
     if os.path.abspath(path) == os.path.abspath(output):
         raise InputError("the report path is the cage's output path")
-    folder = os.path.dirname(os.path.abspath(path))
-    if os.path.isdir(path):
-        raise InputError(f"report path is a directory: {path}")
-    if not os.path.isdir(folder) or not os.access(folder, os.W_OK):
-        raise InputError(f"report folder does not exist or is not writable: {folder}")
-    if os.path.exists(path) and os.path.samefile(path, source):
-        raise InputError("report path is the input file")
+    check_writable(path, [source], what="report")
 
 
 if __name__ == "__main__":

@@ -1,4 +1,4 @@
-"""Moving ``(V, F)`` between numpy and Warp, and the static BVH of the model.
+"""Moving ``(V, F)`` between numpy and Warp, the Warp device of a run, and the static BVH of the model.
 
 Kernels take float64 positions (``wp.vec3d``) for their decisions and a float32 ``wp.Mesh`` for the
 broad phase; both are made here, once per mesh, on the current Warp device.
@@ -6,36 +6,129 @@ broad phase; both are made here, once per mesh, on the current Warp device.
 
 from __future__ import annotations
 
+import os
+import sys
+import tempfile
+import threading
 from dataclasses import dataclass
 
 import numpy as np
 import warp as wp
 
+from .mesh import InputError, numeric_array
 
-def resolve_device(device: str | None) -> str:
-    """The Warp device to run on: ``device`` if given, else CUDA when present, else the CPU."""
-    wp.init()
+#: What Warp's native library prints on stderr, when it starts, on a machine without a CUDA driver.
+NO_CUDA_DRIVER_NOTE = "Could not find or load the NVIDIA CUDA driver"
+
+_init_lock = threading.Lock()
+_initialized = False
+
+
+def init_warp() -> None:
+    """Initialise Warp once, without its note that no CUDA driver was found.
+
+    Warp 1.20 has no setting to skip CUDA at start-up: ``wp.init()`` always probes the driver and,
+    where there is none, its native code writes :data:`NO_CUDA_DRIVER_NOTE` straight to file
+    descriptor 2. Only during that call, stderr goes to a temporary file; afterwards every line of
+    it but that note is written back to stderr. Whoever asks for a CUDA device is told by
+    :func:`resolve_device` instead, in one line.
+    """
+    global _initialized
+    with _init_lock:
+        if _initialized:
+            return
+        try:
+            saved = os.dup(2)
+        except OSError:  # no stderr to guard
+            wp.init()
+            _initialized = True
+            return
+        with tempfile.TemporaryFile() as captured:
+            sys.stderr.flush()
+            os.dup2(captured.fileno(), 2)
+            try:
+                wp.init()
+                _initialized = True
+            finally:
+                os.dup2(saved, 2)
+                os.close(saved)
+                captured.seek(0)
+                _echo_all_but_the_note(captured.read())
+
+
+def _echo_all_but_the_note(output: bytes) -> None:
+    """Write ``output`` to stderr, less the lines holding :data:`NO_CUDA_DRIVER_NOTE`."""
+    lines = output.decode("utf-8", errors="replace").splitlines(keepends=True)
+    kept = "".join(line for line in lines if NO_CUDA_DRIVER_NOTE not in line)
+    if kept:
+        sys.stderr.write(kept)
+        sys.stderr.flush()
+
+
+def resolve_device(device=None) -> str:
+    """The Warp device to run on: ``device`` if given, else CUDA when present, else the CPU.
+
+    Parameters
+    ----------
+    device : str, wp.Device or None
+        ``"cpu"``, ``"cuda"``, ``"cuda:0"``, ...
+
+    Returns
+    -------
+    str
+        The device's alias, e.g. ``"cpu"`` or ``"cuda:0"``.
+
+    Raises
+    ------
+    InputError
+        An unknown device, or a CUDA device where CUDA is not available.
+    """
+    init_warp()
     if device is None:
         return "cuda:0" if wp.is_cuda_available() else "cpu"
+    if isinstance(device, wp.Device):
+        return device.alias
+    if not isinstance(device, str):
+        raise InputError(f"device must be a name such as 'cpu' or 'cuda:0'; got {type(device).__name__}")
+    available = ", ".join(str(d) for d in wp.get_devices())
+    name = device.strip().lower()
+    if name.startswith("cuda") and not wp.is_cuda_available():
+        # asked before wp.get_device, which prints native CUDA errors where there is no driver
+        raise InputError(f"unknown or unavailable device '{device}': no CUDA driver or GPU found "
+                         f"(available: {available})")
     try:
-        return str(wp.get_device(device))
-    except Exception:
-        available = ", ".join(str(d) for d in wp.get_devices())
-        raise ValueError(f"unknown or unavailable device '{device}' (available: {available})") from None
+        return str(wp.get_device(name))
+    except (ValueError, RuntimeError):
+        raise InputError(f"unknown or unavailable device '{device}' (available: {available})") from None
 
 
 def as_numpy_V(V) -> np.ndarray:
-    """``(n, 3)`` float64 numpy copy of numpy- or Warp-held positions."""
+    """Float64 numpy copy of numpy- or Warp-held positions; ``wp.vec3``/``wp.vec3d`` give (n, 3).
+
+    The shape of other inputs is left as it is, for :func:`warpcage.mesh.check_arrays` to judge.
+
+    Raises
+    ------
+    InputError
+        ``V`` is not an array of numbers.
+    """
     if isinstance(V, wp.array):
         V = V.numpy()
-    return np.asarray(V, dtype=np.float64).reshape(-1, 3)
+        V = V.reshape(-1, 3) if V.ndim == 1 and V.size % 3 == 0 else V
+    return numeric_array(V, "V", np.float64)
 
 
 def as_numpy_F(F) -> np.ndarray:
-    """``(m, 3)`` integer numpy array of numpy- or Warp-held triangle indices (flat or 2D)."""
+    """Numpy array of numpy- or Warp-held triangle indices; flat ones (length 3m) become (m, 3).
+
+    Raises
+    ------
+    InputError
+        ``F`` is not an array of numbers.
+    """
     if isinstance(F, wp.array):
         F = F.numpy()
-    F = np.asarray(F)
+    F = numeric_array(F, "F")
     return F.reshape(-1, 3) if F.ndim == 1 and F.size % 3 == 0 else F
 
 

@@ -91,16 +91,67 @@ def load_mesh(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
     return V, F.reshape(-1, 3)
 
 
+def mesh_arrays(V, F=None) -> tuple:
+    """The model's ``(V, F)``, given as two arrays or as one ``trimesh.Trimesh`` in ``V``.
+
+    Parameters
+    ----------
+    V : (n, 3) array, ``wp.array``, or trimesh.Trimesh
+    F : (m, 3) array or ``wp.array``; None when ``V`` is a mesh
+
+    Returns
+    -------
+    V, F
+        As given, or the mesh's ``vertices`` (n, 3) float64 and ``faces`` (m, 3).
+
+    Raises
+    ------
+    InputError
+        ``F`` missing beside arrays, or given beside a mesh; a file path instead of a mesh.
+    """
+    if isinstance(V, (str, os.PathLike)):
+        raise InputError(f"V is a path: read the file first, with warpcage.load_mesh('{os.fspath(V)}')")
+    is_mesh = hasattr(V, "vertices") and hasattr(V, "faces")  # trimesh.Trimesh, or alike
+    if is_mesh and F is None:
+        return np.asarray(V.vertices, dtype=np.float64), np.asarray(V.faces)
+    if is_mesh or hasattr(F, "vertices"):
+        raise InputError("pass either a trimesh.Trimesh alone, or V (n, 3) and F (m, 3) arrays")
+    if F is None:
+        raise InputError(f"F is missing: pass V (n, 3) and F (m, 3) arrays, or a trimesh.Trimesh "
+                         f"(got {type(V).__name__} alone)")
+    return V, F
+
+
+def numeric_array(A, name: str, dtype=None) -> np.ndarray:
+    """``np.asarray(A, dtype)``, or :class:`InputError` when ``A`` is not an array of numbers.
+
+    Parameters
+    ----------
+    A : array-like
+    name : str
+        What ``A`` is, for the message (``"V"``, ``"F"``).
+    dtype : numpy dtype, optional
+    """
+    try:
+        array = np.asarray(A, dtype=dtype)
+    except (TypeError, ValueError):
+        kind = type(A).__name__
+        raise InputError(f"{name} must be an array of numbers (got a {kind} that numpy cannot read as one)") from None
+    if array.dtype.kind not in "iuf":
+        raise InputError(f"{name} must be an array of numbers; got dtype {array.dtype}")
+    return array
+
+
 def check_arrays(V, F) -> tuple[np.ndarray, np.ndarray]:
     """Validate user arrays and return them as float64 ``(n, 3)`` and int64 ``(m, 3)``.
 
     Raises
     ------
     InputError
-        Wrong shapes, no faces, non-finite coordinates, out-of-range or negative indices.
+        Not numbers, wrong shapes, no faces, non-finite coordinates, out-of-range or negative indices.
     """
-    V = np.asarray(V, dtype=np.float64)
-    F = np.asarray(F)
+    V = numeric_array(V, "V", np.float64)
+    F = numeric_array(F, "F")
     if V.ndim != 2 or V.shape[1] != 3 or len(V) == 0:
         raise InputError(f"V must be an (n, 3) array of vertex positions, got shape {V.shape}")
     if F.size == 0:
@@ -285,28 +336,54 @@ def atomic_write(path: str | os.PathLike, encode) -> None:
 
 
 def check_output_path(path: str | os.PathLike, input_path: str | os.PathLike | None = None) -> None:
-    """Fail early, before any work, if ``path`` cannot be written.
+    """Fail early, before any work, if the cage cannot be written at ``path``.
 
     Raises
     ------
     InputError
-        Unknown extension, missing or unwritable folder, a directory at ``path``, or ``path`` equal
-        to the input.
+        Unknown extension, or any reason of :func:`check_writable`.
     """
     path = os.fspath(path)
     ext = os.path.splitext(path)[1].lower()
     if ext not in WRITE_FORMATS:
         raise InputError(f"unknown output format '{ext or path}': use one of {', '.join(WRITE_FORMATS)}")
+    check_writable(path, [] if input_path is None else [input_path])
+
+
+def check_writable(path: str | os.PathLike, inputs=(), what: str = "output") -> None:
+    """Fail early if a file cannot be written at ``path`` by :func:`atomic_write`.
+
+    A temporary file is made and removed in the target folder: that is the only test that also
+    catches folders such as ``/proc`` or read-only mounts, where permissions say yes.
+
+    Parameters
+    ----------
+    path : str or PathLike
+    inputs : sequence of paths
+        Files this run reads; ``path`` must not be one of them.
+    what : str
+        The file's role in messages (``"output"``, ``"report"``).
+
+    Raises
+    ------
+    InputError
+        A directory at ``path``, a missing or unwritable folder, or ``path`` equal to an input.
+    """
+    path = os.fspath(path)
     if os.path.isdir(path):
-        raise InputError(f"output path is a directory: {path}")
+        raise InputError(f"{what} path is a directory: {path}")
     folder = os.path.dirname(os.path.abspath(path))
     if not os.path.isdir(folder):
-        raise InputError(f"output folder does not exist: {folder}")
-    if not os.access(folder, os.W_OK):
-        raise InputError(f"output folder is not writable: {folder}")
-    if input_path is not None and os.path.exists(path):
-        if os.path.samefile(path, os.fspath(input_path)):
-            raise InputError("output path is the input file: refusing to overwrite the model")
+        raise InputError(f"{what} folder does not exist: {folder}")
+    for source in inputs:
+        if os.path.exists(path) and os.path.exists(source) and os.path.samefile(path, os.fspath(source)):
+            raise InputError(f"{what} path is the input file {source}: refusing to overwrite it")
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".warpcage-", dir=folder)
+    except OSError as exc:
+        raise InputError(f"{what} folder is not writable: {folder} ({exc.strerror or exc})") from None
+    os.close(fd)
+    os.unlink(probe)
 
 
 def _ply_bytes(V: np.ndarray, F: np.ndarray) -> bytes:

@@ -9,9 +9,10 @@ import numpy as np
 import warp as wp
 
 from .decimate import decimate, target_faces
-from .device import as_numpy_F, as_numpy_V, device_mesh, resolve_device, vec3d_array, vec3i_array
-from .mesh import InputError, bbox_diagonal, clean_mesh, closed_cage
-from .offset import offset_cage, parse_weights, untangle
+from .device import as_numpy_F, as_numpy_V, device_mesh, vec3d_array, vec3i_array
+from .mesh import bbox_diagonal, clean_mesh, closed_cage, mesh_arrays
+from .offset import offset_cage, untangle
+from .options import check_options
 from .report import Report
 from .resolve import ResolveOptions, resolve_intersections
 from .shrinkwrap import shrinkwrap_cage
@@ -41,10 +42,13 @@ class CageResult:
         """``(V, F)`` as numpy arrays, whatever they are held as."""
         return as_numpy_V(self.V), as_numpy_F(self.F).astype(np.int64)
 
+    def __repr__(self) -> str:
+        return f"CageResult({self.report.brief()})"
+
 
 def generate_cage(
     V,
-    F,
+    F=None,
     *,
     vertices: int | None = None,
     faces: int | None = None,
@@ -63,8 +67,8 @@ def generate_cage(
 
     Parameters
     ----------
-    V : (n, 3) float array or ``wp.array`` of ``wp.vec3``/``wp.vec3d``
-        Model vertices.
+    V : (n, 3) float array, ``wp.array`` of ``wp.vec3``/``wp.vec3d``, or a ``trimesh.Trimesh``
+        Model vertices, or the whole model (then without ``F``).
     F : (m, 3) int array, or flat ``wp.array`` of ``wp.int32`` (length 3m)
         Model triangles.
     vertices, faces : int, optional
@@ -77,7 +81,7 @@ def generate_cage(
         Budgets of step 3: iterations, cage faces as a multiple of the initial cage's, seconds.
     device : str, optional
         Warp device (``"cpu"``, ``"cuda:0"``); default CUDA when present.
-    initial_cage : (V0, F0), optional
+    initial_cage : (V0, F0) or trimesh.Trimesh, optional
         A coarse closed mesh to start from instead of decimating the model.
     fallback : bool
         When the paper's method gives no valid cage, shrink-wrap the model's convex hull instead
@@ -100,12 +104,15 @@ def generate_cage(
     """
     seconds = {}
     tic = time.perf_counter()
+    o = check_options(vertices=vertices, faces=faces, weights=weights, max_steps=max_steps,
+                      max_iterations=max_iterations, max_growth=max_growth, time_limit=time_limit, device=device,
+                      initial_cage=initial_cage, fallback=fallback, tighten=tighten, progress=progress)
+    vertices, faces, w, max_steps, max_iterations, max_growth, time_limit, device, initial_cage = (
+        o.vertices, o.faces, o.weights, o.max_steps, o.max_iterations, o.max_growth, o.time_limit, o.device,
+        o.initial_cage)
+    V, F = mesh_arrays(V, F)  # a trimesh.Trimesh given as V holds both
     say = progress or (lambda message: None)
-    device = resolve_device(device)
     device_input = isinstance(V, wp.array)
-    w = parse_weights(weights)
-    if max_steps < 1:
-        raise InputError(f"max_steps must be at least 1; got {max_steps}")
     if vertices is None and faces is None and initial_cage is None:
         vertices = 500
     options = {"vertices": vertices, "faces": faces, "weights": list(w), "max_steps": max_steps,

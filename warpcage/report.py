@@ -3,15 +3,31 @@
 from __future__ import annotations
 
 import json
+import math
 import os
 from dataclasses import dataclass, field
 
 import numpy as np
 
 
-@dataclass
+#: How to read the report's numbers; written into every report as its ``units`` field.
+UNITS = {
+    "lengths": "initial_cage.mean_offset, tighten.median_clearance and every distances.*_max/_mean are "
+               "fractions of the model's bounding-box diagonal (input.bbox_diagonal, in model units)",
+    "distances": "one-sided, measured at vertices: model_to_cage_* from each model vertex to the nearest "
+                 "point of the cage, cage_to_model_* from each cage vertex to the nearest point of the model",
+    "cage_volume_ratio": "cage volume / model volume (null when the model has no positive volume)",
+    "seconds": "wall-clock seconds per stage",
+}
+
+
+@dataclass(repr=False)
 class Report:
-    """What a run did. All distances are relative to the model's bounding-box diagonal."""
+    """What a run did. Lengths are fractions of the model's bounding-box diagonal (see :data:`UNITS`).
+
+    ``to_dict()`` gives plain JSON types, ``to_json()`` the JSON text, ``summary()`` a few lines
+    for a terminal.
+    """
 
     valid: bool = False
     status: str = ""  # "valid", or which stage gave up and why
@@ -31,12 +47,29 @@ class Report:
     device: str = ""
     warp_version: str = ""
     output: str = ""  # where the CLI wrote the cage, if it did
+    units: dict = field(default_factory=lambda: dict(UNITS))
 
-    def as_dict(self) -> dict:
+    def to_dict(self) -> dict:
+        """A copy in plain JSON types: dicts, lists, str, int, float, bool and None.
+
+        Numpy scalars and arrays become numbers and lists; NaN and infinities become None.
+        """
         return _plain(dict(self.__dict__))
 
-    def to_json(self) -> str:
-        return json.dumps(self.as_dict(), indent=2, sort_keys=False)
+    as_dict = to_dict
+
+    def to_json(self, indent: int | None = 2) -> str:
+        """The report as strict JSON text (no NaN), as ``--report`` writes it."""
+        return json.dumps(self.to_dict(), indent=indent, allow_nan=False)
+
+    def brief(self) -> str:
+        """One line: verdict, strategy, cage size, time and device."""
+        verdict = f"valid={self.valid}" + ("" if self.valid else f", status={self.status!r}")
+        return (f"{verdict}, strategy={self.strategy!r}, vertices={self.final_cage.get('vertices')}, "
+                f"faces={self.final_cage.get('faces')}, seconds={self.seconds.get('total')}, device={self.device!r}")
+
+    def __repr__(self) -> str:
+        return f"Report({self.brief()})"
 
     def write(self, path: str | os.PathLike) -> None:
         """Write the JSON atomically."""
@@ -75,7 +108,7 @@ class Report:
 
 
 def _plain(value):
-    """JSON-ready copy: numpy scalars and arrays become Python numbers and lists."""
+    """JSON-ready copy: numpy scalars and arrays become Python numbers and lists, NaN and inf None."""
     if isinstance(value, dict):
         return {str(k): _plain(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
@@ -83,5 +116,7 @@ def _plain(value):
     if isinstance(value, np.ndarray):
         return _plain(value.tolist())
     if isinstance(value, np.generic):
-        return value.item()
+        return _plain(value.item())
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
     return value
