@@ -3,7 +3,6 @@ the errors for unknown strategies."""
 
 from __future__ import annotations
 
-import numpy as np
 import pytest
 
 import warpcage

@@ -13,10 +13,11 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from .device import as_numpy_F, as_numpy_V, device_mesh, resolve_device, vec3d_array, vec3i_array
+from .device import as_numpy_F, as_numpy_V, device_mesh, vec3d_array, vec3i_array
 from .flips import remove_slivers
-from .mesh import InputError, bbox_diagonal, clean_mesh, closed_cage
-from .offset import offset_cage, parse_weights, shorten_offsets, untangle
+from .mesh import bbox_diagonal, clean_mesh, closed_cage, mesh_arrays
+from .offset import offset_cage, shorten_offsets, untangle
+from .options import check_options
 from .report import Report
 from .resolve import ResolveOptions, resolve_intersections
 from .shrinkwrap import shrinkwrap_cage
@@ -46,6 +47,9 @@ class CageResult:
     def numpy(self) -> tuple[np.ndarray, np.ndarray]:
         """``(V, F)`` as numpy arrays, whatever they are held as."""
         return as_numpy_V(self.V), as_numpy_F(self.F).astype(np.int64)
+
+    def __repr__(self) -> str:
+        return f"CageResult({self.report.brief()})"
 
 
 class Stopwatch:
@@ -81,7 +85,7 @@ class Settings:
 
 def generate_cage(
     V,
-    F,
+    F=None,
     *,
     vertices: int | None = None,
     faces: int | None = None,
@@ -121,7 +125,7 @@ def generate_cage(
         (over all attempts).
     device : str, optional
         Warp device (``"cpu"``, ``"cuda:0"``); default CUDA when present.
-    initial_cage : (V0, F0), optional
+    initial_cage : (V0, F0) or trimesh.Trimesh, optional
         A coarse closed mesh to start from instead of any strategy's start.
     offset : bool
         Offset the start along its normals (step 2). ``initial_cage=..., offset=False`` takes a
@@ -147,19 +151,22 @@ def generate_cage(
     watch = Stopwatch()
     say = progress or (lambda message: None)
     with watch.stage("load"):
-        device = resolve_device(device)
+        o = check_options(vertices=vertices, faces=faces, weights=weights, strategy=strategy, max_steps=max_steps,
+                          max_iterations=max_iterations, max_growth=max_growth, time_limit=time_limit, device=device,
+                          initial_cage=initial_cage, offset=offset, fallback=fallback, tighten=tighten,
+                          progress=progress)
+        V, F = mesh_arrays(V, F)  # a trimesh.Trimesh given as V holds both
         device_input = isinstance(V, wp.array)
-        w = parse_weights(weights)
-        if max_steps < 1:
-            raise InputError(f"max_steps must be at least 1; got {max_steps}")
-        if vertices is None and faces is None and initial_cage is None:
-            vertices = 500
-        settings = Settings(vertices, faces, w, ResolveOptions(max_steps=max_steps, max_iterations=max_iterations,
-                            max_growth=max_growth), time_limit, tighten, offset)
-        report = Report(options={"vertices": vertices, "faces": faces, "weights": list(w), "strategy": strategy,
-                                 "max_steps": max_steps, "max_iterations": max_iterations, "max_growth": max_growth,
-                                 "time_limit": time_limit, "offset": offset, "fallback": fallback, "tighten": tighten},
-                        device=device, warp_version=wp.config.version)
+        vertices = 500 if o.vertices is None and o.faces is None and o.initial_cage is None else o.vertices
+        settings = Settings(vertices, o.faces, o.weights, ResolveOptions(max_steps=o.max_steps,
+                            max_iterations=o.max_iterations, max_growth=o.max_growth), o.time_limit, o.tighten,
+                            o.offset)
+        report = Report(options={"vertices": vertices, "faces": o.faces, "weights": list(o.weights),
+                                 "strategy": o.strategy, "max_steps": o.max_steps, "max_iterations": o.max_iterations,
+                                 "max_growth": o.max_growth, "time_limit": o.time_limit, "offset": o.offset,
+                                 "fallback": o.fallback, "tighten": o.tighten},
+                        device=o.device, warp_version=wp.config.version)
+        device, initial_cage, strategy, fallback = o.device, o.initial_cage, o.strategy, o.fallback
         model_V, model_F, cleanup = clean_mesh(as_numpy_V(V), as_numpy_F(F))
         given = None if initial_cage is None else closed_cage(as_numpy_V(initial_cage[0]), as_numpy_F(initial_cage[1]))
         report.input = {"vertices": len(model_V), "faces": len(model_F), "bbox_diagonal": bbox_diagonal(model_V),
