@@ -8,7 +8,9 @@ the tighten step never make one), so before step 3:
   of the two faces' smallest angles and barely bends the surface (the faces nearly coplanar);
 - a *needle* (one edge much shorter than the others) gets that edge collapsed to its midpoint,
   where the two ends share no neighbour but the two opposite vertices (so the cage stays a
-  closed manifold).
+  closed manifold);
+- what is left has its vertices moved half way to the centre of their ring of neighbours, in
+  their tangent plane (the surface barely moves, the angles open up), and the above is repeated.
 
 Either may make the cage meet the model or itself in a few places, which step 3 then repairs.
 """
@@ -22,6 +24,7 @@ from .topology import unique_edges
 FLIP_BELOW_DEGREES = 5.0  # faces with a smaller angle get their longest edge flipped, where it helps
 MAX_BEND_DEGREES = 30.0  # ... and where the two faces' normals differ by less than this
 FLIP_ROUNDS = 8
+RELAX_AFTER = 1  # rounds of flips and collapses before vertices are moved too
 NEEDLE_RATIO = 0.2  # a sliver whose shortest edge is below this fraction of its middle one is a needle
 
 
@@ -135,17 +138,43 @@ def collapse_needles(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarr
     return V[used], F.reshape(-1, 3), collapses
 
 
+def relax_slivers(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, int]:
+    """Move the vertices of faces with an angle under ``FLIP_BELOW_DEGREES`` half way to the centre
+    of their ring of neighbours, within their tangent plane. Returns ``(V, moved)``."""
+    slivers = np.flatnonzero(_min_angles(V, F) < FLIP_BELOW_DEGREES)
+    if not len(slivers):
+        return V, 0
+    edges = unique_edges(F)
+    ring_sum = np.zeros_like(V)
+    np.add.at(ring_sum, edges[:, 0], V[edges[:, 1]])
+    np.add.at(ring_sum, edges[:, 1], V[edges[:, 0]])
+    degree = np.bincount(edges.reshape(-1), minlength=len(V))[:, None]
+    normal = np.zeros_like(V)
+    face_normal = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
+    np.add.at(normal, F.reshape(-1), np.repeat(face_normal, 3, axis=0))
+    normal /= np.maximum(np.linalg.norm(normal, axis=1), 1e-300)[:, None]
+    moving = np.unique(F[slivers].reshape(-1))
+    step = 0.5 * (ring_sum[moving] / np.maximum(degree[moving], 1) - V[moving])
+    step -= (step * normal[moving]).sum(axis=1)[:, None] * normal[moving]
+    V = V.copy()
+    V[moving] += step
+    return V, int(len(moving))
+
+
 def remove_slivers(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray, dict]:
     """:func:`flip_slivers` and :func:`collapse_needles`, in turn, while they change something.
 
     Returns ``(V, F, record)``, the record counting flips, collapses and the slivers left.
     """
-    flips = collapses = 0
-    for _ in range(FLIP_ROUNDS):
+    flips = collapses = relaxed = 0
+    for round_ in range(FLIP_ROUNDS):
         F, flipped = flip_slivers(V, F)
         V, F, collapsed = collapse_needles(V, F)
         flips, collapses = flips + flipped, collapses + collapsed
-        if not collapsed:
-            break
+        if not collapsed and round_ >= RELAX_AFTER:
+            V, moved = relax_slivers(V, F)
+            relaxed += moved
+            if not moved:
+                break
     left = int((_min_angles(V, F) < FLIP_BELOW_DEGREES).sum())
-    return V, F, {"flips": flips, "collapses": collapses, "slivers_left": left}
+    return V, F, {"flips": flips, "collapses": collapses, "relaxed_vertices": relaxed, "slivers_left": left}

@@ -16,21 +16,39 @@ ALTITUDE_TOLERANCE = 1e-6  # a triangle lower than this (of the model's bounding
 DUPLICATE_TOLERANCE = 1e-9  # vertices closer than this (of the diagonal) share a position
 
 
-def duplicate_positions(V: np.ndarray, tolerance: float) -> int:
-    """Number of vertices of ``V`` (n, 3) within ``tolerance`` (per coordinate) of an earlier one.
-
-    Rounding to a grid of cell ``2 * tolerance`` shifted by 0 or 1 cell-half along each axis: two
-    points closer than ``tolerance`` per coordinate share a cell of at least one of the 8 grids.
-    """
-    if len(V) < 2:
-        return 0
+def _shifted_cells(V: np.ndarray, tolerance: float):
+    """Integer cells of ``V`` (n, 3) on the 8 grids of cell ``2 * tolerance`` shifted by 0 or 1
+    cell-half along each axis: two points closer than ``tolerance`` per coordinate share a cell
+    of at least one of them. Yields ``(n,)`` int64 keys, one array per grid."""
     cell = 2.0 * tolerance
-    duplicate = np.zeros(len(V), dtype=bool)
     for shift in np.ndindex(2, 2, 2):
         keys = np.floor(V / cell + 0.5 * np.asarray(shift)).astype(np.int64)
-        _, first, inverse = np.unique(keys, axis=0, return_index=True, return_inverse=True)
+        yield (keys[:, 0] * 73856093) ^ (keys[:, 1] * 19349663) ^ (keys[:, 2] * 83492791)
+
+
+def duplicate_positions(V: np.ndarray, tolerance: float) -> int:
+    """Number of vertices of ``V`` (n, 3) that share a cell of :func:`_shifted_cells` with an
+    earlier one: each vertex within ``tolerance`` (per coordinate) of an earlier one counts (a hash
+    collision can count a pair up to twice that far apart)."""
+    if len(V) < 2:
+        return 0
+    duplicate = np.zeros(len(V), dtype=bool)
+    for keys in _shifted_cells(V, tolerance):
+        _, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
         duplicate |= first[inverse.reshape(-1)] != np.arange(len(V))
     return int(duplicate.sum())
+
+
+def coincident(points: np.ndarray, V: np.ndarray, tolerance: float) -> np.ndarray:
+    """``(k,)`` bool: whether each of ``points`` (k, 3) shares a cell of :func:`_shifted_cells` with a
+    vertex of ``V`` (n, 3) or with another of ``points``. Moves use it to refuse an end position on
+    top of another vertex."""
+    both = np.concatenate([np.asarray(V, dtype=np.float64), np.asarray(points, dtype=np.float64)])
+    clash = np.zeros(len(points), dtype=bool)
+    for keys in _shifted_cells(both, tolerance):
+        _, inverse, counts = np.unique(keys, return_inverse=True, return_counts=True)
+        clash |= counts[inverse.reshape(-1)][len(V):] > 1
+    return clash
 
 
 def cage_quality(V: np.ndarray, F: np.ndarray, diag: float) -> dict:

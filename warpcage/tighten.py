@@ -17,6 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from .device import DeviceMesh
+from .quality import DUPLICATE_TOLERANCE, coincident
 from .queries import nearest_on
 from .resolve import ResolveRecord, applicable_fans, independent_fans, test_candidates
 from .topology import apply_fans, vertex_move_fans
@@ -52,6 +53,7 @@ def pull_in(V: np.ndarray, F: np.ndarray, model: DeviceMesh, clearance: float, m
     moves = 0
     record = ResolveRecord()
     for _ in range(rounds):
+        extent = float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
         remaining = np.asarray(movable, dtype=np.int64)
         moved_this_round = 0
         while len(remaining):
@@ -68,6 +70,9 @@ def pull_in(V: np.ndarray, F: np.ndarray, model: DeviceMesh, clearance: float, m
             go = clear.any(axis=1)
             fans, furthest = fans.subset(np.flatnonzero(go)), furthest[go]
             apex = starts[go] + dirs[go] * (furthest + 1)[:, None]
+            still = np.setdiff1d(np.arange(len(V)), fans.apex_vertex)
+            apart = ~coincident(apex, V[still], DUPLICATE_TOLERANCE * extent)  # no two vertices at one place
+            fans, apex = fans.subset(np.flatnonzero(apart)), apex[apart]
             keep = applicable_fans(V, F, fans, apex, record)
             V, F, _ = apply_fans(V, F, fans.subset(keep), apex[keep])
             moved_this_round += len(keep)
