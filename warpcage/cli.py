@@ -1,7 +1,9 @@
-"""Command-line front end: ``warpcage generate``.
+"""Command-line front end: ``warpcage generate``, ``warpcage batch`` and ``warpcage verify``.
 
 Exit codes: 0 a valid cage was written; 1 no valid cage could be made (nothing is written at ``-o``
 unless ``--keep-invalid``); 2 bad input or usage. Errors are one line, never a traceback.
+``batch``: 0 when every model got a valid cage, 1 when some did not, 2 bad usage. ``verify``: 0 the
+cage is valid, 1 it is not, 2 a file could not be read.
 """
 
 from __future__ import annotations
@@ -44,6 +46,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="warpcage",
         description="Build verified cages for triangle meshes (Toth and Kunkli's method, on NVIDIA Warp).",
     )
+    parser.add_argument("--version", action="version", version=f"warpcage {_version()}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     gen = sub.add_parser(
         "generate",
@@ -78,12 +81,33 @@ def build_parser() -> argparse.ArgumentParser:
     gen.add_argument("--keep-invalid", action="store_true",
                      help="write the best attempt at -o even when it is not a valid cage")
     gen.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")
+    _add_batch_parser(sub)
+    _add_verify_parser(sub)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    return _generate(args)
+    handler = getattr(args, "handler", None)
+    return handler(args) if handler is not None else _generate(args)
+
+
+def _version() -> str:
+    from . import __version__
+
+    return __version__
+
+
+def _quiet_warp() -> None:
+    """Warp's start-up and kernel-loading messages off (warnings stay)."""
+    import warp as wp
+
+    wp.config.log_level = wp.LOG_WARNING
+
+
+def _fail(message: str, code: int) -> int:
+    print(f"warpcage: error: {message}", file=sys.stderr)
+    return code
 
 
 def _generate(args) -> int:
@@ -126,7 +150,7 @@ def _generate(args) -> int:
         return fail(f"internal error ({type(exc).__name__}: {first_line}); nothing written", EXIT_INVALID)
 
     report = result.report
-    report.input["path"] = os.path.abspath(source)
+    report.record_input(source)
     V_out, F_out = result.numpy()
     try:
         if result.valid or args.keep_invalid:
@@ -159,6 +183,190 @@ def _check_report_path(path: str, source: str, output: str) -> None:
         raise InputError(f"report folder does not exist or is not writable: {folder}")
     if os.path.exists(path) and os.path.samefile(path, source):
         raise InputError("report path is the input file")
+
+
+def _add_cage_options(parser: argparse.ArgumentParser) -> None:
+    """The options of the cage itself, as ``generate`` has them (``--strategy`` passed on only when given)."""
+    size = parser.add_mutually_exclusive_group()
+    size.add_argument("--vertices", type=_positive_int, metavar="N",
+                      help="target vertex count of the initial cage (default 500)")
+    size.add_argument("--faces", type=_positive_int, metavar="N", help="target face count of the initial cage")
+    parser.add_argument("--weights", default="tight", metavar="W",
+                        help="face-point weights: 'tight' (1/4 each), 'loose' (0.02,0.02,0.95,0.01) or a,b,c,d summing to 1")
+    parser.add_argument("--max-steps", type=_positive_int, default=16, metavar="K",
+                        help="push steps tried per local correction (default 16)")
+    parser.add_argument("--max-iterations", type=_positive_int, default=200, metavar="K",
+                        help="iterations of intersection removal (default 200)")
+    parser.add_argument("--time-limit", type=_positive_float, default=None, metavar="SECONDS",
+                        help="stop intersection removal after this long (default: no limit)")
+    parser.add_argument("--no-tighten", dest="tighten", action="store_false",
+                        help="keep the cage as step 3 left it (default: pull in vertices standing far out)")
+    parser.add_argument("--strategy", choices=("auto", "paper", "envelope", "hull"), default=None,
+                        help="how the cage is started (default: generate_cage's own)")
+    parser.add_argument("--keep-invalid", action="store_true",
+                        help="write the best attempt even when it is not a valid cage")
+
+
+def _cage_options(args) -> dict:
+    """The keyword arguments of ``generate_cage`` that the options ask for (the device aside)."""
+    options = {"vertices": args.vertices, "faces": args.faces, "weights": args.weights, "max_steps": args.max_steps,
+               "max_iterations": args.max_iterations, "time_limit": args.time_limit, "tighten": args.tighten}
+    if args.strategy is not None:
+        options["strategy"] = args.strategy
+    return options
+
+
+def _add_batch_parser(sub) -> None:
+    batch = sub.add_parser(
+        "batch",
+        help="build cages for many models",
+        description=(
+            "Build a cage for every model named by INPUTS, in parallel worker processes (or on a Dask "
+            "cluster), writing OUTDIR/NAME.ply, OUTDIR/NAME.report.json, summary.csv and summary.md. "
+            "A bad file, a crash or a timeout is recorded and the batch goes on. "
+            "Exit 0: every model got a valid cage; 1: some did not; 2: bad usage."
+        ),
+    )
+    batch.add_argument("inputs", nargs="+", metavar="INPUTS",
+                       help="mesh files, folders (searched recursively), glob patterns, or .txt files listing paths")
+    batch.add_argument("-o", "--output", required=True, metavar="OUTDIR", help="folder for the cages and reports (made if missing)")
+    batch.add_argument("--format", default="ply", choices=("ply", "obj", "stl", "off"), help="cage file format (default ply)")
+    _add_cage_options(batch)
+    batch.add_argument("--workers", type=_positive_int, default=None, metavar="N",
+                       help="worker processes (default: one per listed device, else one per core)")
+    batch.add_argument("--device", default=None, metavar="LIST",
+                       help="Warp devices, comma-separated (cuda:0,cuda:1,cpu): workers are spread over them "
+                            "(default: CUDA when present, else cpu)")
+    batch.add_argument("--timeout-per-model", type=_positive_float, default=None, metavar="SECONDS",
+                       help="stop a model's worker after this long and record a timeout (default: no limit)")
+    batch.add_argument("--resume", action="store_true",
+                       help="keep the models whose cage and report exist and whose input and options are unchanged")
+    batch.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                       help="run on the Dask cluster at ADDRESS ('local': a LocalCluster of --workers processes)")
+    batch.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")
+    batch.set_defaults(handler=_batch)
+
+
+def _batch(args) -> int:
+    from .batch import STATUSES, plan_jobs, run_batch
+    from .inputs import gather_inputs, output_names
+    from .mesh import InputError
+    from .summary import counts, write_summary
+
+    _quiet_warp()
+    try:
+        outdir = _batch_outdir(args.output)
+        inputs = gather_inputs(args.inputs, exclude=outdir)
+        options = _checked_options(args)
+        executor = _batch_executor(args, len(inputs))
+    except (InputError, ValueError) as exc:
+        return _fail(str(exc).splitlines()[0], EXIT_USAGE)
+    jobs = plan_jobs(inputs, output_names(inputs), outdir, options, args.format, args.keep_invalid)
+    try:
+        rows = run_batch(jobs, executor, timeout=args.timeout_per_model, resume=args.resume, quiet=args.quiet)
+    except KeyboardInterrupt:
+        return _fail("interrupted; the models finished so far are in the output folder (--resume goes on)", EXIT_INVALID)
+    except RuntimeError as exc:
+        return _fail(str(exc).splitlines()[0], EXIT_INVALID)
+    _, md_path = write_summary(rows, outdir)
+    tally = counts(rows)
+    if not args.quiet:
+        parts = ", ".join(f"{tally[s]} {s}" for s in STATUSES if tally.get(s))
+        print(f"{len(rows)} models: {parts}; summary in {md_path}")
+    return EXIT_VALID if tally.get("valid", 0) == len(rows) else EXIT_INVALID
+
+
+def _batch_outdir(path: str) -> str:
+    from .mesh import InputError
+
+    if os.path.exists(path) and not os.path.isdir(path):
+        raise InputError(f"output path exists and is not a folder: {path}")
+    try:
+        os.makedirs(path, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"could not make the output folder {path}: {exc.strerror or exc}") from None
+    if not os.access(path, os.W_OK):
+        raise InputError(f"output folder is not writable: {path}")
+    return os.path.abspath(path)
+
+
+def _checked_options(args) -> dict:
+    """The cage options, checked once here rather than failing on every model."""
+    import inspect
+
+    from .mesh import InputError
+    from .offset import parse_weights
+    from .pipeline import generate_cage
+
+    options = _cage_options(args)
+    parse_weights(options["weights"])
+    unknown = sorted(set(options) - set(inspect.signature(generate_cage).parameters))
+    if unknown:
+        raise InputError(f"this version of generate_cage has no option {', '.join(unknown)}")
+    return options
+
+
+def _batch_executor(args, models: int):
+    from .batch import warm_up
+    from .device import resolve_device
+    from .executors import DaskExecutor, ProcessExecutor, default_workers
+
+    devices = [d.strip() for d in args.device.split(",")] if args.device else [None]
+    for device in devices:
+        if device is not None:
+            resolve_device(device)  # ValueError for an unknown device
+    workers = args.workers or (len(devices) if args.device else default_workers())
+    if args.scheduler is None:
+        return ProcessExecutor([devices[i % len(devices)] for i in range(min(workers, models))], setup=warm_up)
+    import importlib.util
+
+    from .mesh import InputError
+
+    if importlib.util.find_spec("distributed") is None:
+        raise InputError("--scheduler needs dask.distributed: pip install 'warpcage[dask]'")
+    if len(devices) > 1:
+        raise InputError("on a Dask cluster --device takes one device (tasks for cuda ask the resource GPU=1)")
+    return DaskExecutor(args.scheduler, devices[0], workers, setup=warm_up)
+
+
+def _add_verify_parser(sub) -> None:
+    verify = sub.add_parser(
+        "verify",
+        help="check a cage against its model",
+        description=(
+            "Check that CAGE is a valid cage of MODEL: closed, edge- and vertex-manifold, outward, "
+            "meeting neither the model nor itself, every model vertex inside. "
+            "Exit 0: valid; 1: not valid; 2: a file could not be read."
+        ),
+    )
+    verify.add_argument("model", metavar="MODEL", help="the model's mesh file")
+    verify.add_argument("cage", metavar="CAGE", help="the cage's mesh file (made by any tool)")
+    verify.add_argument("--device", default=None, metavar="DEVICE", help="Warp device (default: CUDA when present, else cpu)")
+    verify.add_argument("--json", action="store_true", help="print the verdict, counts and distances as JSON")
+    verify.set_defaults(handler=_verify)
+
+
+def _verify(args) -> int:
+    import json
+
+    from .mesh import InputError
+    from .verify_files import verify_files
+
+    _quiet_warp()
+    try:
+        check = verify_files(args.model, args.cage, args.device)
+    except (InputError, ValueError) as exc:
+        return _fail(str(exc).splitlines()[0], EXIT_USAGE)
+    if args.json:
+        print(json.dumps({"model": os.path.abspath(args.model), "cage": os.path.abspath(args.cage), "valid": check.valid,
+                          "problems": check.problems(), "counts": check.counts, "distances": check.distances,
+                          "winding_method": check.details.get("winding_method")}, indent=2))
+    else:
+        d = check.distances
+        print(f"{'valid cage' if check.valid else 'NOT A VALID CAGE: ' + ', '.join(check.problems())}")
+        print(f"distance model->cage max {d['model_to_cage_max']:.4f}, mean {d['model_to_cage_mean']:.4f}; "
+              f"cage->model max {d['cage_to_model_max']:.4f} (of bbox diagonal)")
+    return EXIT_VALID if check.valid else EXIT_INVALID
 
 
 if __name__ == "__main__":

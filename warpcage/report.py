@@ -2,11 +2,26 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 from dataclasses import dataclass, field
+from datetime import datetime, timezone
 
 import numpy as np
+
+SCHEMA_VERSION = 1  # of the JSON form: raised when a field is removed or changes meaning
+
+
+def _package_version() -> str:
+    from . import __version__  # at call time: the package is imported by then
+
+    return __version__
+
+
+def _now() -> str:
+    """The current time, ISO 8601 in UTC, to the second."""
+    return datetime.now(timezone.utc).isoformat(timespec="seconds")
 
 
 @dataclass
@@ -31,6 +46,15 @@ class Report:
     device: str = ""
     warp_version: str = ""
     output: str = ""  # where the CLI wrote the cage, if it did
+    request: dict = field(default_factory=dict)  # the options as given to `warpcage batch`: what --resume compares
+    warpcage_version: str = field(default_factory=_package_version)
+    created: str = field(default_factory=_now)
+    schema_version: int = SCHEMA_VERSION
+
+    def record_input(self, path: str | os.PathLike) -> None:
+        """Note the input file: its absolute path and SHA-256 go into ``input``."""
+        self.input["path"] = os.path.abspath(path)
+        self.input["sha256"] = file_sha256(path)
 
     def as_dict(self) -> dict:
         return _plain(dict(self.__dict__))
@@ -72,6 +96,15 @@ class Report:
         if not self.valid:
             lines.append(f"failed: {self.status}")
         return "\n".join(lines)
+
+
+def file_sha256(path: str | os.PathLike) -> str:
+    """Hex SHA-256 of a file's bytes, read in 1 MiB blocks."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
 
 
 def _plain(value):

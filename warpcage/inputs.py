@@ -1,0 +1,118 @@
+"""Gathering the models of a batch: files, folders, glob patterns and text files listing paths.
+
+Each argument is one of
+- a mesh file: taken whatever its extension;
+- a folder: every file with a mesh extension (``MESH_EXTENSIONS``) below it, recursively;
+- a glob pattern (``models/*.ply``, ``scans/**/*.obj``), for when the shell did not expand it;
+- a text file (``.txt``): one path per line, relative to the list's folder; blank lines and lines
+  starting with ``#`` are skipped. A listed path that does not exist is kept, so that the batch
+  records it as a failed model instead of refusing to start.
+"""
+
+from __future__ import annotations
+
+import glob
+import os
+from collections import Counter
+
+from .mesh import InputError
+
+MESH_EXTENSIONS = (".obj", ".ply", ".stl", ".off", ".glb", ".gltf")
+LIST_EXTENSION = ".txt"
+
+
+def gather_inputs(arguments: list[str], exclude: str | None = None) -> list[str]:
+    """Absolute paths of the models named by ``arguments``, in order, each once.
+
+    Parameters
+    ----------
+    arguments : list of str
+        Files, folders, glob patterns or ``.txt`` lists of paths (see the module's docstring).
+    exclude : str, optional
+        A folder whose files are never taken (the batch's output folder).
+
+    Raises
+    ------
+    InputError
+        An argument that names nothing: a missing path, a pattern matching no file, a folder with
+        no mesh file.
+    """
+    paths: list[str] = []
+    for argument in arguments:
+        found = _expand(argument)
+        if exclude is not None:
+            found = [p for p in found if not _inside(p, exclude)]
+        if not found:
+            raise InputError(f"no mesh file found for '{argument}'")
+        paths.extend(found)
+    seen: set[str] = set()
+    unique = []
+    for path in paths:
+        key = os.path.realpath(path)
+        if key not in seen:
+            seen.add(key)
+            unique.append(path)
+    return unique
+
+
+def output_names(paths: list[str]) -> list[str]:
+    """One distinct file-name stem per input: its own stem, or, where stems collide, the stem
+    prefixed by as many parent folders as it takes to tell them apart (``a_x``, ``b_x``); inputs
+    that still collide (``x.ply`` and ``x.obj``) get their extension appended (``x_ply``), and any
+    left, their position in the list."""
+    names = [os.path.splitext(os.path.basename(p))[0] for p in paths]
+    for depth in range(1, 1 + max(len(os.path.abspath(p).split(os.sep)) for p in paths)):
+        clashes = {n for n, c in Counter(names).items() if c > 1}
+        if not clashes:
+            return names
+        names = [_with_parents(p, depth) if n in clashes else n for p, n in zip(paths, names)]
+    clashes = {n for n, c in Counter(names).items() if c > 1}
+    names = [f"{n}_{os.path.splitext(p)[1][1:]}" if n in clashes else n for p, n in zip(paths, names)]
+    clashes = {n for n, c in Counter(names).items() if c > 1}
+    return [f"{n}_{i}" if n in clashes else n for i, n in enumerate(names)]
+
+
+def _expand(argument: str) -> list[str]:
+    if os.path.isdir(argument):
+        return _mesh_files(argument)
+    if os.path.isfile(argument):
+        if argument.lower().endswith(LIST_EXTENSION):
+            return _listed(argument)
+        return [os.path.abspath(argument)]
+    if glob.has_magic(argument):
+        found = []
+        for match in sorted(glob.glob(argument, recursive=True)):
+            found.extend(_mesh_files(match) if os.path.isdir(match) else [os.path.abspath(match)])
+        return found
+    raise InputError(f"input not found: {argument}")
+
+
+def _mesh_files(folder: str) -> list[str]:
+    found = []
+    for root, dirs, files in os.walk(folder):
+        dirs[:] = sorted(d for d in dirs if not d.startswith("."))
+        found.extend(os.path.join(root, f) for f in sorted(files)
+                     if os.path.splitext(f)[1].lower() in MESH_EXTENSIONS and not f.startswith("."))
+    return [os.path.abspath(p) for p in found]
+
+
+def _listed(list_file: str) -> list[str]:
+    base = os.path.dirname(os.path.abspath(list_file))
+    with open(list_file, encoding="utf-8") as handle:
+        lines = [line.strip() for line in handle]
+    found = []
+    for line in lines:
+        if line and not line.startswith("#"):
+            path = os.path.abspath(os.path.join(base, line))
+            found.extend(_mesh_files(path) if os.path.isdir(path) else [path])
+    return found
+
+
+def _inside(path: str, folder: str) -> bool:
+    folder = os.path.realpath(folder)
+    return os.path.commonpath([os.path.realpath(path), folder]) == folder
+
+
+def _with_parents(path: str, depth: int) -> str:
+    parts = os.path.abspath(path).split(os.sep)[:-1][-depth:]
+    return "_".join([p for p in parts if p] + [os.path.splitext(os.path.basename(path))[0]])
