@@ -57,19 +57,27 @@ def gather_inputs(arguments: list[str], exclude: str | None = None) -> list[str]
 
 def output_names(paths: list[str]) -> list[str]:
     """One distinct file-name stem per input: its own stem, or, where stems collide, the stem
-    prefixed by as many parent folders as it takes to tell them apart (``a_x``, ``b_x``); inputs
-    that still collide (``x.ply`` and ``x.obj``) get their extension appended (``x_ply``), and any
-    left, their position in the list."""
+    prefixed by as few parent folders as tell the colliding ones apart (``a_x``, ``b_x``); files of
+    one folder that differ only by extension get it appended (``x_ply``, ``x_obj``). Any name still
+    taken twice gets its position in the list appended."""
     names = [os.path.splitext(os.path.basename(p))[0] for p in paths]
-    for depth in range(1, 1 + max(len(os.path.abspath(p).split(os.sep)) for p in paths)):
-        clashes = {n for n, c in Counter(names).items() if c > 1}
-        if not clashes:
-            return names
-        names = [_with_parents(p, depth) if n in clashes else n for p, n in zip(paths, names)]
-    clashes = {n for n, c in Counter(names).items() if c > 1}
-    names = [f"{n}_{os.path.splitext(p)[1][1:]}" if n in clashes else n for p, n in zip(paths, names)]
-    clashes = {n for n, c in Counter(names).items() if c > 1}
-    return [f"{n}_{i}" if n in clashes else n for i, n in enumerate(names)]
+    groups: dict[str, list[int]] = {}
+    for i, name in enumerate(names):
+        groups.setdefault(name, []).append(i)
+    depth_limit = max(len(os.path.abspath(p).split(os.sep)) for p in paths)
+    for name, members in groups.items():
+        if len(members) == 1:
+            continue
+        for depth in range(1, depth_limit):
+            candidates = [_with_parents(paths[i], depth) for i in members]
+            if len(set(candidates)) == len(candidates):
+                break
+        else:
+            candidates = [f"{name}_{os.path.splitext(paths[i])[1][1:]}" for i in members]
+        for i, candidate in zip(members, candidates):
+            names[i] = candidate
+    counts = Counter(names)
+    return [f"{n}_{i}" if counts[n] > 1 else n for i, n in enumerate(names)]
 
 
 def _expand(argument: str) -> list[str]:
