@@ -15,6 +15,7 @@ import time
 from dataclasses import dataclass, field
 
 from .mesh import InputError, load_mesh, save_mesh
+from .pipeline import generate_cage
 from .report import Report, file_sha256
 
 STATUSES = ("valid", "invalid", "error", "timeout", "crash")
@@ -45,13 +46,12 @@ def plan_jobs(inputs: list[str], names: list[str], outdir: str, options: dict, f
 
 
 def warm_up(device: str | None) -> None:
-    """Import the pipeline and load its Warp kernels on ``device``, once per process."""
+    """Load every Warp kernel of the pipeline on ``device`` (a worker's set-up; again, a no-op)."""
     import warp as wp
 
-    wp.config.log_level = wp.LOG_WARNING
     from .device import resolve_device
-    from .pipeline import generate_cage  # noqa: F401  (imports every kernel module)
 
+    wp.config.log_level = wp.LOG_WARNING
     wp.force_load(resolve_device(device))
 
 
@@ -63,8 +63,6 @@ def run_model(job: Job, device: str | None) -> dict:
     dict
         The model's summary row (see :func:`row_from_report`).
     """
-    from .pipeline import generate_cage
-
     tic = time.perf_counter()
     try:
         V, F = load_mesh(job.input)

@@ -13,6 +13,8 @@ import os
 import sys
 from importlib import resources
 
+from . import __version__
+
 EXIT_VALID, EXIT_INVALID, EXIT_USAGE = 0, 1, 2
 
 
@@ -46,7 +48,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="warpcage",
         description="Build verified cages for triangle meshes (Toth and Kunkli's method, on NVIDIA Warp).",
     )
-    parser.add_argument("--version", action="version", version=f"warpcage {_version()}")
+    parser.add_argument("--version", action="version", version=f"warpcage {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     gen = sub.add_parser(
         "generate",
@@ -90,12 +92,6 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     handler = getattr(args, "handler", None)
     return handler(args) if handler is not None else _generate(args)
-
-
-def _version() -> str:
-    from . import __version__
-
-    return __version__
 
 
 def _quiet_warp() -> None:
@@ -254,11 +250,11 @@ def _batch(args) -> int:
     from .summary import counts, write_summary
 
     _quiet_warp()
-    try:
-        outdir = _batch_outdir(args.output)
-        inputs = gather_inputs(args.inputs, exclude=outdir)
+    try:  # every check before the output folder is made
         options = _checked_options(args)
-        executor = _batch_executor(args, len(inputs))
+        executor = _batch_executor(args)
+        inputs = gather_inputs(args.inputs, exclude=os.path.abspath(args.output))
+        outdir = _batch_outdir(args.output)
     except (InputError, ValueError) as exc:
         return _fail(str(exc).splitlines()[0], EXIT_USAGE)
     jobs = plan_jobs(inputs, output_names(inputs), outdir, options, args.format, args.keep_invalid)
@@ -306,7 +302,7 @@ def _checked_options(args) -> dict:
     return options
 
 
-def _batch_executor(args, models: int):
+def _batch_executor(args):
     from .batch import warm_up
     from .device import resolve_device
     from .executors import DaskExecutor, ProcessExecutor, default_workers
@@ -317,7 +313,7 @@ def _batch_executor(args, models: int):
             resolve_device(device)  # ValueError for an unknown device
     workers = args.workers or (len(devices) if args.device else default_workers())
     if args.scheduler is None:
-        return ProcessExecutor([devices[i % len(devices)] for i in range(min(workers, models))], setup=warm_up)
+        return ProcessExecutor([devices[i % len(devices)] for i in range(workers)], setup=warm_up)
     import importlib.util
 
     from .mesh import InputError
