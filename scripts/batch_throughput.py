@@ -66,7 +66,8 @@ def machine() -> dict:
     import warp as wp
 
     return {"cpu": cpu, "cores": len(os.sched_getaffinity(0)), "python": platform.python_version(),
-            "warp": wp.config.version, "device": "Warp CPU device"}
+            "warp": wp.config.version, "device": "Warp CPU device",
+            "load_average_at_end": [round(x, 2) for x in os.getloadavg()]}
 
 
 def main() -> None:
@@ -112,7 +113,9 @@ def markdown(r: dict) -> str:
         "# Batch throughput", "",
         f"{len(r['models'])} shared models ({', '.join(x['name'] for x in r['models'])}), "
         f"{r['vertices']}-vertex target, on {m['cpu']} ({m['cores']} cores), {m['device']}, Warp {m['warp']}, "
-        f"Python {m['python']}. Each line is one fresh command (`python scripts/batch_throughput.py`).", "",
+        f"Python {m['python']}. Each line is one fresh command (`python scripts/batch_throughput.py`). "
+        f"Load average (1, 5, 15 min) at the end: {', '.join(map(str, m['load_average_at_end']))}: "
+        "other processes were competing for the same cores.", "",
         "| how | wall seconds | models per minute | valid cages | cages identical to the 1-worker batch |",
         "|---|---|---|---|---|",
         f"| {len(r['models'])} separate `warpcage generate` runs | {r['sum_single_wall']:.1f} | "
