@@ -212,6 +212,9 @@ class DaskExecutor:
         begun: queue.Queue = queue.Queue()
         client.subscribe_topic(STARTED_TOPIC, lambda event: begun.put(event[1]))
         resources = {"GPU": 1} if is_gpu(self.device) else None
+        workers = client.scheduler_info().get("workers", {}).values()
+        if resources and workers and not any(w.get("resources", {}).get("GPU") for w in workers):
+            raise RuntimeError("no worker of the Dask cluster offers the resource GPU (start them with --resources GPU=1)")
         futures = {}
         for job in jobs:
             key = f"warpcage-{uuid.uuid4().hex}"
