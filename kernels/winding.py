@@ -9,7 +9,8 @@ import warp as wp
 
 
 @wp.func
-def _solid_angle(p: wp.vec3d, a: wp.vec3d, b: wp.vec3d, c: wp.vec3d) -> wp.float64:
+def solid_angle(p: wp.vec3d, a: wp.vec3d, b: wp.vec3d, c: wp.vec3d) -> wp.float64:
+    """Signed solid angle of triangle ``(a, b, c)`` seen from ``p`` (positive when ``p`` is behind it)."""
     x = a - p
     y = b - p
     z = c - p
@@ -34,7 +35,7 @@ def winding_numbers(
     total = wp.float64(0.0)
     for f in range(mesh_tris.shape[0]):
         t = mesh_tris[f]
-        total += _solid_angle(p, mesh_points[t[0]], mesh_points[t[1]], mesh_points[t[2]])
+        total += solid_angle(p, mesh_points[t[0]], mesh_points[t[1]], mesh_points[t[2]])
     out_winding[i] = total / (wp.float64(4.0) * wp.float64(wp.pi))
 
 

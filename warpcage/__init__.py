@@ -6,8 +6,9 @@
 >>> result.valid, result.report.final_cage
 """
 
+from .deform import Binding, bind, deform
 from .mesh import InputError, load_mesh, save_mesh
 from .pipeline import CageResult, generate_cage
 
-__all__ = ["generate_cage", "CageResult", "load_mesh", "save_mesh", "InputError"]
+__all__ = ["generate_cage", "CageResult", "load_mesh", "save_mesh", "InputError", "bind", "deform", "Binding"]
 __version__ = "0.1.0"

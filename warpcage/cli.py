@@ -78,11 +78,14 @@ def build_parser() -> argparse.ArgumentParser:
     gen.add_argument("--keep-invalid", action="store_true",
                      help="write the best attempt at -o even when it is not a valid cage")
     gen.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")
+    _add_deform_parser(sub)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if args.command == "deform":
+        return _deform(args)
     return _generate(args)
 
 
@@ -144,6 +147,53 @@ def _generate(args) -> int:
         return EXIT_INVALID
     if not args.quiet:
         print(f"wrote {args.output}")
+    return EXIT_VALID
+
+
+def _add_deform_parser(sub) -> None:
+    dfm = sub.add_parser(
+        "deform",
+        help="move a model with its cage",
+        description=(
+            "Bind MODEL to CAGE by mean value or Green coordinates and write MODEL moved by the cage's "
+            "new positions DEFORMED_CAGE (same vertices and faces as CAGE). Exit 0: written; 1: failed; "
+            "2: bad input or usage."
+        ),
+    )
+    dfm.add_argument("model", metavar="MODEL", help="the model's mesh file")
+    dfm.add_argument("cage", metavar="CAGE", help="its closed cage, at rest")
+    dfm.add_argument("deformed", metavar="DEFORMED_CAGE", help="the cage moved: same vertex count and faces as CAGE")
+    dfm.add_argument("-o", "--output", required=True, metavar="OUT", help="where to write the moved model")
+    dfm.add_argument("--method", choices=("mvc", "green"), default="mvc",
+                     help="mean value (mvc, default) or Green coordinates")
+    dfm.add_argument("--allow-outside", action="store_true",
+                     help="bind model vertices outside the cage too (default: refuse, exit 2)")
+    dfm.add_argument("--device", default=None, metavar="DEVICE",
+                     help="Warp device: cpu, cuda, cuda:0, ... (default: CUDA when present, else cpu)")
+
+
+def _deform(args) -> int:
+    from .mesh import InputError
+
+    try:
+        import warp as wp
+
+        wp.config.log_level = wp.LOG_WARNING
+        from .deform import deform_files
+
+        summary = deform_files(args.model, args.cage, args.deformed, args.output, method=args.method,
+                               device=args.device, outside="allow" if args.allow_outside else "raise")
+    except (InputError, ValueError) as exc:  # bad input, or an unknown device
+        print(f"warpcage: error: {str(exc).splitlines()[0]}", file=sys.stderr)
+        return EXIT_USAGE
+    except OSError as exc:
+        print(f"warpcage: error: could not write the output: {exc.strerror or exc}", file=sys.stderr)
+        return EXIT_INVALID
+    except Exception as exc:  # a bug: still one line, and nothing written
+        first_line = (str(exc).strip().splitlines() or [""])[0]
+        print(f"warpcage: error: internal error ({type(exc).__name__}: {first_line}); nothing written", file=sys.stderr)
+        return EXIT_INVALID
+    print(f"{summary}; wrote {args.output}")
     return EXIT_VALID
 
 

@@ -1,0 +1,289 @@
+"""Cage-based deformation: bind a model to a cage once, then move it with the cage every frame.
+
+>>> binding = warpcage.bind(model_V, cage_V, cage_F, method="mvc")     # weights on the device
+>>> moved_V = warpcage.deform(binding, new_cage_V)                     # one kernel launch
+
+Two kinds of coordinates (kernels in :mod:`warpcage.kernels.coordinates`):
+
+- ``"mvc"``: mean value coordinates (Ju, Schaefer and Warren 2005); the model point is a weighted
+  average of the cage vertices, which reproduces affine maps of the cage exactly.
+- ``"green"``: Green coordinates (Lipman, Levin and Cohen-Or 2008); vertex coordinates plus face
+  coordinates times the deformed faces' scaled normals, a conformal map in 3D: details keep their
+  shape, and similarities of the cage (rotation, uniform scale, translation) are reproduced.
+
+The weights are dense: ``(#model, #cage vertices)`` float64, plus ``(#model, #cage faces)`` for
+Green; :attr:`Binding.nbytes` tells their size.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+import numpy as np
+import warp as wp
+
+from .device import as_numpy_F, as_numpy_V, resolve_device, vec3d_array, vec3i_array
+from .kernels import coordinates as kc
+from .mesh import InputError, bbox_diagonal, check_arrays, check_output_path, load_mesh, save_mesh, signed_volume
+from .topology import edge_counts, face_normals
+
+METHODS = ("mvc", "green")
+#: Points closer to the cage than this (relative to the cage's bounding-box diagonal) are taken
+#: to lie on it and get the linear interpolation of its closest face.
+ON_CAGE_TOLERANCE = 1e-10
+DEFAULT_CHUNK = 16384
+
+
+@dataclass
+class Binding:
+    """A model bound to a cage: the coordinates of every model point, held on ``device``.
+
+    Attributes
+    ----------
+    method : str
+        ``"mvc"`` or ``"green"``.
+    device : str
+        The Warp device holding the arrays.
+    weights : wp.array2d of float64, shape (#model, #cage vertices)
+        Mean value coordinates, or Green's vertex coordinates φ.
+    face_weights : wp.array2d of float64, shape (#model, #cage faces), or None
+        Green's face coordinates ψ (None for ``"mvc"``).
+    cage_F : wp.array of wp.vec3i, shape (#cage faces,)
+        The cage's faces, oriented outward (reversed from the input if it was inward).
+    face_rest : wp.array of wp.vec4d, shape (#cage faces,), or None
+        Green only: per rest face ``(|u|², |v|², u·v, sqrt(8) area)`` for the stretch factors.
+    outside : (k,) int array
+        Model points outside the cage (bound anyway with ``outside="allow"``).
+    on_cage : int
+        Model points lying on the cage (they get the linear interpolation of their face).
+    """
+
+    method: str
+    device: str
+    weights: wp.array
+    face_weights: wp.array | None
+    cage_F: wp.array
+    face_rest: wp.array | None
+    outside: np.ndarray
+    on_cage: int
+
+    @property
+    def num_points(self) -> int:
+        return self.weights.shape[0]
+
+    @property
+    def num_cage_vertices(self) -> int:
+        return self.weights.shape[1]
+
+    @property
+    def num_cage_faces(self) -> int:
+        return self.cage_F.shape[0]
+
+    @property
+    def nbytes(self) -> int:
+        """Device memory held by the binding, in bytes."""
+        arrays = (self.weights, self.face_weights, self.cage_F, self.face_rest)
+        return sum(a.capacity for a in arrays if a is not None)
+
+
+def bind(model_V, cage_V, cage_F, method: str = "mvc", *, device: str | None = None,
+         chunk_size: int = DEFAULT_CHUNK, outside: str = "raise") -> Binding:
+    """Compute the coordinates of the model's points with respect to a closed cage.
+
+    Parameters
+    ----------
+    model_V : (n, 3) array or wp.array of wp.vec3 / wp.vec3d
+        The points to bind (the model's vertices).
+    cage_V : (c, 3) array
+        The cage's vertices at rest.
+    cage_F : (m, 3) int array
+        The cage's triangles; the cage must be closed and consistently oriented.
+    method : {"mvc", "green"}
+        Mean value or Green coordinates.
+    device : str, optional
+        Warp device; default CUDA when present, else the CPU.
+    chunk_size : int
+        Model points per kernel launch: bounds the temporaries (each chunk's points and
+        statuses) and the length of one launch. The result does not depend on it.
+    outside : {"raise", "allow"}
+        What to do with model points outside the cage (generalized winding number below 1/2):
+        raise :class:`InputError` saying how many, or bind them anyway. Mean value coordinates
+        extend smoothly outside; Green coordinates do not reproduce points outside the cage.
+
+    Returns
+    -------
+    Binding
+    """
+    if method not in METHODS:
+        raise InputError(f"unknown method '{method}': use one of {', '.join(METHODS)}")
+    if outside not in ("raise", "allow"):
+        raise InputError(f"outside must be 'raise' or 'allow', got '{outside}'")
+    if not isinstance(chunk_size, (int, np.integer)) or chunk_size < 1:
+        raise InputError(f"chunk_size must be a positive whole number, got {chunk_size!r}")
+    points = _model_points(model_V)
+    cage_V, cage_F = check_cage(cage_V, cage_F)
+    device = resolve_device(device)
+    eps = ON_CAGE_TOLERANCE * bbox_diagonal(cage_V)
+    n, green = len(points), method == "green"
+    status = np.empty(n, dtype=np.int32)
+    with wp.ScopedDevice(device):
+        cage_points, tris = vec3d_array(cage_V), vec3i_array(cage_F)
+        weights = wp.zeros((n, len(cage_V)), dtype=wp.float64)
+        face_weights = wp.zeros((n, len(cage_F)), dtype=wp.float64) if green else None
+        for start in range(0, n, chunk_size):
+            chunk = vec3d_array(points[start:start + chunk_size])
+            chunk_status = wp.empty(chunk.shape[0], dtype=wp.int32)
+            if green:
+                wp.launch(kc.green_coordinates, dim=chunk.shape[0], inputs=[chunk, cage_points, tris, eps, start],
+                          outputs=[weights, face_weights, chunk_status])
+            else:
+                wp.launch(kc.mean_value_coordinates, dim=chunk.shape[0], inputs=[chunk, cage_points, tris, eps, start],
+                          outputs=[weights, chunk_status])
+            status[start:start + chunk.shape[0]] = chunk_status.numpy()
+        face_rest = wp.array(green_rest_frames(cage_V, cage_F), dtype=wp.vec4d) if green else None
+    outside_points = np.flatnonzero(status == int(kc.OUTSIDE))
+    if len(outside_points) and outside == "raise":
+        raise InputError(f"{len(outside_points)} of {n} model points lie outside the cage (generalized winding "
+                         "number below 1/2); pass outside='allow' to bind them anyway")
+    return Binding(method, device, weights, face_weights, tris, face_rest, outside_points,
+                   int(np.count_nonzero(status == int(kc.ON_CAGE))))
+
+
+def deform(binding: Binding, new_cage_V, out: wp.array | None = None, dtype=None):
+    """Move the bound model with the cage's new vertex positions, in one kernel launch.
+
+    Parameters
+    ----------
+    binding : Binding
+        From :func:`bind`.
+    new_cage_V : (c, 3) array, or wp.array of wp.vec3 / wp.vec3d on the binding's device
+        The cage's vertices, in the order they were bound.
+    out : wp.array of wp.vec3 / wp.vec3d, shape (n,), optional
+        Where to write the positions (needed inside a CUDA graph capture, where nothing may be
+        allocated); with a numpy cage it is filled and its numpy copy returned.
+    dtype : wp.vec3, wp.vec3d, np.float32 or np.float64, optional
+        Precision of the output; default that of ``out``, else float64 for a numpy cage and the
+        cage's own for a ``wp.array``.
+
+    Returns
+    -------
+    (n, 3) numpy array for a numpy cage, else a wp.array of ``dtype`` on the binding's device.
+    A ``wp.array`` cage is never copied to the host: the call only enqueues the launch.
+    """
+    on_host = not isinstance(new_cage_V, wp.array)
+    with wp.ScopedDevice(binding.device):
+        cage = _host_cage(binding, new_cage_V) if on_host else _device_cage(binding, new_cage_V)
+        out = _output(binding, out, dtype, wp.vec3d if on_host else cage.dtype)
+        if binding.method == "green":
+            wp.launch(kc.deform_green, dim=binding.num_points,
+                      inputs=[binding.weights, binding.face_weights, cage, binding.cage_F, binding.face_rest],
+                      outputs=[out])
+        else:
+            wp.launch(kc.deform_mvc, dim=binding.num_points, inputs=[binding.weights, cage], outputs=[out])
+    return out.numpy() if on_host else out
+
+
+def check_cage(V, F) -> tuple[np.ndarray, np.ndarray]:
+    """Validate a cage for binding and return it as float64 ``(c, 3)`` and int64 ``(m, 3)``,
+    faces oriented outward.
+
+    Raises
+    ------
+    InputError
+        Bad arrays, open or non-manifold or inconsistently oriented cage, zero-area faces.
+    """
+    V, F = check_arrays(as_numpy_V(V), as_numpy_F(F))
+    edges, counts = edge_counts(F)
+    _, directed = edge_counts(F, directed=True)
+    if np.any(counts != 2) or np.any(directed != 1):
+        raise InputError(f"the cage must be closed and consistently oriented: {int(np.sum(counts != 2))} "
+                         f"open or non-manifold edges, {int(np.sum(directed != 1))} repeated directed edges")
+    _, area = face_normals(V, F)
+    degenerate = area <= 1e-14 * bbox_diagonal(V) ** 2
+    if degenerate.any():
+        raise InputError(f"the cage has {int(degenerate.sum())} zero-area faces")
+    return V, (F[:, ::-1].copy() if signed_volume(V, F) < 0 else F)
+
+
+def green_rest_frames(V: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """Per face ``(|u|², |v|², u·v, sqrt(8) area)`` ``(m, 4)``, with ``u, v`` its edges from corner
+    0: what Green's stretch factor ``s_j`` needs of the rest cage."""
+    u = V[F[:, 1]] - V[F[:, 0]]
+    v = V[F[:, 2]] - V[F[:, 0]]
+    area = 0.5 * np.linalg.norm(np.cross(u, v), axis=1)
+    return np.column_stack([(u * u).sum(1), (v * v).sum(1), (u * v).sum(1), np.sqrt(8.0) * area])
+
+
+def deform_files(model_path, cage_path, deformed_cage_path, output_path, method: str = "mvc",
+                 device: str | None = None, outside: str = "raise") -> str:
+    """Read a model, its cage and the cage moved, write the model moved by the cage (atomically).
+
+    Returns a one-line summary. Raises :class:`InputError` for bad files, a deformed cage whose
+    vertex count or faces differ from the cage's, or model points outside the cage.
+    """
+    check_output_path(output_path, model_path)
+    V, F = load_mesh(model_path)
+    cage_V, cage_F = load_mesh(cage_path)
+    new_V, new_F = load_mesh(deformed_cage_path)
+    if len(new_V) != len(cage_V) or new_F.shape != cage_F.shape or np.any(new_F != cage_F):
+        raise InputError(f"the deformed cage ({len(new_V)} vertices, {len(new_F)} faces) must have the vertices "
+                         f"and faces of the cage ({len(cage_V)} vertices, {len(cage_F)} faces), in the same order")
+    binding = bind(V, cage_V, cage_F, method=method, device=device, outside=outside)
+    save_mesh(output_path, deform(binding, new_V), F)
+    return (f"moved {len(V)} vertices of {os.path.basename(os.fspath(model_path))} by {method} coordinates "
+            f"({binding.nbytes / 2**20:.1f} MiB of weights on {binding.device})")
+
+
+def _model_points(model_V) -> np.ndarray:
+    points = as_numpy_V(model_V)
+    if len(points) == 0:
+        raise InputError("the model has no points to bind")
+    bad = ~np.isfinite(points).all(axis=1)
+    if bad.any():
+        raise InputError(f"{int(bad.sum())} model points have non-finite (NaN or infinite) coordinates")
+    return points
+
+
+def _host_cage(binding: Binding, V) -> wp.array:
+    V = np.asarray(V, dtype=np.float64)
+    if V.shape != (binding.num_cage_vertices, 3):
+        raise InputError(f"the deformed cage must be ({binding.num_cage_vertices}, 3), got shape {V.shape}")
+    if not np.isfinite(V).all():
+        raise InputError("the deformed cage has non-finite (NaN or infinite) coordinates")
+    return vec3d_array(V)
+
+
+def _device_cage(binding: Binding, cage: wp.array) -> wp.array:
+    if cage.dtype not in (wp.vec3, wp.vec3d) or cage.ndim != 1 or cage.shape[0] != binding.num_cage_vertices:
+        raise InputError(f"the deformed cage must be a wp.array of {binding.num_cage_vertices} wp.vec3 or wp.vec3d")
+    if str(cage.device) != binding.device:
+        raise InputError(f"the deformed cage is on {cage.device}, the binding on {binding.device}")
+    return cage
+
+
+def _output(binding: Binding, out: wp.array | None, dtype, default) -> wp.array:
+    vector = _vector_type(dtype) if dtype is not None else None
+    if out is None:
+        return wp.empty(binding.num_points, dtype=vector or default)
+    if out.dtype not in (wp.vec3, wp.vec3d) or out.ndim != 1 or out.shape[0] != binding.num_points:
+        raise InputError(f"out must be a wp.array of {binding.num_points} wp.vec3 or wp.vec3d")
+    if vector is not None and out.dtype != vector:
+        raise InputError("out's dtype differs from the dtype asked for")
+    if str(out.device) != binding.device:
+        raise InputError(f"out is on {out.device}, the binding on {binding.device}")
+    return out
+
+
+def _vector_type(dtype):
+    if dtype in (wp.vec3, wp.vec3d):
+        return dtype
+    try:
+        kind = np.dtype(dtype)
+    except TypeError:
+        kind = None
+    if kind == np.float32:
+        return wp.vec3
+    if kind == np.float64:
+        return wp.vec3d
+    raise InputError(f"dtype must be wp.vec3, wp.vec3d, np.float32 or np.float64, got {dtype!r}")
