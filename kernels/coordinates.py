@@ -13,9 +13,12 @@ Binding (one thread per model point, a loop over all cage faces, float64 through
   coordinates of its closest point on that face, and a face seen edge-on from a point beside it
   (the ``|s_i| ≤ ε`` branch) is skipped, as its weights vanish there.
 - :func:`green_coordinates`: Lipman, Levin and Cohen-Or, *Green coordinates* (SIGGRAPH 2008),
-  vertex coordinates φ and face coordinates ψ, with the paper's ``GCTriInt`` as corrected in its
-  erratum (the ``- sqrt(c) β`` term). A point on the cage gets the limit from inside: the
-  double-layer jump ``(1 - Σφ)`` added to its face's barycentric coordinates.
+  vertex coordinates φ and face coordinates ψ. ψ is the paper's sum of ``GCTriInt`` (with the
+  ``- sqrt(c) β`` term of its published correction, and its log and cot terms written without
+  cancellation). φ is the same double-layer integral as the paper's, written with the face's
+  solid angle and edge integrals, which keeps it accurate near the face's plane where the
+  paper's quotient ``(N·w) / (N·v)`` cancels. A point on the cage gets the limit from inside:
+  the double layer's jump ``1 - Σφ`` added to its face's barycentric coordinates.
 
 Both report, per point, whether it lies inside the cage (generalized winding number ≥ 1/2), on
 it, or outside.
@@ -226,28 +229,44 @@ def _gc_tri_int(p: wp.vec3d, v1: wp.vec3d, v2: wp.vec3d, eta: wp.vec3d) -> wp.fl
 
 
 @wp.func
-def _green_face(v0: wp.vec3d, v1: wp.vec3d, v2: wp.vec3d, n: wp.vec3d):
-    """Green coordinates of one face with corners ``v0, v1, v2`` relative to the point and unit
-    outward normal ``n``: the face coordinate ψ and the corners' vertex coordinates φ."""
+def _edge_integral(a: wp.vec3d, b: wp.vec3d) -> wp.float64:
+    """Integral of ``1 / |ξ|`` along the segment ``a b``, ``log((r_a + r_b + L) / (r_a + r_b - L))``,
+    with the denominator written without cancellation."""
+    ra = wp.length(a)
+    rb = wp.length(b)
+    s = ra + rb + wp.length(b - a)
+    return wp.log(s * s / (ra * rb * wp.length_sq(a / ra + b / rb)))
+
+
+@wp.func
+def _green_face(v0: wp.vec3d, v1: wp.vec3d, v2: wp.vec3d, n: wp.vec3d, omega: wp.float64):
+    """Green coordinates of one face, corners ``v0, v1, v2`` relative to the point, unit outward
+    normal ``n``, signed solid angle ``omega``: the face coordinate ψ (the paper's sum of
+    ``GCTriInt`` over the three triangles the point's projection ``p`` makes with the edges) and
+    the corners' vertex coordinates φ.
+
+    φ_k, the double layer ``∫ Γ_k ∂G/∂n``, is written as ``(Γ_k(p) Ω + h ∇Γ_k · ∮ m / r) / 4π``
+    (``h`` the point's height under the face, ``m`` the edges' outward normals), which is the
+    paper's value without its cancellation where the point nears the face's plane."""
     origin = wp.vec3d()
-    p = wp.dot(v0, n) * n
+    h = wp.dot(v0, n)
+    p = h * n
     v = wp.mat33d(v0[0], v0[1], v0[2], v1[0], v1[1], v1[2], v2[0], v2[1], v2[2])
+    double_area = wp.dot(wp.cross(v1 - v0, v2 - v0), n)
     signed = wp.float64(0.0)
-    normals = wp.mat33d()
-    second = wp.vec3d()
+    edges = wp.vec3d()
     for l in range(3):
         a = v[l]
         b = v[(l + 1) % 3]
         signed += wp.sign(wp.dot(wp.cross(a - p, b - p), n)) * _gc_tri_int(p, a, b, origin)
-        second[l] = _gc_tri_int(origin, b, a, origin)
-        normals[l] = wp.normalize(wp.cross(b, a))
-    integral = -wp.abs(signed)
-    w = n * integral + wp.transpose(normals) * second
+        edges += wp.cross(b - a, n) / wp.length(b - a) * _edge_integral(a, b)
     phi = wp.vec3d()
-    for l in range(3):
-        m = normals[(l + 1) % 3]
-        phi[l] = wp.dot(m, w) / wp.dot(m, v[l])
-    return -integral, phi
+    for k in range(3):
+        a = v[(k + 1) % 3]
+        b = v[(k + 2) % 3]
+        bary = wp.dot(wp.cross(a - p, b - p), n) / double_area
+        phi[k] = (bary * omega + h * wp.dot(wp.cross(b - a, n), edges) / double_area) / (wp.float64(4.0) * _PI)
+    return wp.abs(signed), phi
 
 
 @wp.kernel
@@ -279,10 +298,11 @@ def green_coordinates(
         if case == 1 and on_face < 0:
             on_face = f
             on_bary = bary
-        winding += solid_angle(x, a, b, c)
-        psi, phi = _green_face(a - x, b - x, c - x, wp.normalize(wp.cross(b - a, c - a)))
+        omega = solid_angle(x, a, b, c)
+        winding += omega
+        psi, phi = _green_face(a - x, b - x, c - x, wp.normalize(wp.cross(b - a, c - a)), omega)
         out_psi[row, f] = psi
-        if case == 0:
+        if case != 1:  # faces seen edge-on are accurate in this form: no need to skip them
             for k in range(3):
                 out_phi[row, t[k]] = out_phi[row, t[k]] + phi[k]
     if on_face >= 0:  # the limit from inside: add the jump of the double layer

@@ -1,4 +1,4 @@
-"""Command-line front end: ``warpcage generate``.
+"""Command-line front end: ``warpcage generate`` and ``warpcage deform``.
 
 Exit codes: 0 a valid cage was written; 1 no valid cage could be made (nothing is written at ``-o``
 unless ``--keep-invalid``); 2 bad input or usage. Errors are one line, never a traceback.
