@@ -1,12 +1,12 @@
 """A Warp simulation moves a cage, and the detailed model follows it on the device every frame.
 
 The cage around Spot (built by ``warpcage.generate_cage``) is a soft body: its vertices are
-particles joined by springs along the cage's edges and across each edge's two faces, inflated by
-a gas pressure that keeps its volume. It falls tilted onto the ground, squashes, bounces and
-settles. Every step runs in Warp kernels; after each frame, ``warpcage.deform`` moves the model's
+particles joined by springs along the cage's edges and across each edge's two faces, and held
+near their rest shape by shape matching (Mueller et al. 2005). It falls onto the ground, squashes
+and sags. Every step runs in Warp kernels; after each frame, ``warpcage.deform`` moves the model's
 vertices with the particles in one kernel launch, straight from the simulation's ``wp.vec3``
-array (on CUDA the frame, steps and deformation, is one captured graph). Only the renderer reads
-positions back to the host.
+array (on CUDA the whole frame, steps and deformation, is one captured graph). Only the renderer
+reads positions back to the host.
 
 Usage::
 
@@ -99,6 +99,11 @@ class SoftCage:
     """The cage's vertices as particles of a soft body, on the current device: springs along the
     edges and across them, and shape matching that keeps the whole near its rest shape."""
 
+    SHAPE_STIFFNESS = 2.0  # N/m per particle, towards the matched rest shape
+    SPRING_STIFFNESS, SPRING_DAMPING = 10.0, 0.05  # N per unit strain; N s/m along the spring
+    FRICTION = 0.05  # N s/m per particle on the ground
+    DROP = 0.5  # m from the lowest vertex to the ground
+
     def __init__(self, V: np.ndarray, F: np.ndarray, total_mass: float = 1.0):
         self.x = wp.array(V, dtype=wp.vec3)
         self.v = wp.zeros(len(V), dtype=wp.vec3)
@@ -111,17 +116,19 @@ class SoftCage:
         self.rest = wp.array(np.linalg.norm(V[pairs[:, 1]] - V[pairs[:, 0]], axis=1), dtype=float)
         self.mass = total_mass / len(V)
         self.contact = 2.0e4 * self.mass  # ground stiffness per particle
-        self.ground = float(V[:, 1].min()) - 0.5
+        self.ground = float(V[:, 1].min()) - self.DROP
 
     def step(self, dt: float = DT):
         self.total.zero_()
         self.covariance.zero_()
         n = self.x.shape[0]
         wp.launch(_moments, dim=n, inputs=[self.x, self.q, self.total, self.covariance])
-        wp.launch(_shape_matching, dim=n, inputs=[self.x, self.q, self.total, self.covariance, 2.0, self.forces])
-        wp.launch(_springs, dim=self.pairs.shape[0], inputs=[self.x, self.v, self.pairs, self.rest, 10.0, 0.05, self.forces])
-        wp.launch(_integrate, dim=self.x.shape[0],
-                  inputs=[self.x, self.v, self.forces, self.mass, self.ground, self.contact, 0.05, dt])
+        wp.launch(_shape_matching, dim=n,
+                  inputs=[self.x, self.q, self.total, self.covariance, self.SHAPE_STIFFNESS, self.forces])
+        wp.launch(_springs, dim=self.pairs.shape[0], inputs=[self.x, self.v, self.pairs, self.rest, self.SPRING_STIFFNESS,
+                                                            self.SPRING_DAMPING, self.forces])
+        wp.launch(_integrate, dim=n,
+                  inputs=[self.x, self.v, self.forces, self.mass, self.ground, self.contact, self.FRICTION, dt])
 
 
 def simulate(V, F, cage_V, cage_F, frames: int, steps: int, method: str, device: str):

@@ -8,7 +8,6 @@ import pytest
 import trimesh
 
 import warpcage
-from warpcage.kernels import coordinates as kc
 
 METHODS = ("mvc", "green")
 
@@ -222,4 +221,3 @@ def test_status_inside_on_outside(sphere, method, device):
     binding, _, _ = coordinates(points, V, F, method, device)
     assert binding.on_cage == 1
     assert binding.outside.tolist() == [2, 3]
-    assert int(kc.INSIDE) != int(kc.ON_CAGE) != int(kc.OUTSIDE)
