@@ -120,10 +120,9 @@ def _clear_row(out: wp.array2d(dtype=wp.float64), row: int):
 
 
 @wp.func
-def _status(on_cage: int, winding: wp.float64) -> int:
-    if on_cage != 0:
-        return ON_CAGE
-    if winding >= wp.float64(0.5):
+def _side(total_solid_angle: wp.float64) -> int:
+    """INSIDE or OUTSIDE by the generalized winding number, the total solid angle over 4π."""
+    if total_solid_angle >= wp.float64(2.0) * _PI:
         return INSIDE
     return OUTSIDE
 
@@ -170,7 +169,7 @@ def mean_value_coordinates(
     row = row0 + i
     x = points[i]
     total = wp.float64(0.0)
-    winding = wp.float64(0.0)
+    solid = wp.float64(0.0)
     for f in range(cage_tris.shape[0]):
         t = cage_tris[f]
         a = cage_points[t[0]]
@@ -183,7 +182,7 @@ def mean_value_coordinates(
                 out_weights[row, t[k]] = bary[k]
             out_status[i] = ON_CAGE
             return
-        winding += solid_angle(x, a, b, c)
+        solid += solid_angle(x, a, b, c)
         if case == 0:
             w = _mvc_face(x, a, b, c)
             for k in range(3):
@@ -191,7 +190,7 @@ def mean_value_coordinates(
             total += w[0] + w[1] + w[2]
     for j in range(out_weights.shape[1]):
         out_weights[row, j] = out_weights[row, j] / total
-    out_status[i] = _status(0, winding / (wp.float64(4.0) * _PI))
+    out_status[i] = _side(solid)
 
 
 # Green coordinates
@@ -286,7 +285,7 @@ def green_coordinates(
     i = wp.tid()
     row = row0 + i
     x = points[i]
-    winding = wp.float64(0.0)
+    solid = wp.float64(0.0)
     on_face = int(-1)
     on_bary = wp.vec3d()
     for f in range(cage_tris.shape[0]):
@@ -299,7 +298,7 @@ def green_coordinates(
             on_face = f
             on_bary = bary
         omega = solid_angle(x, a, b, c)
-        winding += omega
+        solid += omega
         psi, phi = _green_face(a - x, b - x, c - x, wp.normalize(wp.cross(b - a, c - a)), omega)
         out_psi[row, f] = psi
         if case != 1:  # faces seen edge-on are accurate in this form: no need to skip them
@@ -314,7 +313,7 @@ def green_coordinates(
             out_phi[row, t[k]] = out_phi[row, t[k]] + (wp.float64(1.0) - total) * on_bary[k]
         out_status[i] = ON_CAGE
     else:
-        out_status[i] = _status(0, winding / (wp.float64(4.0) * _PI))
+        out_status[i] = _side(solid)
 
 
 # Deformation
