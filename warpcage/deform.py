@@ -124,30 +124,39 @@ def bind(model_V, cage_V, cage_F, method: str = "mvc", *, device: str | None = N
     points = _model_points(model_V)
     cage_V, cage_F = check_cage(cage_V, cage_F)
     device = resolve_device(device)
-    eps = ON_CAGE_TOLERANCE * bbox_diagonal(cage_V)
-    n, green = len(points), method == "green"
-    status = np.empty(n, dtype=np.int32)
     with wp.ScopedDevice(device):
-        cage_points, tris = vec3d_array(cage_V), vec3i_array(cage_F)
-        weights = wp.zeros((n, len(cage_V)), dtype=wp.float64)
-        face_weights = wp.zeros((n, len(cage_F)), dtype=wp.float64) if green else None
-        for start in range(0, n, chunk_size):
-            chunk = vec3d_array(points[start:start + chunk_size])
-            chunk_status = wp.empty(chunk.shape[0], dtype=wp.int32)
-            if green:
-                wp.launch(kc.green_coordinates, dim=chunk.shape[0], inputs=[chunk, cage_points, tris, eps, start],
-                          outputs=[weights, face_weights, chunk_status])
-            else:
-                wp.launch(kc.mean_value_coordinates, dim=chunk.shape[0], inputs=[chunk, cage_points, tris, eps, start],
-                          outputs=[weights, chunk_status])
-            status[start:start + chunk.shape[0]] = chunk_status.numpy()
-        face_rest = wp.array(green_rest_frames(cage_V, cage_F), dtype=wp.vec4d) if green else None
+        weights, face_weights, status = _coordinates(points, cage_V, cage_F, method, chunk_size)
+        tris = vec3i_array(cage_F)
+        face_rest = wp.array(green_rest_frames(cage_V, cage_F), dtype=wp.vec4d) if method == "green" else None
     outside_points = np.flatnonzero(status == int(kc.OUTSIDE))
     if len(outside_points) and outside == "raise":
-        raise InputError(f"{len(outside_points)} of {n} model points lie outside the cage (generalized winding "
-                         "number below 1/2); pass outside='allow' to bind them anyway")
+        raise InputError(f"{len(outside_points)} of {len(points)} model points lie outside the cage (generalized "
+                         "winding number below 1/2); pass outside='allow' to bind them anyway")
     return Binding(method, device, weights, face_weights, tris, face_rest, outside_points,
                    int(np.count_nonzero(status == int(kc.ON_CAGE))))
+
+
+def _coordinates(points: np.ndarray, cage_V: np.ndarray, cage_F: np.ndarray, method: str, chunk_size: int):
+    """Coordinates of ``points`` (n, 3) on the current device, ``chunk_size`` points per launch:
+    ``weights`` (n, #cage V), Green's ``face_weights`` (n, #cage F) or None, and the points'
+    statuses (n,) (inside, on the cage, outside)."""
+    n, green = len(points), method == "green"
+    eps = ON_CAGE_TOLERANCE * bbox_diagonal(cage_V)
+    cage_points, tris = vec3d_array(cage_V), vec3i_array(cage_F)
+    weights = wp.zeros((n, len(cage_V)), dtype=wp.float64)
+    face_weights = wp.zeros((n, len(cage_F)), dtype=wp.float64) if green else None
+    status = np.empty(n, dtype=np.int32)
+    for start in range(0, n, chunk_size):
+        chunk = vec3d_array(points[start:start + chunk_size])
+        chunk_status = wp.empty(chunk.shape[0], dtype=wp.int32)
+        inputs = [chunk, cage_points, tris, eps, start]
+        if green:
+            wp.launch(kc.green_coordinates, dim=chunk.shape[0], inputs=inputs,
+                      outputs=[weights, face_weights, chunk_status])
+        else:
+            wp.launch(kc.mean_value_coordinates, dim=chunk.shape[0], inputs=inputs, outputs=[weights, chunk_status])
+        status[start:start + chunk.shape[0]] = chunk_status.numpy()
+    return weights, face_weights, status
 
 
 def deform(binding: Binding, new_cage_V, out: wp.array | None = None, dtype=None):
