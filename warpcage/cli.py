@@ -1,9 +1,10 @@
-"""Command-line front end: ``warpcage generate``, ``render``, ``batch`` and ``verify``.
+"""Command-line front end: ``warpcage generate``, ``render``, ``batch``, ``verify`` and ``deform``.
 
 Exit codes: 0 success (for ``generate``: a valid cage was written); 1 no valid cage could be made
 (nothing is written at ``-o`` unless ``--keep-invalid``), or an internal error; 2 bad input or usage,
 found before any work. ``batch``: 0 when every model got a valid cage, 1 when some did not, 2 bad
-usage. ``verify``: 0 the cage is valid, 1 it is not, 2 a file could not be read. Errors are one
+usage. ``verify``: 0 the cage is valid, 1 it is not, 2 a file could not be read. ``deform``: 0 written,
+2 bad input (a deformed cage that does not match, model vertices outside the cage). Errors are one
 line, never a traceback.
 
 Each subcommand has its own ``_add_<name>_parser(sub)``, which registers the function that runs it.
@@ -81,6 +82,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_render_parser(sub)
     _add_batch_parser(sub)
     _add_verify_parser(sub)
+    _add_deform_parser(sub)
     return parser
 
 
@@ -236,6 +238,48 @@ def _render(args) -> int:
 def _first_line(exc: BaseException) -> str:
     """``Type: first line of the message`` of an exception."""
     return f"{type(exc).__name__}: {(str(exc).strip().splitlines() or [''])[0]}"
+
+
+def _add_deform_parser(sub) -> None:
+    dfm = sub.add_parser(
+        "deform",
+        help="move a model with its cage",
+        description=(
+            "Bind MODEL to CAGE by mean value or Green coordinates and write MODEL moved by the cage's "
+            "new positions DEFORMED_CAGE (same vertices and faces as CAGE). Exit 0: written; 1: failed; "
+            "2: bad input or usage."
+        ),
+    )
+    dfm.add_argument("model", metavar="MODEL", help="the model's mesh file")
+    dfm.add_argument("cage", metavar="CAGE", help="its closed cage, at rest")
+    dfm.add_argument("deformed", metavar="DEFORMED_CAGE", help="the cage moved: same vertex count and faces as CAGE")
+    dfm.add_argument("-o", "--output", required=True, metavar="OUT", help="where to write the moved model")
+    dfm.add_argument("--method", choices=("mvc", "green"), default="mvc",
+                     help="mean value (mvc, default) or Green coordinates")
+    dfm.add_argument("--allow-outside", action="store_true",
+                     help="bind model vertices outside the cage too (default: refuse, exit 2)")
+    dfm.add_argument("--device", default=None, metavar="DEVICE",
+                     help="Warp device: cpu, cuda, cuda:0, ... (default: CUDA when present, else cpu)")
+    dfm.set_defaults(run=_deform)
+
+
+def _deform(args) -> int:
+    from .mesh import InputError
+
+    try:
+        _quiet_warp()
+        from .deform import deform_files
+
+        summary = deform_files(args.model, args.cage, args.deformed, args.output, method=args.method,
+                               device=args.device, outside="allow" if args.allow_outside else "raise")
+    except InputError as exc:  # bad input, or an unknown device
+        return _fail(str(exc).splitlines()[0], EXIT_USAGE)
+    except OSError as exc:
+        return _fail(f"could not write the output: {exc.strerror or exc}", EXIT_INVALID)
+    except Exception as exc:  # a bug: still one line, and nothing written
+        return _fail(f"internal error ({_first_line(exc)}); nothing written", EXIT_INVALID)
+    print(f"{summary}; wrote {args.output}")
+    return EXIT_VALID
 
 
 def _check_report_path(path: str, source: str, output: str) -> None:
