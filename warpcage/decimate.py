@@ -34,12 +34,16 @@ def target_faces(F: np.ndarray, vertices: int | None = None, faces: int | None =
     return max(4, 2 * (int(vertices) - euler_characteristic(F)))
 
 
-def decimate(V: np.ndarray, F: np.ndarray, target_face_count: int) -> tuple[np.ndarray, np.ndarray]:
+def decimate(V: np.ndarray, F: np.ndarray, target_face_count: int, shapely: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Quadric edge collapse of ``(V, F)`` to about ``target_face_count`` faces.
 
     Every filter parameter is passed on every call: pymeshlab otherwise reuses the value last passed
     in the same process. Topology is preserved: without it, small cages of thin models come out
     non-watertight and self-intersecting.
+
+    ``shapely`` favours well-shaped triangles over fidelity (a higher quality threshold, and
+    pymeshlab's planar quadrics, which keep flat regions from collapsing into slivers): for the
+    envelope start, whose shell is only an approximation anyway.
 
     Returns
     -------
@@ -61,13 +65,13 @@ def decimate(V: np.ndarray, F: np.ndarray, target_face_count: int) -> tuple[np.n
     ms.meshing_decimation_quadric_edge_collapse(
         targetfacenum=int(target_face_count),
         targetperc=0.0,
-        qualitythr=0.3,
+        qualitythr=0.6 if shapely else 0.3,
         preserveboundary=False,
         boundaryweight=1.0,
         preservenormal=True,
         preservetopology=True,
         optimalplacement=True,
-        planarquadric=False,
+        planarquadric=bool(shapely),
         planarweight=0.001,
         qualityweight=False,
         autoclean=True,

@@ -138,10 +138,19 @@ def collapse_needles(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarr
     return V[used], F.reshape(-1, 3), collapses
 
 
+def _vertex_min_angles(V: np.ndarray, F: np.ndarray, angles: np.ndarray) -> np.ndarray:
+    """Smallest angle of the faces around each vertex ``(n,)``."""
+    out = np.full(len(V), 180.0)
+    np.minimum.at(out, F.reshape(-1), np.repeat(angles, 3))
+    return out
+
+
 def relax_slivers(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, int]:
     """Move the vertices of faces with an angle under ``FLIP_BELOW_DEGREES`` half way to the centre
-    of their ring of neighbours, within their tangent plane. Returns ``(V, moved)``."""
-    slivers = np.flatnonzero(_min_angles(V, F) < FLIP_BELOW_DEGREES)
+    of their ring of neighbours, within their tangent plane, where that opens the smallest angle
+    around them (moves that close it are taken back). Returns ``(V, moved)``."""
+    angles = _min_angles(V, F)
+    slivers = np.flatnonzero(angles < FLIP_BELOW_DEGREES)
     if not len(slivers):
         return V, 0
     edges = unique_edges(F)
@@ -156,9 +165,16 @@ def relax_slivers(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, int]:
     moving = np.unique(F[slivers].reshape(-1))
     step = 0.5 * (ring_sum[moving] / np.maximum(degree[moving], 1) - V[moving])
     step -= (step * normal[moving]).sum(axis=1)[:, None] * normal[moving]
-    V = V.copy()
-    V[moving] += step
-    return V, int(len(moving))
+    before = _vertex_min_angles(V, F, angles)
+    relaxed = V.copy()
+    relaxed[moving] += step
+    for _ in range(4):  # take back the moves that made a vertex's neighbourhood worse
+        worse = moving[_vertex_min_angles(relaxed, F, _min_angles(relaxed, F))[moving] <= before[moving]]
+        worse = worse[np.any(relaxed[worse] != V[worse], axis=1)]
+        if not len(worse):
+            break
+        relaxed[worse] = V[worse]
+    return relaxed, int(np.any(relaxed != V, axis=1).sum())
 
 
 def remove_slivers(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray, dict]:
@@ -171,10 +187,11 @@ def remove_slivers(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray
         F, flipped = flip_slivers(V, F)
         V, F, collapsed = collapse_needles(V, F)
         flips, collapses = flips + flipped, collapses + collapsed
-        if not collapsed and round_ >= RELAX_AFTER:
+        moved = 0
+        if round_ >= RELAX_AFTER:
             V, moved = relax_slivers(V, F)
             relaxed += moved
-            if not moved:
-                break
+        if not (flipped or collapsed or moved):
+            break
     left = int((_min_angles(V, F) < FLIP_BELOW_DEGREES).sum())
     return V, F, {"flips": flips, "collapses": collapses, "relaxed_vertices": relaxed, "slivers_left": left}

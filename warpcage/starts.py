@@ -69,6 +69,6 @@ def envelope_start(model, model_V, model_F, vertices, faces) -> tuple[np.ndarray
         return V, F, record
     target = target_faces(F, vertices, faces)
     record["target_faces"] = target
-    V, F = decimate(V, F, target)
+    V, F = decimate(V, F, target, shapely=True)
     record["usable"] = is_closed_manifold(F, len(V))
     return V, F, record
