@@ -28,7 +28,7 @@ RELAX_AFTER = 1  # rounds of flips and collapses before vertices are moved too
 NEEDLE_RATIO = 0.2  # a sliver whose shortest edge is below this fraction of its middle one is a needle
 
 
-def _min_angles(V: np.ndarray, F: np.ndarray) -> np.ndarray:
+def min_angles(V: np.ndarray, F: np.ndarray) -> np.ndarray:
     """Smallest angle (degrees) of each face of ``F`` (m, 3)."""
     a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
     lengths = np.sort(np.stack([np.linalg.norm(b - a, axis=1), np.linalg.norm(c - b, axis=1),
@@ -55,7 +55,7 @@ def flip_slivers(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, int]:
     flips = 0
     cos_bend = np.cos(np.radians(MAX_BEND_DEGREES))
     for _ in range(FLIP_ROUNDS):
-        angles = _min_angles(V, F)
+        angles = min_angles(V, F)
         slivers = np.flatnonzero(angles < FLIP_BELOW_DEGREES)
         if not len(slivers):
             break
@@ -76,7 +76,7 @@ def flip_slivers(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, int]:
             if a == b or (min(a, b), max(a, b)) in edges:
                 continue
             new = np.array([[u, b, a], [b, w, a]])
-            if _min_angles(V, new).min() <= min(angles[f], angles[g]):
+            if min_angles(V, new).min() <= min(angles[f], angles[g]):
                 continue
             before = _unit_normal(V, tri) + _unit_normal(V, F[g])
             n1, n2 = _unit_normal(V, new[0]), _unit_normal(V, new[1])
@@ -104,7 +104,7 @@ def collapse_needles(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarr
     collapses : int
     """
     V, F = np.array(V, dtype=np.float64), np.array(F, dtype=np.int64)
-    angles = _min_angles(V, F)
+    angles = min_angles(V, F)
     merged = np.arange(len(V))
     dead = np.zeros(len(F), dtype=bool)
     touched = np.zeros(len(V), dtype=bool)
@@ -138,7 +138,7 @@ def collapse_needles(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarr
     return V[used], F.reshape(-1, 3), collapses
 
 
-def _vertex_min_angles(V: np.ndarray, F: np.ndarray, angles: np.ndarray) -> np.ndarray:
+def _vertexmin_angles(V: np.ndarray, F: np.ndarray, angles: np.ndarray) -> np.ndarray:
     """Smallest angle of the faces around each vertex ``(n,)``."""
     out = np.full(len(V), 180.0)
     np.minimum.at(out, F.reshape(-1), np.repeat(angles, 3))
@@ -149,7 +149,7 @@ def relax_slivers(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, int]:
     """Move the vertices of faces with an angle under ``FLIP_BELOW_DEGREES`` half way to the centre
     of their ring of neighbours, within their tangent plane, where that opens the smallest angle
     around them (moves that close it are taken back). Returns ``(V, moved)``."""
-    angles = _min_angles(V, F)
+    angles = min_angles(V, F)
     slivers = np.flatnonzero(angles < FLIP_BELOW_DEGREES)
     if not len(slivers):
         return V, 0
@@ -165,11 +165,11 @@ def relax_slivers(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, int]:
     moving = np.unique(F[slivers].reshape(-1))
     step = 0.5 * (ring_sum[moving] / np.maximum(degree[moving], 1) - V[moving])
     step -= (step * normal[moving]).sum(axis=1)[:, None] * normal[moving]
-    before = _vertex_min_angles(V, F, angles)
+    before = _vertexmin_angles(V, F, angles)
     relaxed = V.copy()
     relaxed[moving] += step
     for _ in range(4):  # take back the moves that made a vertex's neighbourhood worse
-        worse = moving[_vertex_min_angles(relaxed, F, _min_angles(relaxed, F))[moving] <= before[moving]]
+        worse = moving[_vertexmin_angles(relaxed, F, min_angles(relaxed, F))[moving] <= before[moving]]
         worse = worse[np.any(relaxed[worse] != V[worse], axis=1)]
         if not len(worse):
             break
@@ -193,5 +193,5 @@ def remove_slivers(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray
             relaxed += moved
         if not (flipped or collapsed or moved):
             break
-    left = int((_min_angles(V, F) < FLIP_BELOW_DEGREES).sum())
+    left = int((min_angles(V, F) < FLIP_BELOW_DEGREES).sum())
     return V, F, {"flips": flips, "collapses": collapses, "relaxed_vertices": relaxed, "slivers_left": left}

@@ -231,7 +231,7 @@ def _attempt(start, model_V, model_F, model, given, settings: Settings, watch: S
     initial.update(vertices=len(V), faces=len(F))
     if start == "hull" or not initial.get("usable", True):
         if not initial.get("usable", True):
-            stopped = "the start is not a closed manifold"
+            stopped = initial.get("why_not", "the start is not a closed manifold")
     else:
         with mine.stage("offset"):
             V, initial = _offset(V, F, initial, settings, diag)

@@ -15,10 +15,14 @@ import numpy as np
 
 from .decimate import decimate, target_faces
 from .envelope import envelope
+from .flips import min_angles, remove_slivers
+from .kernels.quality import MIN_ANGLE_DEGREES
 from .mesh import InputError
+from .queries import self_hits
 from .topology import is_closed_manifold
 
 STRATEGIES = ("auto", "paper", "envelope", "hull")
+MAX_TANGLED = 0.05  # a decimated model with more of its faces crossing others is not a usable start
 ENVELOPE_FIRST_FACES = 400_000  # above this many model faces decimating the model costs more than the envelope
 
 
@@ -44,7 +48,8 @@ def paper_start(model_V, model_F, vertices, faces) -> tuple[np.ndarray, np.ndarr
     """The model decimated to the target (or the model itself when it is not larger).
 
     Returns ``(V, F, record)``; ``record["usable"]`` is false when the result is not a closed
-    manifold (then steps 2-3 cannot make a cage of it).
+    manifold, or more than ``MAX_TANGLED`` of its faces cross other faces (then steps 2-3 cannot
+    make a cage of it).
     """
     target = target_faces(model_F, vertices, faces)
     record = {"target_faces": target}
@@ -55,6 +60,11 @@ def paper_start(model_V, model_F, vertices, faces) -> tuple[np.ndarray, np.ndarr
         V, F = decimate(model_V, model_F, target)
         record["source"] = "quadric edge collapse of the model"
     record["usable"] = is_closed_manifold(F, len(V))
+    if record["usable"]:  # a decimated model that crosses itself all over is no start (high-genus CAD)
+        record["tangled_faces"] = int((self_hits(V, F, np.arange(len(F))) >= 0).sum())
+        record["usable"] = record["tangled_faces"] <= MAX_TANGLED * len(F)
+        if not record["usable"]:
+            record["why_not"] = f"the decimated model crosses itself ({record['tangled_faces']} faces)"
     return V, F, record
 
 
@@ -69,6 +79,20 @@ def envelope_start(model, model_V, model_F, vertices, faces) -> tuple[np.ndarray
         return V, F, record
     target = target_faces(F, vertices, faces)
     record["target_faces"] = target
-    V, F = decimate(V, F, target, shapely=True)
+    shell_V, shell_F = V, F
+    V, F = decimate(shell_V, shell_F, target)
+    slivers = _slivers(V, F)
+    if slivers:  # thin CAD plates: decimate again for shape, keep the one with fewer slivers left
+        shaped_V, shaped_F = decimate(shell_V, shell_F, target, shapely=True)
+        if _slivers(shaped_V, shaped_F) < slivers and is_closed_manifold(shaped_F, len(shaped_V)):
+            V, F = shaped_V, shaped_F
+            record["decimated_for_shape"] = True
     record["usable"] = is_closed_manifold(F, len(V))
     return V, F, record
+
+
+def _slivers(V: np.ndarray, F: np.ndarray) -> int:
+    """Faces with an angle under twice the minimum a valid cage allows, once the sliver repair
+    before step 3 (:func:`warpcage.flips.remove_slivers`) has done what it can."""
+    V, F, _ = remove_slivers(V, F)
+    return int((min_angles(V, F) < 2.0 * MIN_ANGLE_DEGREES).sum())
