@@ -95,7 +95,7 @@ def test_given_initial_cage_needs_no_decimation(device):
     result = warpcage.generate_cage(V, F, initial_cage=coarse, device=device)
     assert result.valid
     assert result.report.initial_cage["source"] == "given"
-    assert result.report.seconds["decimate"] < 0.5
+    assert "decimate" not in result.report.seconds  # nothing was decimated
 
 
 def test_warp_arrays_in_and_out(device):

@@ -19,17 +19,18 @@ DUPLICATE_TOLERANCE = 1e-9  # vertices closer than this (of the diagonal) share 
 def _shifted_cells(V: np.ndarray, tolerance: float):
     """Integer cells of ``V`` (n, 3) on the 8 grids of cell ``2 * tolerance`` shifted by 0 or 1
     cell-half along each axis: two points closer than ``tolerance`` per coordinate share a cell
-    of at least one of them. Yields ``(n,)`` int64 keys, one array per grid."""
+    of at least one of them. Yields ``(n,)`` keys (the cell's three integers as bytes), one array
+    per grid."""
     cell = 2.0 * tolerance
     for shift in np.ndindex(2, 2, 2):
-        keys = np.floor(V / cell + 0.5 * np.asarray(shift)).astype(np.int64)
-        yield (keys[:, 0] * 73856093) ^ (keys[:, 1] * 19349663) ^ (keys[:, 2] * 83492791)
+        keys = np.ascontiguousarray(np.floor(V / cell + 0.5 * np.asarray(shift)).astype(np.int64))
+        yield keys.view(np.dtype((np.void, 24))).reshape(-1)  # one exact key per row
 
 
 def duplicate_positions(V: np.ndarray, tolerance: float) -> int:
     """Number of vertices of ``V`` (n, 3) that share a cell of :func:`_shifted_cells` with an
-    earlier one: each vertex within ``tolerance`` (per coordinate) of an earlier one counts (a hash
-    collision can count a pair up to twice that far apart)."""
+    earlier one: each vertex within ``tolerance`` (per coordinate) of an earlier one counts (and a
+    pair up to twice that far apart may)."""
     if len(V) < 2:
         return 0
     duplicate = np.zeros(len(V), dtype=bool)
