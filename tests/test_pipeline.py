@@ -132,12 +132,13 @@ def test_unknown_device_is_a_value_error():
 
 
 def test_fallback_off_reports_failure_plainly(loaded, device):
-    """adis16480 at 300 vertices defeats the paper's method (its decimation self-intersects)."""
+    """adis16480 at 300 vertices defeats the paper's method (its decimation self-intersects): with
+    no fallback the paper's start is the only one tried, refused as a start, and said so."""
     V, F = loaded("adis16480")
     result = warpcage.generate_cage(V, F, vertices=300, fallback=False, device=device, max_iterations=30)
     assert not result.valid
-    assert result.report.strategy == "paper"
-    assert "verification found" in result.report.status
+    assert result.report.strategy == "paper" and len(result.report.attempts) == 1
+    assert "no start gave a valid cage; tried paper (the decimated model crosses itself" in result.report.status
     remaining = result.report.remaining
     assert remaining["intersecting_faces"]["count"] == result.report.checks["cage_model_intersections"]
     assert len(remaining["intersecting_faces"]["centroids"]) == min(200, remaining["intersecting_faces"]["count"])
