@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from warpcage.device import device_mesh
-from warpcage.envelope import MAX_SHELL_VERTICES, envelope, envelope_scale, outer_sheets
+from warpcage.envelope import MAX_SHELL_VERTICES, VERTICES_PER_CELL_AREA, envelope, envelope_scale, outer_sheets
 from warpcage.mesh import clean_mesh, signed_volume
 from warpcage.queries import faces_hitting, nearest_on
 from warpcage.topology import is_closed_manifold
@@ -96,4 +96,4 @@ def test_scale_follows_the_target_size():
     assert fine.cell == pytest.approx(coarse.cell / 2) and fine.clearance == pytest.approx(coarse.clearance / 2)
     assert coarse.clearance >= 1.5 * coarse.cell
     huge = envelope_scale(1.0, np.ones(3), 1_000_000)  # the shell stays bounded in size
-    assert 1.0 / huge.cell ** 2 <= 1.01 * MAX_SHELL_VERTICES
+    assert VERTICES_PER_CELL_AREA / huge.cell ** 2 <= 1.01 * MAX_SHELL_VERTICES

@@ -32,7 +32,8 @@ from .verify import connected_components, exact_winding
 
 CELLS_PER_EDGE = 8.0  # grid cells per target cage edge length
 MIN_CLEARANCE_CELLS = 1.5  # clearance in grid cells: the marching cubes surface stays off the model
-MAX_SHELL_VERTICES = 120_000  # about this many shell vertices at most: coarser cells for large cages
+MAX_SHELL_VERTICES = 80_000  # about this many shell vertices at most: coarser cells for large cages
+VERTICES_PER_CELL_AREA = 1.5  # marching cubes vertices per cell^2 of surface (measured on igea)
 MAX_CELLS = 1024  # grid cells along the longest side, at most
 
 
@@ -50,11 +51,13 @@ def envelope_scale(area: float, extent: np.ndarray, target_vertices: int) -> Env
     A closed mesh of n vertices has about 2n faces; near-equilateral faces of side L cover
     ``2n L^2 sqrt(3) / 4``, which gives the target edge length L. The grid resolves L
     ``CELLS_PER_EDGE`` times over, but not finer than a shell of about ``MAX_SHELL_VERTICES``
-    vertices (marching cubes puts about one vertex per ``cell^2`` of surface) nor than
+    vertices (``VERTICES_PER_CELL_AREA`` per ``cell^2`` of surface: the shell's decimation is
+    the envelope start's largest cost) nor than
     ``MAX_CELLS`` cells across; the clearance is ``MIN_CLEARANCE_CELLS`` cells.
     """
     edge = np.sqrt(2.0 * area / (max(target_vertices, 4) * np.sqrt(3.0)))
-    cell = max(edge / CELLS_PER_EDGE, np.sqrt(area / MAX_SHELL_VERTICES), float(np.max(extent)) / MAX_CELLS)
+    cell = max(edge / CELLS_PER_EDGE, np.sqrt(VERTICES_PER_CELL_AREA * area / MAX_SHELL_VERTICES),
+               float(np.max(extent)) / MAX_CELLS)
     return EnvelopeScale(float(cell), float(MIN_CLEARANCE_CELLS * cell))
 
 

@@ -252,6 +252,9 @@ def _attempt(start, model_V, model_F, model, given, settings: Settings, watch: S
     with mine.stage("verify"):
         say("verifying")
         check = verify_cage(V, F, model_V, model_F, model)
+    if start == "envelope":  # the start is the shell, then its decimation
+        mine.seconds["envelope"] = initial["envelope"]["seconds"]
+        mine.seconds["start"] -= mine.seconds["envelope"]
     for name, seconds in mine.seconds.items():
         key = name if name != "start" else ("decimate" if start in ("paper", "envelope") else start)
         watch.seconds[key] = watch.seconds.get(key, 0.0) + seconds

@@ -11,6 +11,8 @@
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 from .decimate import decimate, target_faces
@@ -71,7 +73,9 @@ def paper_start(model_V, model_F, vertices, faces) -> tuple[np.ndarray, np.ndarr
 def envelope_start(model, model_V, model_F, vertices, faces) -> tuple[np.ndarray, np.ndarray, dict]:
     """The envelope of the model, decimated to the target. Returns ``(V, F, record)``."""
     size = vertices if vertices is not None else max(int(faces) // 2, 4)
+    tic = time.perf_counter()
     V, F, shell = envelope(model, model_V, model_F, size)
+    shell["seconds"] = time.perf_counter() - tic
     record = {"source": "quadric edge collapse of the envelope", "envelope": shell,
               "clearance": shell["clearance"]}
     if not shell["closed"]:
