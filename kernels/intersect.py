@@ -356,6 +356,7 @@ def evaluate_fans(
     fan_offsets: wp.array(dtype=wp.int32),
     fan_pairs: wp.array(dtype=wp.vec2i),
     fan_outer_normal: wp.array(dtype=wp.vec3d),
+    fan_fold_cos: wp.array(dtype=wp.float64),
     num_dirs: int,
     num_steps: int,
     pad: float,
@@ -373,9 +374,10 @@ def evaluate_fans(
     candidate ``(s, d, k)`` puts the apex at ``apex_start[i] + (k + 1) * apex_step[s] * apex_dirs[i]``
     with ``i = s * num_dirs + d``. Outputs per candidate: fan triangles hitting the model and their
     area, triangles hitting the rest of the cage, and triangles folded over their outer neighbour
-    (or slivers: an angle below ``MIN_ANGLE_DEGREES``, :mod:`.quality`), and whether the apex is
-    inside the model (by the model's fast winding number, when
-    ``model_signed``; the model needs ``support_winding_number=True``) or within ``touch`` of it.
+    (the cosine of their normals at most ``fan_fold_cos[j]``) or slivers (an angle below
+    ``MIN_ANGLE_DEGREES``, :mod:`.quality`), and whether the apex is inside the model (by the
+    model's fast winding number, when ``model_signed``; the model needs
+    ``support_winding_number=True``) or within ``touch`` of it.
     """
     c = wp.tid()
     s = c // (num_dirs * num_steps)
@@ -394,7 +396,7 @@ def evaluate_fans(
         ids = wp.vec3i(pair[0], pair[1], apex_id[s])
         normal = wp.cross(y - x, apex - x)
         length = wp.length(normal)
-        if is_sliver(x, y, apex) or wp.dot(normal, fan_outer_normal[j]) <= wp.float64(-0.95) * length:
+        if is_sliver(x, y, apex) or wp.dot(normal, fan_outer_normal[j]) <= fan_fold_cos[j] * length:
             folds += 1
         if triangle_hits_mesh(model, model_points, model_tris, face_owner, -1, x, y, apex, ids, 0, pad) >= 0:
             model_hits += 1
