@@ -45,7 +45,7 @@ class EnvelopeScale:
     clearance: float
 
 
-def envelope_scale(area: float, extent: np.ndarray, target_vertices: int) -> EnvelopeScale:
+def envelope_scale(area: float, extent: np.ndarray, target_vertices: int, widen: float = 1.0) -> EnvelopeScale:
     """Cell width and clearance for a cage of ``target_vertices`` over a surface of ``area``.
 
     A closed mesh of n vertices has about 2n faces; near-equilateral faces of side L cover
@@ -53,12 +53,12 @@ def envelope_scale(area: float, extent: np.ndarray, target_vertices: int) -> Env
     ``CELLS_PER_EDGE`` times over, but not finer than a shell of about ``MAX_SHELL_VERTICES``
     vertices (``VERTICES_PER_CELL_AREA`` per ``cell^2`` of surface: the shell's decimation is
     the envelope start's largest cost) nor than
-    ``MAX_CELLS`` cells across; the clearance is ``MIN_CLEARANCE_CELLS`` cells.
+    ``MAX_CELLS`` cells across; the clearance is ``MIN_CLEARANCE_CELLS`` cells, times ``widen``.
     """
     edge = np.sqrt(2.0 * area / (max(target_vertices, 4) * np.sqrt(3.0)))
     cell = max(edge / CELLS_PER_EDGE, np.sqrt(VERTICES_PER_CELL_AREA * area / MAX_SHELL_VERTICES),
                float(np.max(extent)) / MAX_CELLS)
-    return EnvelopeScale(float(cell), float(MIN_CLEARANCE_CELLS * cell))
+    return EnvelopeScale(float(cell), float(MIN_CLEARANCE_CELLS * cell * widen))
 
 
 def level_set(model: DeviceMesh, lower: np.ndarray, upper: np.ndarray, scale: EnvelopeScale) -> tuple[np.ndarray, np.ndarray]:
@@ -126,7 +126,7 @@ def weld_degenerate(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarra
     return V[first][used], F.reshape(-1, 3)
 
 
-def envelope(model: DeviceMesh, model_V: np.ndarray, model_F: np.ndarray, target_vertices: int):
+def envelope(model: DeviceMesh, model_V: np.ndarray, model_F: np.ndarray, target_vertices: int, widen: float = 1.0):
     """A closed, outward, manifold shell around the model, at a clearance set by the cage size.
 
     Parameters
@@ -135,6 +135,8 @@ def envelope(model: DeviceMesh, model_V: np.ndarray, model_F: np.ndarray, target
     model_V : (n, 3) float array
     model_F : (m, 3) int array
     target_vertices : int, size of the cage that will be made from the envelope
+    widen : float, clearance as a multiple of the usual one (a wider shell closes the small
+        tunnels and gaps of raw scans and thin CAD plates, which a small cage cannot follow)
 
     Returns
     -------
@@ -149,7 +151,7 @@ def envelope(model: DeviceMesh, model_V: np.ndarray, model_F: np.ndarray, target
     A, B, C = model_V[model_F[:, 0]], model_V[model_F[:, 1]], model_V[model_F[:, 2]]
     area = 0.5 * float(np.linalg.norm(np.cross(B - A, C - A), axis=1).sum())
     # a flat sheet is enclosed by a shell of twice its area; a solid by about its own
-    scale = envelope_scale(max(area, 1e-12 * diag * diag), high - low, target_vertices)
+    scale = envelope_scale(max(area, 1e-12 * diag * diag), high - low, target_vertices, widen)
     margin = scale.clearance + 2.0 * scale.cell
     V, F = level_set(model, low - margin, high + margin, scale)
     V, F = weld_degenerate(V, F)
@@ -159,6 +161,7 @@ def envelope(model: DeviceMesh, model_V: np.ndarray, model_F: np.ndarray, target
     record = {
         "cell": scale.cell / diag,
         "clearance": scale.clearance / diag,
+        "widen": widen,
         "grid": [int(np.ceil((high[k] - low[k] + 2 * margin) / scale.cell)) for k in range(3)],
         "inner_sheets_dropped": dropped,
         "vertices": len(V),

@@ -185,7 +185,8 @@ def generate_cage(
         attempts = []
         for start in starts:
             say(f"start: {start}")
-            attempt = _attempt(start, model_V, model_F, model, given, settings, watch, say)
+            widen = 2.0 ** sum(a.strategy == "envelope" for a in attempts)  # the second envelope: wider
+            attempt = _attempt(start, model_V, model_F, model, given, settings, watch, say, widen)
             attempts.append(attempt)
             report.attempts.append(attempt.summary())
             if attempt.check.valid:
@@ -221,13 +222,14 @@ class Attempt:
                 "seconds": {k: round(v, 4) for k, v in self.seconds.items()}}
 
 
-def _attempt(start, model_V, model_F, model, given, settings: Settings, watch: Stopwatch, say) -> Attempt:
+def _attempt(start, model_V, model_F, model, given, settings: Settings, watch: Stopwatch, say,
+             widen: float = 1.0) -> Attempt:
     """Make a cage from one start and verify it."""
     mine = Stopwatch()
     diag = bbox_diagonal(model_V)
     resolved_dict, tightened, stopped = {}, {}, "done"
     with mine.stage("start"):
-        V, F, initial = _start(start, model_V, model_F, model, given, settings, say)
+        V, F, initial = _start(start, model_V, model_F, model, given, settings, say, widen)
     initial.update(vertices=len(V), faces=len(F))
     if start == "hull" or not initial.get("usable", True):
         if not initial.get("usable", True):
@@ -262,7 +264,7 @@ def _attempt(start, model_V, model_F, model, given, settings: Settings, watch: S
                    mine.seconds)
 
 
-def _start(start, model_V, model_F, model, given, settings: Settings, say):
+def _start(start, model_V, model_F, model, given, settings: Settings, say, widen: float):
     """The initial cage ``(V, F, record)`` of one start."""
     if start == "given":
         return given[0], given[1], {"source": "given", "target": None}
@@ -272,8 +274,8 @@ def _start(start, model_V, model_F, model, given, settings: Settings, say):
         say(f"decimating {len(model_F)} faces to the target")
         V, F, record = paper_start(model_V, model_F, settings.vertices, settings.faces)
     elif start == "envelope":
-        say("building the envelope of the model")
-        V, F, record = envelope_start(model, model_V, model_F, settings.vertices, settings.faces)
+        say("building the envelope of the model" + (f" at {widen:g} times the clearance" if widen != 1 else ""))
+        V, F, record = envelope_start(model, model_V, model_F, settings.vertices, settings.faces, widen)
     else:
         say("shrink-wrapping the convex hull")
         size = settings.vertices if settings.vertices is not None else max(int(settings.faces) // 2, 4)

@@ -4,7 +4,9 @@
   decimates to a closed manifold around it: one closed, manifold, non-flat component.
 - ``envelope``: a closed shell around the model at a clearance set by the cage size
   (:mod:`warpcage.envelope`), decimated the same way. It works on any triangle set; its cost
-  follows the shell's area, not the model's face count.
+  follows the shell's area, not the model's face count. It is tried twice: the second time at
+  twice the clearance, which closes the small tunnels and gaps (raw scans, thin CAD plates) that
+  a small cage cannot follow.
 - ``hull``: the shrink-wrapped convex hull (:mod:`warpcage.shrinkwrap`), the last resort; it
   ignores the weights, and is made valid by construction rather than by steps 2-3.
 """
@@ -33,17 +35,17 @@ def plan(strategy: str, closed: bool, flat: bool, components: int, faces: int) -
 
     ``auto`` tries the paper's start only where it can work (one closed, non-flat component) and
     where it is not the costlier one (large models go to the envelope first), then the envelope,
-    then the hull. A named strategy is tried alone.
+    then the hull. A named strategy is tried alone (the envelope at both clearances).
     """
     if strategy not in STRATEGIES:
         raise InputError(f"unknown strategy '{strategy}': use one of {', '.join(STRATEGIES)}")
     if strategy != "auto":
-        return [strategy]
+        return ["envelope", "envelope"] if strategy == "envelope" else [strategy]
     if not closed or flat or components > 1:
-        return ["envelope", "hull"]
+        return ["envelope", "envelope", "hull"]
     if faces > ENVELOPE_FIRST_FACES:
-        return ["envelope", "paper", "hull"]
-    return ["paper", "envelope", "hull"]
+        return ["envelope", "paper", "envelope", "hull"]
+    return ["paper", "envelope", "envelope", "hull"]
 
 
 def paper_start(model_V, model_F, vertices, faces) -> tuple[np.ndarray, np.ndarray, dict]:
@@ -70,11 +72,12 @@ def paper_start(model_V, model_F, vertices, faces) -> tuple[np.ndarray, np.ndarr
     return V, F, record
 
 
-def envelope_start(model, model_V, model_F, vertices, faces) -> tuple[np.ndarray, np.ndarray, dict]:
-    """The envelope of the model, decimated to the target. Returns ``(V, F, record)``."""
+def envelope_start(model, model_V, model_F, vertices, faces, widen: float = 1.0) -> tuple[np.ndarray, np.ndarray, dict]:
+    """The envelope of the model (at ``widen`` times the usual clearance), decimated to the target.
+    Returns ``(V, F, record)``."""
     size = vertices if vertices is not None else max(int(faces) // 2, 4)
     tic = time.perf_counter()
-    V, F, shell = envelope(model, model_V, model_F, size)
+    V, F, shell = envelope(model, model_V, model_F, size, widen)
     shell["seconds"] = time.perf_counter() - tic
     record = {"source": "quadric edge collapse of the envelope", "envelope": shell,
               "clearance": shell["clearance"]}
