@@ -214,19 +214,19 @@ def test_rotated_torus_gets_a_valid_cage_at_every_scale(scale, device):
     check_result(result, W, F)
 
 
-@pytest.mark.parametrize("case", ["paper", "fallback"])
+@pytest.mark.parametrize("case", ["paper", "envelope", "hull"])
 def test_same_input_gives_byte_identical_cages(tmp_path, case, device):
     if case == "paper":
         V, F = perturbed_sphere(4, subdivisions=2, amplitude=0.4)
         options = {"vertices": 50, "weights": (0.1, 0.2, 0.3, 0.4)}
-    else:  # the paper's method stalls here and the shrink-wrap fallback makes the cage
+    else:  # the paper's method stalls here and a later start makes the cage
         V, F = torus(1.0, 0.35, 12, 6)
         V = V @ TORUS_ROTATION.T
-        options = {"vertices": 30}
+        options = {"vertices": 30, "strategy": "auto" if case == "envelope" else "hull"}
     first = generate_cage(V, F, device=device, **options)
     second = generate_cage(V.copy(), F.copy(), device=device, **options)
     assert first.valid and second.valid
-    assert first.report.strategy == second.report.strategy == ("paper" if case == "paper" else "shrink-wrapped convex hull")
+    assert first.report.strategy == second.report.strategy == case
     (V1, F1), (V2, F2) = first.numpy(), second.numpy()
     assert V1.dtype == V2.dtype and F1.dtype == F2.dtype
     assert V1.tobytes() == V2.tobytes()

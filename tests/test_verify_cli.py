@@ -52,18 +52,35 @@ def test_valid_cage_exits_0(capsys, spot_cage):
     assert 0 < report["distances"]["model_to_cage_max"] < 0.2
 
 
-def test_cage_from_another_tool(capsys, spot_cage, tmp_path):
-    """The model's convex hull, scaled up about its centroid, made and written as OBJ by pymeshlab."""
+def _hull(model, path, remesh: bool):
+    """The model's convex hull, scaled up about its centroid, made (and remeshed) and written as
+    OBJ by pymeshlab."""
     import pymeshlab
 
-    model, _ = spot_cage
     ms = pymeshlab.MeshSet()
     ms.add_mesh(pymeshlab.Mesh(*load_mesh(model)))
     ms.generate_convex_hull()
     ms.compute_matrix_from_scaling_or_normalization(axisx=1.1, axisy=1.1, axisz=1.1, scalecenter="barycenter")
-    ms.save_current_mesh(str(tmp_path / "hull.obj"))
+    if remesh:
+        ms.meshing_isotropic_explicit_remeshing(iterations=6, targetlen=pymeshlab.PercentageValue(4.0))
+    ms.save_current_mesh(str(path))
+
+
+def test_cage_from_another_tool(capsys, spot_cage, tmp_path):
+    model, _ = spot_cage
+    _hull(model, tmp_path / "hull.obj", remesh=True)
     code, report = verify_json(capsys, model, tmp_path / "hull.obj")
     assert code == cli.EXIT_VALID, report["problems"]
+
+
+def test_raw_convex_hull_fails_on_its_slivers(capsys, spot_cage, tmp_path):
+    """qhull's triangles of Spot's hull include needles of a fraction of a degree: not a cage to
+    deform with, and said so."""
+    model, _ = spot_cage
+    _hull(model, tmp_path / "hull.obj", remesh=False)
+    code, report = verify_json(capsys, model, tmp_path / "hull.obj")
+    assert code == cli.EXIT_INVALID
+    assert report["counts"]["sliver_faces"] > 0 and report["counts"]["cage_model_intersections"] == 0
 
 
 def test_cage_with_a_face_removed(capsys, spot_cage, tmp_path):
