@@ -1,0 +1,87 @@
+"""``generate_cage`` end to end on large models: igea subdivided once (1.1M faces) and twice (4.3M).
+
+Each case runs in its own process (so that peak memory is the case's own): load (the subdivision is
+made in memory, not timed), every stage of the pipeline as the report times it, and the peak host
+memory of the process. Writes a JSON file and a Markdown table.
+
+Usage::
+
+    python scripts/large_models.py [--device cpu] [--out docs/benchmarks/large/cpu]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import resource
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+ROOT = Path(__file__).resolve().parents[1]
+CASES = [("igea_x4", 10_000), ("igea_x4", 20_000), ("igea_x16", 10_000), ("igea_x16", 20_000)]
+
+
+def run_case(name: str, vertices: int, device: str) -> dict:
+    import warp as wp
+
+    wp.config.log_level = wp.LOG_WARNING
+    import warpcage
+    from device_stages import load_model
+
+    V, F = load_model(name)
+    tic = time.perf_counter()
+    result = warpcage.generate_cage(V, F, vertices=vertices, device=device)
+    seconds = time.perf_counter() - tic
+    report = result.report
+    return {"model": name, "faces": int(len(F)), "vertices": vertices, "valid": bool(result.valid),
+            "strategy": report.strategy, "attempts": [a["strategy"] for a in report.attempts],
+            "cage_vertices": report.final_cage["vertices"], "seconds": round(seconds, 2),
+            "stages": report.seconds, "model_to_cage_max": report.distances.get("model_to_cage_max"),
+            "min_angle": report.quality.get("min_angle"),
+            "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, 1)}
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--device", default="cpu")
+    parser.add_argument("--out", type=Path, default=ROOT / "docs" / "benchmarks" / "large" / "cpu")
+    parser.add_argument("--case", default=None, help=argparse.SUPPRESS)  # one case, in a child process
+    args = parser.parse_args()
+    if args.case:
+        name, vertices = args.case.split(":")
+        print(json.dumps(run_case(name, int(vertices), args.device)))
+        return 0
+    rows = []
+    for name, vertices in CASES:
+        done = subprocess.run([sys.executable, __file__, "--device", args.device, "--case", f"{name}:{vertices}"],
+                              capture_output=True, text=True)
+        row = json.loads(done.stdout.strip().splitlines()[-1]) if done.returncode == 0 else \
+            {"model": name, "vertices": vertices, "error": done.stderr.strip().splitlines()[-1:]}
+        rows.append(row)
+        print(json.dumps(row), flush=True)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    machine = f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, Warp device {args.device}"
+    args.out.with_suffix(".json").write_text(json.dumps({"machine": machine, "rows": rows}, indent=1) + "\n")
+    lines = [f"# Large models end to end ({machine})", "",
+             "| model | faces | target | valid | strategy (attempts) | s | stages (s) | max distance | peak RSS (MB) |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        if "error" in r:
+            lines.append(f"| {r['model']} | | {r['vertices']} | error: {r['error']} | | | | | |")
+            continue
+        stages = ", ".join(f"{k} {v:.1f}" for k, v in r["stages"].items() if k != "total")
+        lines.append(f"| {r['model']} | {r['faces']} | {r['vertices']} | {r['valid']} | {r['strategy']} "
+                     f"({', '.join(r['attempts'])}) | {r['seconds']:.1f} | {stages} | {r['model_to_cage_max']:.4f} | "
+                     f"{r['peak_rss_mb']:.0f} |")
+    args.out.with_suffix(".md").write_text("\n".join(lines) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
