@@ -46,7 +46,7 @@ def audit_cage(cage_V, cage_F, model_V, model_F) -> dict:
     dict
         ``watertight``, ``winding_consistent``, ``outward`` (bools), ``cage_faces_intersecting``
         (cage faces meeting the model or the cage), ``model_faces_hit``, ``model_vertices_outside``
-        (of ``vertices_checked``), and ``valid``.
+        (of ``vertices_checked``: the vertices that faces of the model use), and ``valid``.
     """
     import trimesh
 
@@ -65,11 +65,13 @@ def audit_cage(cage_V, cage_F, model_V, model_F) -> dict:
     result["cage_faces_intersecting"] = int(selected[: len(cage_F)].sum())
     result["model_faces_hit"] = int((selected[len(cage_F):] & ~model_alone).sum())
 
-    n = len(model_V)
+    # the model is its triangles: vertices no face uses (raw scans have them) are not enclosed
+    referenced = np.unique(model_F)
+    n = len(referenced)
     if n * len(cage_F) <= NUMPY_WINDING_BUDGET:
-        checked = np.arange(n)
+        checked = referenced
     else:
-        checked = np.unique(np.linspace(0, n - 1, WINDING_SAMPLE).astype(np.int64))
+        checked = referenced[np.unique(np.linspace(0, n - 1, WINDING_SAMPLE).astype(np.int64))]
     winding = numpy_winding_numbers(model_V[checked], cage_V, cage_F)
     result["vertices_checked"] = int(len(checked))
     result["model_vertices_outside"] = int((winding < 0.5).sum())
