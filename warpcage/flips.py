@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .topology import unique_edges
+from .topology import HalfEdges, pair_keys, unique_edges
 
 FLIP_BELOW_DEGREES = 5.0  # faces with a smaller angle get their longest edge flipped, where it helps
 MAX_BEND_DEGREES = 30.0  # ... and where the two faces' normals differ by less than this
@@ -38,9 +38,35 @@ def min_angles(V: np.ndarray, F: np.ndarray) -> np.ndarray:
     return np.degrees(np.arcsin(sine))
 
 
-def _unit_normal(V, tri):
-    n = np.cross(V[tri[1]] - V[tri[0]], V[tri[2]] - V[tri[0]])
-    return n / max(np.linalg.norm(n), 1e-300)
+def _unit_normals(V: np.ndarray, F: np.ndarray) -> np.ndarray:
+    n = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
+    return n / np.maximum(np.linalg.norm(n, axis=1), 1e-300)[:, None]
+
+
+def _flip_candidates(V: np.ndarray, F: np.ndarray, angles: np.ndarray) -> tuple[np.ndarray, ...]:
+    """For the slivers of ``F``, worst first: the face, its neighbour across its longest edge and
+    the two new faces of the flip, where the flip is allowed and helps (vectorised tests)."""
+    slivers = np.flatnonzero(angles < FLIP_BELOW_DEGREES)
+    slivers = slivers[np.argsort(angles[slivers], kind="stable")]
+    tri = F[slivers]
+    lengths = np.stack([np.linalg.norm(V[tri[:, (j + 1) % 3]] - V[tri[:, j]], axis=1) for j in range(3)], axis=1)
+    k = np.argmax(lengths, axis=1)
+    rows = np.arange(len(tri))
+    u, w, a = tri[rows, k], tri[rows, (k + 1) % 3], tri[rows, (k + 2) % 3]
+    g = HalfEdges(F, len(V)).face_of(w, u)
+    ok = g >= 0
+    slivers, g, u, w, a = slivers[ok], g[ok], u[ok], w[ok], a[ok]
+    b = F[g].sum(axis=1) - u - w
+    new_1, new_2 = np.stack([u, b, a], axis=1), np.stack([b, w, a], axis=1)
+    existing = np.unique(pair_keys(unique_edges(F))[0])
+    keys = pair_keys(np.sort(np.stack([a, b], axis=1), axis=1))[0]
+    before = _unit_normals(V, F[slivers]) + _unit_normals(V, F[g])
+    n1, n2 = _unit_normals(V, new_1), _unit_normals(V, new_2)
+    better = np.minimum(min_angles(V, new_1), min_angles(V, new_2)) > np.minimum(angles[slivers], angles[g])
+    flat = ((n1 * n2).sum(axis=1) >= np.cos(np.radians(MAX_BEND_DEGREES))) & ((n1 * before).sum(axis=1) > 0) \
+        & ((n2 * before).sum(axis=1) > 0)
+    ok = (a != b) & ~np.isin(keys, existing) & better & flat
+    return slivers[ok], g[ok], new_1[ok], new_2[ok], keys[ok]
 
 
 def flip_slivers(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, int]:
@@ -53,39 +79,18 @@ def flip_slivers(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, int]:
     """
     F = np.array(F, dtype=np.int64)
     flips = 0
-    cos_bend = np.cos(np.radians(MAX_BEND_DEGREES))
     for _ in range(FLIP_ROUNDS):
-        angles = min_angles(V, F)
-        slivers = np.flatnonzero(angles < FLIP_BELOW_DEGREES)
-        if not len(slivers):
-            break
-        face_of = {(int(F[f, k]), int(F[f, (k + 1) % 3])): f for f in range(len(F)) for k in range(3)}
-        edges = {tuple(e) for e in unique_edges(F).tolist()}
+        faces, neighbours, new_1, new_2, keys = _flip_candidates(V, F, min_angles(V, F))
         touched = np.zeros(len(F), dtype=bool)
+        made = set()
         done = 0
-        for f in slivers[np.argsort(angles[slivers])]:
-            if touched[f]:
+        for i in range(len(faces)):  # worst first; flips of one round share no face and no new edge
+            f, g = faces[i], neighbours[i]
+            if touched[f] or touched[g] or keys[i] in made:
                 continue
-            tri = F[f]
-            k = int(np.argmax([np.linalg.norm(V[tri[(j + 1) % 3]] - V[tri[j]]) for j in range(3)]))
-            u, w, a = int(tri[k]), int(tri[(k + 1) % 3]), int(tri[(k + 2) % 3])
-            g = face_of.get((w, u))
-            if g is None or touched[g]:
-                continue
-            b = int(next(x for x in F[g] if x != u and x != w))
-            if a == b or (min(a, b), max(a, b)) in edges:
-                continue
-            new = np.array([[u, b, a], [b, w, a]])
-            if min_angles(V, new).min() <= min(angles[f], angles[g]):
-                continue
-            before = _unit_normal(V, tri) + _unit_normal(V, F[g])
-            n1, n2 = _unit_normal(V, new[0]), _unit_normal(V, new[1])
-            if n1 @ n2 < cos_bend or n1 @ before <= 0 or n2 @ before <= 0:
-                continue
-            F[f], F[g] = new
+            F[f], F[g] = new_1[i], new_2[i]
             touched[[f, g]] = True
-            edges.discard((min(u, w), max(u, w)))
-            edges.add((min(a, b), max(a, b)))
+            made.add(keys[i])
             done += 1
         flips += done
         if not done:
@@ -109,6 +114,7 @@ def collapse_needles(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarr
     dead = np.zeros(len(F), dtype=bool)
     touched = np.zeros(len(V), dtype=bool)
     collapses = 0
+    half = HalfEdges(F, len(V))
     neighbours = [set() for _ in range(len(V))]
     for a, b in unique_edges(F).tolist():
         neighbours[a].add(b)
@@ -129,7 +135,7 @@ def collapse_needles(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarr
         merged[q] = p
         touched[[p, q]] = True
         touched[list(ring)] = True
-        dead |= np.isin(F, [p, q]).sum(axis=1) == 2
+        dead[half.face_of(np.array([p, q]), np.array([q, p]))] = True  # the two faces on the edge
         collapses += 1
     if not collapses:
         return V, F, 0

@@ -18,6 +18,7 @@ from .flips import remove_slivers
 from .mesh import bbox_diagonal, clean_mesh, closed_cage, mesh_arrays
 from .offset import offset_cage, shorten_offsets, untangle
 from .options import check_options
+from .queries import faces_hitting
 from .report import Report
 from .resolve import ResolveOptions, resolve_intersections
 from .shrinkwrap import shrinkwrap_cage
@@ -26,6 +27,7 @@ from .tighten import tighten_outliers
 from .verify import connected_components, verify_cage
 
 MAX_REPORTED_LOCATIONS = 200
+HOPELESS_CROSSING = 0.25  # an offset cage crossing the model on more of its faces is given up (if a start is left)
 
 
 @dataclass
@@ -186,7 +188,8 @@ def generate_cage(
         for start in starts:
             say(f"start: {start}")
             widen = 2.0 ** sum(a.strategy == "envelope" for a in attempts)  # the second envelope: wider
-            attempt = _attempt(start, model_V, model_F, model, given, settings, watch, say, widen)
+            attempt = _attempt(start, model_V, model_F, model, given, settings, watch, say, widen,
+                               last=len(attempts) == len(starts) - 1)
             attempts.append(attempt)
             report.attempts.append(attempt.summary())
             if attempt.check.valid:
@@ -223,34 +226,18 @@ class Attempt:
 
 
 def _attempt(start, model_V, model_F, model, given, settings: Settings, watch: Stopwatch, say,
-             widen: float = 1.0) -> Attempt:
-    """Make a cage from one start and verify it."""
+             widen: float = 1.0, last: bool = True) -> Attempt:
+    """Make a cage from one start and verify it; ``last`` says no start comes after this one."""
     mine = Stopwatch()
-    diag = bbox_diagonal(model_V)
-    resolved_dict, tightened, stopped = {}, {}, "done"
     with mine.stage("start"):
         V, F, initial = _start(start, model_V, model_F, model, given, settings, say, widen)
     initial.update(vertices=len(V), faces=len(F))
-    if start == "hull" or not initial.get("usable", True):
-        if not initial.get("usable", True):
-            stopped = initial.get("why_not", "the start is not a closed manifold")
-    else:
-        with mine.stage("offset"):
-            V, initial = _offset(V, F, initial, settings, diag)
-            if settings.offset:  # a cage taken as it is is not re-meshed either
-                V, F, initial["sliver_repair"] = remove_slivers(V, F)
-        with mine.stage("resolve"):
-            say(f"resolving intersections of a {len(V)}-vertex cage")
-            left = None if settings.time_limit is None else max(0.0, settings.time_limit - watch.total() - mine.total())
-            options = ResolveOptions(**{**settings.resolve.__dict__, "time_limit": left})
-            V, F, resolved = resolve_intersections(V, F, model, options, progress=say)
-        resolved_dict, stopped = resolved.as_dict(), resolved.stopped
-        if settings.tighten and stopped == "done":
-            with mine.stage("tighten"):
-                V, F, tightened = tighten_outliers(V, F, model)
-            tightened["median_clearance"] /= diag
-            if tightened["moved"]:
-                say(f"pulled in {tightened['moved']} of {tightened['outliers']} outlying vertices")
+    resolved, tightened, stopped = {}, {}, "done"
+    if not initial.get("usable", True):
+        stopped = initial.get("why_not", "the start is not a closed manifold")
+    elif start != "hull":  # the hull is a cage by construction: no steps 2-4
+        V, F, initial, resolved, tightened, stopped = _steps(V, F, initial, model, bbox_diagonal(model_V), settings,
+                                                             watch, mine, say, last)
     with mine.stage("verify"):
         say("verifying")
         check = verify_cage(V, F, model_V, model_F, model)
@@ -260,8 +247,37 @@ def _attempt(start, model_V, model_F, model, given, settings: Settings, watch: S
     for name, seconds in mine.seconds.items():
         key = name if name != "start" else ("decimate" if start in ("paper", "envelope") else start)
         watch.seconds[key] = watch.seconds.get(key, 0.0) + seconds
-    return Attempt(start, V, np.asarray(F, dtype=np.int64), check, initial, resolved_dict, tightened, stopped,
+    return Attempt(start, V, np.asarray(F, dtype=np.int64), check, initial, resolved, tightened, stopped,
                    mine.seconds)
+
+
+def _steps(V, F, initial, model, diag: float, settings: Settings, watch: Stopwatch, mine: Stopwatch, say, last: bool):
+    """Steps 2-4 on an initial cage: offset (and sliver repair), resolve, tighten.
+
+    Returns ``(V, F, initial, resolve record, tighten record, why step 3 stopped)``. Where a later
+    start exists, an offset cage that crosses the model on more than ``HOPELESS_CROSSING`` of its
+    faces is given up before step 3 (a decimation that lost the model's shape).
+    """
+    with mine.stage("offset"):
+        V, initial = _offset(V, F, initial, settings, diag)
+        if settings.offset:  # a cage taken as it is is not re-meshed either
+            V, F, initial["sliver_repair"] = remove_slivers(V, F)
+        crossing = int((faces_hitting(model, V, F, np.arange(len(F))) >= 0).sum())
+    if not last and crossing > HOPELESS_CROSSING * len(F):
+        return V, F, initial, {}, {}, f"the offset cage crosses the model on {crossing} of {len(F)} faces"
+    with mine.stage("resolve"):
+        say(f"resolving intersections of a {len(V)}-vertex cage")
+        left = None if settings.time_limit is None else max(0.0, settings.time_limit - watch.total() - mine.total())
+        options = ResolveOptions(**{**settings.resolve.__dict__, "time_limit": left})
+        V, F, resolved = resolve_intersections(V, F, model, options, progress=say)
+    tightened = {}
+    if settings.tighten and resolved.stopped == "done":
+        with mine.stage("tighten"):
+            V, F, tightened = tighten_outliers(V, F, model)
+        tightened["median_clearance"] /= diag
+        if tightened["moved"]:
+            say(f"pulled in {tightened['moved']} of {tightened['outliers']} outlying vertices")
+    return V, F, initial, resolved.as_dict(), tightened, resolved.stopped
 
 
 def _start(start, model_V, model_F, model, given, settings: Settings, say, widen: float):
