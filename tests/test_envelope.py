@@ -97,3 +97,20 @@ def test_scale_follows_the_target_size():
     assert coarse.clearance >= 1.5 * coarse.cell
     huge = envelope_scale(1.0, np.ones(3), 1_000_000)  # the shell stays bounded in size
     assert VERTICES_PER_CELL_AREA / huge.cell ** 2 <= 1.01 * MAX_SHELL_VERTICES
+
+
+def test_sliver_repair_keeps_a_closed_manifold():
+    """Flips, collapses and relaxation on a closed mesh with caps (a vertex pulled almost onto the
+    opposite edge of a face): still closed and manifold, with fewer slivers than before."""
+    from warpcage.flips import min_angles, remove_slivers
+
+    V, F = icosphere(2)
+    V = V.copy()
+    for f in range(0, len(F), 37):
+        a, b, c = F[f]
+        V[a] = 0.97 * 0.5 * (V[b] + V[c]) + 0.03 * V[a]
+    before = int((min_angles(V, F) < 5).sum())
+    V2, F2, record = remove_slivers(V, F)
+    assert before > 0 and record["flips"] > 0
+    assert is_closed_manifold(F2, len(V2)) and signed_volume(V2, F2) > 0
+    assert record["slivers_left"] < before

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .topology import HalfEdges, pair_keys, unique_edges
+from .topology import HalfEdges, unique_edges
 
 FLIP_BELOW_DEGREES = 5.0  # faces with a smaller angle get their longest edge flipped, where it helps
 MAX_BEND_DEGREES = 30.0  # ... and where the two faces' normals differ by less than this
@@ -58,8 +58,10 @@ def _flip_candidates(V: np.ndarray, F: np.ndarray, angles: np.ndarray) -> tuple[
     slivers, g, u, w, a = slivers[ok], g[ok], u[ok], w[ok], a[ok]
     b = F[g].sum(axis=1) - u - w
     new_1, new_2 = np.stack([u, b, a], axis=1), np.stack([b, w, a], axis=1)
-    existing = np.unique(pair_keys(unique_edges(F))[0])
-    keys = pair_keys(np.sort(np.stack([a, b], axis=1), axis=1))[0]
+    n = len(V)  # one key per undirected edge: smaller index * n + larger
+    edges = unique_edges(F)
+    existing = edges[:, 0] * n + edges[:, 1]
+    keys = np.minimum(a, b) * n + np.maximum(a, b)
     before = _unit_normals(V, F[slivers]) + _unit_normals(V, F[g])
     n1, n2 = _unit_normals(V, new_1), _unit_normals(V, new_2)
     better = np.minimum(min_angles(V, new_1), min_angles(V, new_2)) > np.minimum(angles[slivers], angles[g])
