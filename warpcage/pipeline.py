@@ -14,7 +14,8 @@ import numpy as np
 import warp as wp
 
 from .device import as_numpy_F, as_numpy_V, device_mesh, vec3d_array, vec3i_array
-from .flips import remove_slivers
+from .flips import min_angles, remove_slivers
+from .kernels.quality import MIN_ANGLE_DEGREES
 from .mesh import bbox_diagonal, clean_mesh, closed_cage, mesh_arrays
 from .offset import offset_cage, shorten_offsets, untangle
 from .options import check_options
@@ -277,7 +278,21 @@ def _steps(V, F, initial, model, diag: float, settings: Settings, watch: Stopwat
         tightened["median_clearance"] /= diag
         if tightened["moved"]:
             say(f"pulled in {tightened['moved']} of {tightened['outliers']} outlying vertices")
+    if settings.offset and resolved.stopped == "done" and (min_angles(V, F) < MIN_ANGLE_DEGREES).any():
+        with mine.stage("resolve"):  # slivers the first repair could not remove: repair, then step 3 again
+            V, F, initial["sliver_repair_again"] = _repair_again(V, F, model, settings)
     return V, F, initial, resolved.as_dict(), tightened, resolved.stopped
+
+
+def _repair_again(V, F, model, settings: Settings):
+    """Sliver repair on a finished cage, then step 3 on what it disturbed; the cage as it was if
+    step 3 cannot finish."""
+    V2, F2, record = remove_slivers(V, F)
+    V2, F2, resolved = resolve_intersections(V2, F2, model, settings.resolve)
+    record["resolve"] = resolved.stopped
+    if resolved.stopped != "done":
+        return V, F, record
+    return V2, F2, record
 
 
 def _start(start, model_V, model_F, model, given, settings: Settings, say, widen: float):
