@@ -19,7 +19,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import sys
 import time
 from pathlib import Path
@@ -27,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from benchmark import evaluate_cage, make_runner  # noqa: E402
+from benchmark import evaluate_cage, machine_info, make_runner  # noqa: E402
 from variants import VARIANTS  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -138,7 +137,8 @@ def summarize_sweep(rows) -> dict:
 
 
 def _machine() -> str:
-    return f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, {platform.system()}, Python {platform.python_version()}, Warp CPU device"
+    info = machine_info({})
+    return f"{info['cpu']}, {info['usable_cores']} cores, Python {info['python']}, Warp CPU device, commit {info['git_commit'][:7]}"
 
 
 def write(out: Path, kind: str, payload: dict) -> None:

@@ -13,8 +13,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import resource
 import subprocess
 import sys
@@ -66,7 +64,10 @@ def main() -> int:
         rows.append(row)
         print(json.dumps(row), flush=True)
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    machine = f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, Warp device {args.device}"
+    from benchmark import machine_info
+
+    info = machine_info({})
+    machine = f"{info['cpu']}, {info['usable_cores']} cores, Warp device {args.device}, commit {info['git_commit'][:7]}"
     args.out.with_suffix(".json").write_text(json.dumps({"machine": machine, "rows": rows}, indent=1) + "\n")
     lines = [f"# Large models end to end ({machine})", "",
              "| model | faces | target | valid | strategy (attempts) | s | stages (s) | max distance | peak RSS (MB) |",
