@@ -253,3 +253,21 @@ def test_scheduler_without_dask_exits_2(capsys, models, tmp_path, monkeypatch):
     monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "distributed" else real(name, *a))
     code, _, err = run_batch_cli(capsys, str(models / "spot.ply"), "-o", str(tmp_path / "o"), "--scheduler", "local")
     assert code == cli.EXIT_USAGE and "pip install 'warpcage[dask]'" in err
+
+
+def test_device_list_gives_one_worker_per_entry(capsys, tmp_path):
+    """``--device cpu,cpu``: the device-list path of multi-GPU runs (``cuda:0,cuda:1``), on the CPU:
+    one worker per entry, every model done once, the same cages as one worker makes."""
+    inputs = tmp_path / "in"
+    inputs.mkdir()
+    save_mesh(inputs / "sphere.ply", *perturbed_sphere(1, subdivisions=3))
+    save_mesh(inputs / "torus.obj", *torus())
+    code, _, err = run_batch_cli(capsys, str(inputs), "-o", str(tmp_path / "two"), "-q", "--vertices", "60",
+                                 "--device", "cpu,cpu")
+    assert code == cli.EXIT_VALID, err
+    code, _, err = run_batch_cli(capsys, str(inputs), "-o", str(tmp_path / "one"), "-q", "--vertices", "60",
+                                 "--device", "cpu", "--workers", "1")
+    assert code == cli.EXIT_VALID, err
+    for name in ("sphere", "torus"):
+        assert sha256(tmp_path / "two" / f"{name}.ply") == sha256(tmp_path / "one" / f"{name}.ply")
+    assert set(summary(tmp_path / "two")) == {"sphere", "torus"}
