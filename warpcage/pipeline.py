@@ -160,47 +160,55 @@ def generate_cage(
                           progress=progress)
         V, F = mesh_arrays(V, F)  # a trimesh.Trimesh given as V holds both
         device_input = isinstance(V, wp.array)
-        vertices = 500 if o.vertices is None and o.faces is None and o.initial_cage is None else o.vertices
-        settings = Settings(vertices, o.faces, o.weights, ResolveOptions(max_steps=o.max_steps,
-                            max_iterations=o.max_iterations, max_growth=o.max_growth), o.time_limit, o.tighten,
-                            o.offset)
-        report = Report(options={"vertices": vertices, "faces": o.faces, "weights": list(o.weights),
-                                 "strategy": o.strategy, "max_steps": o.max_steps, "max_iterations": o.max_iterations,
-                                 "max_growth": o.max_growth, "time_limit": o.time_limit, "offset": o.offset,
-                                 "fallback": o.fallback, "tighten": o.tighten},
-                        device=o.device, warp_version=wp.config.version)
-        device, initial_cage, strategy, fallback = o.device, o.initial_cage, o.strategy, o.fallback
+        settings, report = _settings_and_report(o)
         model_V, model_F, cleanup = clean_mesh(as_numpy_V(V), as_numpy_F(F))
-        given = None if initial_cage is None else closed_cage(as_numpy_V(initial_cage[0]), as_numpy_F(initial_cage[1]))
+        given = None if o.initial_cage is None else closed_cage(as_numpy_V(o.initial_cage[0]),
+                                                                 as_numpy_F(o.initial_cage[1]))
         report.input = {"vertices": len(model_V), "faces": len(model_F), "bbox_diagonal": bbox_diagonal(model_V),
                         **cleanup.as_dict()}
 
-    with wp.ScopedDevice(device):
+    with wp.ScopedDevice(o.device):
         with watch.stage("bvh"):
             model = device_mesh(model_V, model_F, winding=True)
             model.signed = cleanup.closed  # an open model has no inside: only its distance counts
-            components = int(len(np.unique(connected_components(model_F, len(model_V)))))
-            wp.synchronize_device(device)  # CUDA builds the BVH asynchronously: charge it to this stage
-        report.input["components"] = components
-        starts = ["given"] if given is not None else plan(strategy, cleanup.closed, cleanup.flat, components, len(model_F))
-        if not fallback:
-            starts = starts[:1]
-        attempts = []
-        for start in starts:
-            say(f"start: {start}")
-            widen = 2.0 ** sum(a.strategy == "envelope" for a in attempts)  # the second envelope: wider
-            attempt = _attempt(start, model_V, model_F, model, given, settings, watch, say, widen,
-                               last=len(attempts) == len(starts) - 1)
-            attempts.append(attempt)
-            report.attempts.append(attempt.summary())
-            if attempt.check.valid:
-                break
-            say(f"no valid cage from the {start} start ({', '.join(attempt.check.problems())})")
-        kept = next((a for a in attempts if a.check.valid), None) or min(attempts, key=lambda a: a.problem_count())
+            report.input["components"] = int(len(np.unique(connected_components(model_F, len(model_V)))))
+            wp.synchronize_device(o.device)  # CUDA builds the BVH asynchronously: charge it to this stage
+        starts = ["given"] if given is not None else plan(o.strategy, cleanup.closed, cleanup.flat,
+                                                          report.input["components"], len(model_F))
+        kept = _try_starts(starts if o.fallback else starts[:1], model_V, model_F, model, given, settings, watch,
+                           say, report)
         out_V, out_F = (vec3d_array(kept.V), vec3i_array(kept.F)) if device_input else (kept.V, kept.F)
 
     _fill_report(report, kept, model_V, watch)
     return CageResult(out_V, out_F, kept.check.valid, report)
+
+
+def _settings_and_report(o) -> tuple[Settings, Report]:
+    """The shared settings of the attempts, and the report that records the options."""
+    vertices = 500 if o.vertices is None and o.faces is None and o.initial_cage is None else o.vertices
+    settings = Settings(vertices, o.faces, o.weights, ResolveOptions(max_steps=o.max_steps,
+                        max_iterations=o.max_iterations, max_growth=o.max_growth), o.time_limit, o.tighten, o.offset)
+    options = {"vertices": vertices, "faces": o.faces, "weights": list(o.weights), "strategy": o.strategy,
+               "max_steps": o.max_steps, "max_iterations": o.max_iterations, "max_growth": o.max_growth,
+               "time_limit": o.time_limit, "offset": o.offset, "fallback": o.fallback, "tighten": o.tighten}
+    return settings, Report(options=options, device=o.device, warp_version=wp.config.version)
+
+
+def _try_starts(starts, model_V, model_F, model, given, settings: Settings, watch: Stopwatch, say, report):
+    """Each start of the plan in turn until one gives a valid cage; the attempt kept: the valid one,
+    else the one with the fewest problems."""
+    attempts = []
+    for start in starts:
+        say(f"start: {start}")
+        widen = 2.0 ** sum(a.strategy == "envelope" for a in attempts)  # the second envelope: wider
+        attempt = _attempt(start, model_V, model_F, model, given, settings, watch, say, widen,
+                           last=len(attempts) == len(starts) - 1)
+        attempts.append(attempt)
+        report.attempts.append(attempt.summary())
+        if attempt.check.valid:
+            return attempt
+        say(f"no valid cage from the {start} start ({', '.join(attempt.check.problems())})")
+    return min(attempts, key=lambda a: a.problem_count())
 
 
 @dataclass
