@@ -44,3 +44,22 @@ def device() -> str:
 def test_device():
     with wp.ScopedDevice(TEST_DEVICE):
         yield
+
+
+@pytest.fixture
+def verify_fails(monkeypatch):
+    """Make every verification in the pipeline report one self-intersecting cage face."""
+    import numpy as np
+
+    import warpcage.pipeline
+
+    real = warpcage.pipeline.verify_cage
+
+    def failing(V, F, model_V, model_F, model):
+        check = real(V, F, model_V, model_F, model)
+        check.counts["self_intersections"] = 1
+        check.details["self_intersecting_faces"] = np.array([0])
+        check.valid = False
+        return check
+
+    monkeypatch.setattr(warpcage.pipeline, "verify_cage", failing)

@@ -352,22 +352,7 @@ def test_bad_options_and_outputs_are_found_before_the_model_is_read(capsys, tmp_
 # no valid cage: exit 1
 
 
-def _make_verify_fail(monkeypatch) -> None:
-    """Make every verification in the pipeline report one self-intersecting cage face."""
-    real = warpcage.pipeline.verify_cage
-
-    def failing(V, F, model_V, model_F, model):
-        check = real(V, F, model_V, model_F, model)
-        check.counts["self_intersections"] = 1
-        check.details["self_intersecting_faces"] = np.array([0])
-        check.valid = False
-        return check
-
-    monkeypatch.setattr(warpcage.pipeline, "verify_cage", failing)
-
-
-def test_no_valid_cage_exits_1_and_writes_no_cage(capsys, tmp_path, model, monkeypatch):
-    _make_verify_fail(monkeypatch)
+def test_no_valid_cage_exits_1_and_writes_no_cage(capsys, tmp_path, model, verify_fails):
     cage, report_path = tmp_path / "cage.obj", tmp_path / "report.json"
     code, out, err = run_cli(capsys, model, "-o", str(cage), "--vertices", "60", "--device", "cpu", "-q",
                              "--report", str(report_path))
@@ -380,13 +365,12 @@ def test_no_valid_cage_exits_1_and_writes_no_cage(capsys, tmp_path, model, monke
     report = json.loads(report_path.read_text())
     assert report["valid"] is False and report["status"] != "valid"
     assert "1 self-intersecting cage faces" in report["status"]
-    assert [a["strategy"] for a in report["attempts"]] == ["paper", "envelope", "hull"]  # every start of the plan
-    assert [a["valid"] for a in report["attempts"]] == [False, False, False]
+    assert [a["strategy"] for a in report["attempts"]] == ["paper", "envelope", "envelope", "hull"]  # the whole plan
+    assert [a["valid"] for a in report["attempts"]] == [False, False, False, False]
     assert report["output"] == ""  # nothing was written
 
 
-def test_keep_invalid_writes_the_best_attempt(capsys, tmp_path, model, monkeypatch):
-    _make_verify_fail(monkeypatch)
+def test_keep_invalid_writes_the_best_attempt(capsys, tmp_path, model, verify_fails):
     cage, report_path = tmp_path / "cage.obj", tmp_path / "report.json"
     code, _, err = run_cli(capsys, model, "-o", str(cage), "--vertices", "60", "--device", "cpu", "-q",
                            "--keep-invalid", "--report", str(report_path))

@@ -44,18 +44,8 @@ def result(device):
 
 
 @pytest.fixture
-def failed(monkeypatch, device):
+def failed(verify_fails, device):
     """A run whose verification always finds a self-intersection: its report holds numpy locations."""
-    real = warpcage.pipeline.verify_cage
-
-    def failing(V, F, model_V, model_F, model):
-        check = real(V, F, model_V, model_F, model)
-        check.counts["self_intersections"] = 1
-        check.details["self_intersecting_faces"] = np.array([0])
-        check.valid = False
-        return check
-
-    monkeypatch.setattr(warpcage.pipeline, "verify_cage", failing)
     V, F = icosphere(2)
     return warpcage.generate_cage(V, F, vertices=40, device=device)
 
