@@ -29,6 +29,7 @@ from .verify import connected_components, verify_cage
 
 MAX_REPORTED_LOCATIONS = 200
 HOPELESS_CROSSING = 0.25  # an offset cage crossing the model on more of its faces is given up (if a start is left)
+HOPELESS_MIN_FACES = 1000  # ... when it has at least this many faces (small cages cross a lot and still finish)
 
 
 @dataclass
@@ -264,15 +265,16 @@ def _steps(V, F, initial, model, diag: float, settings: Settings, watch: Stopwat
     """Steps 2-4 on an initial cage: offset (and sliver repair), resolve, tighten.
 
     Returns ``(V, F, initial, resolve record, tighten record, why step 3 stopped)``. Where a later
-    start exists, an offset cage that crosses the model on more than ``HOPELESS_CROSSING`` of its
-    faces is given up before step 3 (a decimation that lost the model's shape).
+    start exists, an offset cage of ``HOPELESS_MIN_FACES`` faces or more that crosses the model on
+    more than ``HOPELESS_CROSSING`` of them is given up before step 3 (a decimation that lost the
+    model's shape).
     """
     with mine.stage("offset"):
         V, initial = _offset(V, F, initial, settings, diag)
         if settings.offset:  # a cage taken as it is is not re-meshed either
             V, F, initial["sliver_repair"] = remove_slivers(V, F)
         crossing = int((faces_hitting(model, V, F, np.arange(len(F))) >= 0).sum())
-    if not last and crossing > HOPELESS_CROSSING * len(F):
+    if not last and len(F) >= HOPELESS_MIN_FACES and crossing > HOPELESS_CROSSING * len(F):
         return V, F, initial, {}, {}, f"the offset cage crosses the model on {crossing} of {len(F)} faces"
     with mine.stage("resolve"):
         say(f"resolving intersections of a {len(V)}-vertex cage")
