@@ -89,7 +89,8 @@ class Report:
 
     def brief(self) -> str:
         """One line: verdict, strategy, cage size, time and device."""
-        verdict = f"valid={self.valid}" + ("" if self.valid else f", status={self.status!r}")
+        status = self.status if len(self.status) <= 100 else self.status[:97] + "..."
+        verdict = f"valid={self.valid}" + ("" if self.valid else f", status={status!r}")
         return (f"{verdict}, strategy={self.strategy!r}, vertices={self.final_cage.get('vertices')}, "
                 f"faces={self.final_cage.get('faces')}, seconds={self.seconds.get('total')}, device={self.device!r}")
 
