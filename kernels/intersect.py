@@ -293,6 +293,7 @@ def evaluate_fans(
     fan_offsets: wp.array(dtype=wp.int32),
     fan_pairs: wp.array(dtype=wp.vec2i),
     fan_outer_normal: wp.array(dtype=wp.vec3d),
+    fan_fold_cos: wp.array(dtype=wp.float64),
     num_dirs: int,
     num_steps: int,
     pad: float,
@@ -309,9 +310,10 @@ def evaluate_fans(
     candidate ``(s, d, k)`` puts the apex at ``apex_start[i] + (k + 1) * apex_step[s] * apex_dirs[i]``
     with ``i = s * num_dirs + d``. Outputs per candidate: fan triangles hitting the model and their
     area, triangles hitting the rest of the cage, and triangles folded over their outer neighbour
-    (or degenerate: twice the area below 1e-6 of the squared perimeter, e.g. two nearly coincident
-    vertices), and whether the apex is inside the model or within ``touch`` of it (by the
-    model's fast winding number; the model needs ``support_winding_number=True``).
+    (the cosine of their normals at most ``fan_fold_cos[j]``) or degenerate (twice the area below
+    1e-6 of the squared perimeter, e.g. two nearly coincident vertices), and whether the apex is
+    inside the model or within ``touch`` of it (by the model's fast winding number; the model needs
+    ``support_winding_number=True``).
     """
     c = wp.tid()
     s = c // (num_dirs * num_steps)
@@ -331,7 +333,7 @@ def evaluate_fans(
         normal = wp.cross(y - x, apex - x)
         length = wp.length(normal)
         edge = wp.length(y - x) + wp.length(apex - x) + wp.length(apex - y)
-        if length <= wp.float64(1.0e-6) * edge * edge or wp.dot(normal, fan_outer_normal[j]) <= wp.float64(-0.95) * length:
+        if length <= wp.float64(1.0e-6) * edge * edge or wp.dot(normal, fan_outer_normal[j]) <= fan_fold_cos[j] * length:
             folds += 1
         if triangle_hits_mesh(model, model_points, model_tris, face_owner, -1, x, y, apex, ids, 0, pad) >= 0:
             model_hits += 1

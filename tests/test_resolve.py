@@ -9,8 +9,9 @@ import trimesh
 from warpcage.audit import audit_cage
 from warpcage.device import device_mesh
 from warpcage.queries import faces_hitting, nearest_on
+from warpcage import resolve
 from warpcage.resolve import ResolveOptions, independent_fans, resolve_intersections
-from warpcage.topology import HalfEdges, edge_split_fans, unique_edges
+from warpcage.topology import HalfEdges, apply_fans, edge_split_fans, face_normals, face_split_fans, unique_edges, vertex_move_fans
 
 from synthetic import icosphere, perturbed_sphere
 
@@ -99,3 +100,37 @@ def test_independent_fans_share_no_vertex():
     blocked = np.zeros(len(fans), bool)
     np.logical_or.at(blocked, o, touched[v])
     assert blocked[left].all()
+
+
+def test_a_fold_already_there_does_not_block_the_fans_beside_it(sphere_model):
+    """A face folded over its neighbour (as the offset leaves on thin CAD spikes) is not the doing
+    of a fan whose ring runs along it: small moves of the fan's vertex stay usable."""
+    V, F, model = sphere_model
+    cage_V, cage_F = icosphere(1, radius=1.3)
+    p, q, r = cage_F[0]
+    mid = (cage_V[p] + cage_V[q]) / 2
+    # split face 0 at a point just beyond its edge (p, q), barely lifted: (p, q, m) folds back
+    m = mid + 0.15 * (mid - cage_V[[p, q, r]].mean(axis=0)) + 0.01 * mid / np.linalg.norm(mid)
+    cage_V, cage_F, _ = apply_fans(cage_V, cage_F, face_split_fans(cage_V, cage_F, np.array([0])), m[None])
+    normals, _ = face_normals(cage_V, cage_F)
+    half = HalfEdges(cage_F, len(cage_V))
+    m = len(cage_V) - 1
+    assert normals[half.face_of([p], [m])[0]] @ normals[half.face_of([m], [p])[0]] < -0.95  # the fold
+    fans = vertex_move_fans(cage_V, cage_F, np.array([r]))
+    out = cage_V[r] / np.linalg.norm(cage_V[r])
+    hits, _, usable = resolve.test_candidates(cage_V, cage_F, fans, fans.start, out[None] * 1e-3, np.ones(1), 1, model)
+    assert hits[0, 0] == 0 and usable[0, 0]
+
+
+def test_fandisk_500_is_made_by_the_papers_method(models_dir, device):
+    """fandisk's offset folds thin spikes; step 3 once stalled next to them ("no progress")."""
+    pytest.importorskip("pymeshlab")
+    import warpcage
+    from warpcage.mesh import clean_mesh
+
+    V, F = warpcage.load_mesh(models_dir / "fandisk.ply")
+    result = warpcage.generate_cage(V, F, vertices=500, weights="tight", fallback=False, device=device)
+    assert result.report.strategy == "paper" and result.valid, result.report.status
+    assert result.report.resolve["stopped"] == "done"
+    model_V, model_F, _ = clean_mesh(V, F)
+    assert audit_cage(*result.numpy(), model_V, model_F)["valid"]

@@ -45,6 +45,7 @@ NUM_DIRECTIONS = 4
 MAX_FAILURES = 6  # failed attempts after which a face is refined instead
 MAX_DEPTH = 3  # refinements of a face's lineage before it is given up
 TOUCH_TOLERANCE = 1e-6  # a cage vertex this close to the model (times the cage's size) counts as inside
+FOLD_COS = -0.95  # a new triangle whose normal has at most this cosine with its outer neighbour's is folded
 NO_PROGRESS_ITERATIONS = 15  # stop when the problem count has not reached a new low for this long
 
 
@@ -383,6 +384,7 @@ def test_candidates(V, F, fans: Fans, starts, dirs, step, num_steps: int, model:
     half = HalfEdges(F, len(V))
     outer = half.face_of(fans.pairs[:, 1], fans.pairs[:, 0])
     outer_normal = np.where((outer >= 0)[:, None], normals[np.maximum(outer, 0)], 0.0)
+    fold_cos = _fold_limits(normals, half.face_of(fans.pairs[:, 0], fans.pairs[:, 1]), outer)
     owner = np.full(len(F), -1, dtype=np.int64)
     owner[fans.replaced] = np.repeat(np.arange(s), np.diff(fans.replaced_offsets))
     cage = device_mesh(V, F)
@@ -403,7 +405,7 @@ def test_candidates(V, F, fans: Fans, starts, dirs, step, num_steps: int, model:
                 vec3d_array(starts), vec3d_array(dirs), wp.array(np.asarray(step, dtype=np.float64), dtype=wp.float64),
                 int_array(fans.apex_vertex), int_array(fans.pair_offsets),
                 wp.array(np.ascontiguousarray(fans.pairs, dtype=np.int32), dtype=wp.vec2i),
-                vec3d_array(outer_normal), num_dirs, int(num_steps), cage.pad, touch,
+                vec3d_array(outer_normal), wp.array(fold_cos, dtype=wp.float64), num_dirs, int(num_steps), cage.pad, touch,
             ],
             outputs=[model_hits, bad_area, self_hits, folds, apex_inside],
         )
@@ -411,6 +413,20 @@ def test_candidates(V, F, fans: Fans, starts, dirs, step, num_steps: int, model:
     usable = (self_hits.numpy().reshape(shape) == 0) & (folds.numpy().reshape(shape) == 0) \
         & (apex_inside.numpy().reshape(shape) == 0)
     return model_hits.numpy().reshape(shape), bad_area.numpy().reshape(shape), usable
+
+
+def _fold_limits(normals: np.ndarray, inner: np.ndarray, outer: np.ndarray) -> np.ndarray:
+    """Per fan pair ``(x, y)``: the cosine between a new triangle's normal and its outer neighbour's
+    at or below which the triangle counts as folded.
+
+    ``FOLD_COS``, except where the face now holding ``(x, y)`` (``inner``) is already folded over
+    ``outer`` (the offset folds thin spikes of decimated CAD parts): that fold is not the edit's
+    doing, and judging it would reject every candidate of the fan, so it could never be corrected.
+    There the limit is below any cosine; a degenerate triangle still counts.
+    """
+    valid = (inner >= 0) & (outer >= 0)
+    now = np.where(valid, np.einsum("ij,ij->i", normals[np.maximum(inner, 0)], normals[np.maximum(outer, 0)]), 1.0)
+    return np.where(now <= FOLD_COS, -2.0, FOLD_COS)
 
 
 def applicable_fans(V, F, fans: Fans, apex: np.ndarray, record: ResolveRecord) -> np.ndarray:
