@@ -277,6 +277,13 @@ def segments_vs_mesh(
             return
 
 
+# what rules a candidate apex out (bits of ``evaluate_fans``'s flags); 0 is a clear candidate
+HITS_MODEL = wp.constant(1)
+HITS_CAGE = wp.constant(2)
+FOLDS = wp.constant(4)
+APEX_INSIDE = wp.constant(8)
+
+
 @wp.kernel
 def evaluate_fans(
     model: wp.uint64,
@@ -298,22 +305,27 @@ def evaluate_fans(
     num_steps: int,
     pad: float,
     touch: float,
-    out_model_hits: wp.array(dtype=wp.int32),
     out_bad_area: wp.array(dtype=wp.float64),
-    out_self_hits: wp.array(dtype=wp.int32),
-    out_folds: wp.array(dtype=wp.int32),
-    out_apex_inside: wp.array(dtype=wp.int32),
+    out_flags: wp.array(dtype=wp.int32),
 ):
     """Test every candidate apex position of every fan against the model and the cage.
 
     A fan ``s`` is the triangles ``(x, y, apex)`` for its pairs ``fan_pairs[fan_offsets[s]:...]``;
     candidate ``(s, d, k)`` puts the apex at ``apex_start[i] + (k + 1) * apex_step[s] * apex_dirs[i]``
-    with ``i = s * num_dirs + d``. Outputs per candidate: fan triangles hitting the model and their
-    area, triangles hitting the rest of the cage, and triangles folded over their outer neighbour
-    (the cosine of their normals at most ``fan_fold_cos[j]``) or degenerate (twice the area below
-    1e-6 of the squared perimeter, e.g. two nearly coincident vertices), and whether the apex is
-    inside the model or within ``touch`` of it (by the model's fast winding number; the model needs
-    ``support_winding_number=True``).
+    with ``i = s * num_dirs + d``. Outputs per candidate: flags, and the area of its triangles that
+    intersect the model. Flags:
+
+    - ``FOLDS``: a triangle folded over its outer neighbour (the cosine of their normals at most
+      ``fan_fold_cos[j]``), or degenerate (twice the area below 1e-6 of the squared perimeter,
+      e.g. two nearly coincident vertices);
+    - ``HITS_CAGE``: a triangle meets the rest of the cage;
+    - ``HITS_MODEL``: a triangle meets the model;
+    - ``APEX_INSIDE``: the apex is inside the model or within ``touch`` of it, by the model's fast
+      winding number (the model needs ``support_winding_number=True``).
+
+    A candidate is usable when none but ``HITS_MODEL`` is set. ``FOLDS`` or ``HITS_CAGE`` ends
+    its test (``HITS_MODEL`` and the area are then partial: nothing reads them for an unusable
+    candidate), and ``APEX_INSIDE`` is only tested when neither is set.
     """
     c = wp.tid()
     s = c // (num_dirs * num_steps)
@@ -321,10 +333,8 @@ def evaluate_fans(
     k = c % num_steps
     i = s * num_dirs + d
     apex = apex_start[i] + apex_dirs[i] * (wp.float64(k + 1) * apex_step[s])
-    model_hits = int(0)
+    flags = int(0)
     bad_area = wp.float64(0.0)
-    self_hits = int(0)
-    folds = int(0)
     for j in range(fan_offsets[s], fan_offsets[s + 1]):
         pair = fan_pairs[j]
         x = cage_points[pair[0]]
@@ -334,23 +344,21 @@ def evaluate_fans(
         length = wp.length(normal)
         edge = wp.length(y - x) + wp.length(apex - x) + wp.length(apex - y)
         if length <= wp.float64(1.0e-6) * edge * edge or wp.dot(normal, fan_outer_normal[j]) <= fan_fold_cos[j] * length:
-            folds += 1
-        if triangle_hits_mesh(model, model_points, model_tris, face_owner, -1, x, y, apex, ids, 0, pad) >= 0:
-            model_hits += 1
-            bad_area += wp.float64(0.5) * length
+            flags = flags | FOLDS
+            break
         if triangle_hits_mesh(cage, cage_points, cage_tris, face_owner, s, x, y, apex, ids, 1, pad) >= 0:
-            self_hits += 1
-    out_model_hits[c] = model_hits
-    out_bad_area[c] = bad_area
-    out_self_hits[c] = self_hits
-    out_folds[c] = folds
-    apex_inside = int(0)
-    if self_hits == 0 and folds == 0:  # only a usable candidate needs the (costlier) sign query
+            flags = flags | HITS_CAGE
+            break
+        if triangle_hits_mesh(model, model_points, model_tris, face_owner, -1, x, y, apex, ids, 0, pad) >= 0:
+            flags = flags | HITS_MODEL
+            bad_area += wp.float64(0.5) * length
+    if (flags & (HITS_CAGE | FOLDS)) == 0:  # only a usable candidate needs the (costlier) sign query
         apex32 = wp.vec3(float(apex[0]), float(apex[1]), float(apex[2]))
         query = wp.mesh_query_point_sign_winding_number(model, apex32, 1.0e30)
         if query.sign < 0.0:
-            apex_inside = 1
+            flags = flags | APEX_INSIDE
         elif query.result:
             if wp.length(wp.mesh_eval_position(model, query.face, query.u, query.v) - apex32) <= touch:
-                apex_inside = 1
-    out_apex_inside[c] = apex_inside
+                flags = flags | APEX_INSIDE
+    out_bad_area[c] = bad_area
+    out_flags[c] = flags

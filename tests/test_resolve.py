@@ -7,7 +7,7 @@ import pytest
 import trimesh
 
 from warpcage.audit import audit_cage
-from warpcage.device import device_mesh
+from warpcage.device import device_cage, device_mesh
 from warpcage.queries import faces_hitting, nearest_on
 from warpcage import resolve
 from warpcage.resolve import ResolveOptions, independent_fans, resolve_intersections
@@ -118,8 +118,8 @@ def test_a_fold_already_there_does_not_block_the_fans_beside_it(sphere_model):
     assert normals[half.face_of([p], [m])[0]] @ normals[half.face_of([m], [p])[0]] < -0.95  # the fold
     fans = vertex_move_fans(cage_V, cage_F, np.array([r]))
     out = cage_V[r] / np.linalg.norm(cage_V[r])
-    hits, _, usable = resolve.test_candidates(cage_V, cage_F, fans, fans.start, out[None] * 1e-3, np.ones(1), 1, model)
-    assert hits[0, 0] == 0 and usable[0, 0]
+    hits, _, usable = resolve.test_candidates(device_cage(cage_V, cage_F), fans, fans.start, out[None] * 1e-3, np.ones(1), 1, model)
+    assert not hits[0, 0] and usable[0, 0]
 
 
 def test_fandisk_500_is_made_by_the_papers_method(models_dir, device):

@@ -47,7 +47,7 @@ def test_an_even_cage_is_left_alone():
     V, F = icosphere(3)
     cage_V, cage_F = icosphere(2, radius=1.1)
     out_V, out_F, record = tighten_outliers(cage_V, cage_F, device_mesh(V, F, winding=True))
-    assert record == {"outliers": 0, "moved": 0, "median_clearance": record["median_clearance"]}
+    assert record["outliers"] == 0 and record["moved"] == 0
     np.testing.assert_array_equal(out_V, cage_V)
 
 

@@ -1,15 +1,22 @@
-"""Moving ``(V, F)`` between numpy and Warp, and the static BVH of the model.
+"""Meshes on the Warp device: the static BVH of the model, and the cage of one iteration.
 
 Kernels take float64 positions (``wp.vec3d``) for their decisions and a float32 ``wp.Mesh`` for the
-broad phase; both are made here, once per mesh, on the current Warp device.
+broad phase; both are made here, once per mesh state, on the current Warp device, from one upload of
+the positions and one of the faces (or none, for ``wp.array`` input). Every copy goes through
+:mod:`warpcage.transfers`, which counts them.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 import warp as wp
+
+from .kernels.arrays import bounds, index_range, to_float32, to_float64
+from .topology import HalfEdges, face_normals
+from .transfers import build_mesh, download, refit_mesh, upload
 
 
 def resolve_device(device: str | None) -> str:
@@ -27,28 +34,46 @@ def resolve_device(device: str | None) -> str:
 def as_numpy_V(V) -> np.ndarray:
     """``(n, 3)`` float64 numpy copy of numpy- or Warp-held positions."""
     if isinstance(V, wp.array):
-        V = V.numpy()
+        V = download(V)
     return np.asarray(V, dtype=np.float64).reshape(-1, 3)
 
 
 def as_numpy_F(F) -> np.ndarray:
     """``(m, 3)`` integer numpy array of numpy- or Warp-held triangle indices (flat or 2D)."""
     if isinstance(F, wp.array):
-        F = F.numpy()
+        F = download(F)
     F = np.asarray(F)
     return F.reshape(-1, 3) if F.ndim == 1 and F.size % 3 == 0 else F
 
 
-def vec3d_array(V: np.ndarray) -> wp.array:
-    return wp.array(np.ascontiguousarray(V, dtype=np.float64), dtype=wp.vec3d)
+def vec3d_array(V) -> wp.array:
+    """``(n, 3)`` positions as ``wp.vec3d`` on the current device (a ``wp.array`` is converted there)."""
+    if isinstance(V, wp.array):
+        if V.dtype == wp.vec3d:
+            return V
+        out = wp.empty(V.shape[0], dtype=wp.vec3d)
+        wp.launch(to_float64, dim=V.shape[0], inputs=[V], outputs=[out])
+        return out
+    return upload(np.asarray(V, dtype=np.float64).reshape(-1, 3), wp.vec3d)
 
 
-def vec3i_array(F: np.ndarray) -> wp.array:
-    return wp.array(np.ascontiguousarray(F, dtype=np.int32), dtype=wp.vec3i)
+def vec3i_array(F) -> wp.array:
+    """``(m, 3)`` triangles as ``wp.vec3i`` (a flat ``wp.int32`` array is viewed as such)."""
+    if isinstance(F, wp.array):
+        return F if F.dtype == wp.vec3i else F.reshape((-1, 3)).view(wp.vec3i)
+    return upload(np.asarray(F).reshape(-1, 3), wp.vec3i)
 
 
-def int_array(values: np.ndarray) -> wp.array:
-    return wp.array(np.ascontiguousarray(values, dtype=np.int32), dtype=wp.int32)
+def int_array(values) -> wp.array:
+    return values if isinstance(values, wp.array) else upload(values, wp.int32)
+
+
+def all_indices(count: int) -> wp.array:
+    """``0, 1, ..., count - 1`` as ``wp.int32``, made on the device."""
+    out = wp.empty(count, dtype=wp.int32)
+    if count:
+        wp.launch(index_range, dim=count, outputs=[out])
+    return out
 
 
 @dataclass
@@ -67,13 +92,82 @@ class DeviceMesh:
         return self.mesh.id
 
 
-def device_mesh(V: np.ndarray, F: np.ndarray, winding: bool = False) -> DeviceMesh:
-    """Upload ``V`` (n, 3) and ``F`` (m, 3) and build their BVH on the current device."""
+def device_mesh(V, F, winding: bool = False) -> DeviceMesh:
+    """``V`` (n, 3) and ``F`` (m, 3) on the current device, with their BVH.
+
+    ``V`` and ``F`` may be numpy arrays (uploaded once each) or ``wp.array``s already on the device
+    (``wp.vec3``/``wp.vec3d`` points, ``wp.vec3i`` or flat ``wp.int32`` indices), used in place.
+    """
+    host_V = None if isinstance(V, wp.array) else np.asarray(V, dtype=np.float64).reshape(-1, 3)
+    points = vec3d_array(V if host_V is None else host_V)
+    return _on_device(points, vec3i_array(F), winding, _pad(points if host_V is None else host_V))
+
+
+def _on_device(points: wp.array, tris: wp.array, winding: bool, pad: float) -> DeviceMesh:
+    """The BVH of ``points`` (vec3d) and ``tris`` (vec3i), its float32 points and flat index
+    buffer made on the device from them."""
+    points32 = wp.empty(points.shape[0], dtype=wp.vec3)
+    if points.shape[0]:
+        wp.launch(to_float32, dim=points.shape[0], inputs=[points], outputs=[points32])
+    mesh = build_mesh(points32, tris.view(wp.int32).flatten(), winding)
+    return DeviceMesh(mesh, points, tris, points.shape[0], tris.shape[0], pad)
+
+
+def _pad(V) -> float:
+    """Broad-phase padding of a mesh with positions ``V``: numpy, or ``wp.vec3d`` on the device
+    (then its bounds are reduced there and six numbers come back)."""
+    if len(V) == 0:
+        return 4.0 * float(np.finfo(np.float32).eps) + 1e-7
+    if isinstance(V, wp.array):
+        box = wp.array(np.array([np.inf] * 3 + [-np.inf] * 3), dtype=wp.float64)
+        wp.launch(bounds, dim=V.shape[0], inputs=[V], outputs=[box])
+        lo, hi = np.split(download(box), 2)
+    else:
+        lo, hi = V.min(axis=0), V.max(axis=0)
+    scale = float(np.maximum(np.abs(lo), np.abs(hi)).max())
+    extent = float(np.linalg.norm(hi - lo))
+    return 4.0 * float(np.finfo(np.float32).eps) * max(scale, 1e-30) + 1e-7 * extent
+
+
+@dataclass(eq=False)
+class DeviceCage(DeviceMesh):
+    """One state of the cage for the queries of an iteration: ``V`` (n, 3) float64 and ``F`` (m, 3)
+    int64 on the host, where the driver edits them, the same on the device with their BVH, uploaded
+    and built once; connectivity and face normals computed once, on first use."""
+
+    V: np.ndarray = None
+    F: np.ndarray = None
+
+    @cached_property
+    def half(self) -> HalfEdges:
+        return HalfEdges(self.F, len(self.V))
+
+    @cached_property
+    def normals(self) -> tuple[np.ndarray, np.ndarray]:
+        """Unit normals (m, 3) and areas (m,) of the faces."""
+        return face_normals(self.V, self.F)
+
+
+def device_cage(V, F) -> DeviceCage:
+    """The cage ``(V, F)`` on the current device with its BVH, and host copies.
+
+    numpy ``V`` (n, 3) and ``F`` (m, 3) are uploaded once each; ``wp.array``s already on the device
+    (``wp.vec3d`` points, ``wp.vec3i`` faces) are used in place and downloaded once each.
+    """
+    host_V, host_F = as_numpy_V(V).copy(), as_numpy_F(F).astype(np.int64)
+    points = vec3d_array(V if isinstance(V, wp.array) else host_V)
+    tris = vec3i_array(F if isinstance(F, wp.array) else host_F)
+    return DeviceCage(**_on_device(points, tris, False, _pad(host_V)).__dict__, V=host_V, F=host_F)
+
+
+def moved_cage(cage: DeviceCage, V: np.ndarray) -> DeviceCage:
+    """``cage`` with its vertices at ``V`` (same faces): the positions uploaded, the BVH refitted in
+    place. ``cage`` shares that BVH and must not be queried afterwards."""
     V = np.asarray(V, dtype=np.float64)
-    points32 = wp.array(V.astype(np.float32), dtype=wp.vec3)
-    indices = wp.array(np.ascontiguousarray(F, dtype=np.int32).reshape(-1), dtype=wp.int32)
-    mesh = wp.Mesh(points=points32, indices=indices, support_winding_number=winding)
-    scale = float(np.abs(V).max()) if len(V) else 1.0
-    extent = float(np.linalg.norm(V.max(axis=0) - V.min(axis=0))) if len(V) else 1.0
-    pad = 4.0 * float(np.finfo(np.float32).eps) * max(scale, 1e-30) + 1e-7 * extent
-    return DeviceMesh(mesh, vec3d_array(V), vec3i_array(F), len(V), len(F), pad)
+    points = vec3d_array(V)
+    wp.launch(to_float32, dim=len(V), inputs=[points], outputs=[cage.mesh.points])
+    refit_mesh(cage.mesh)
+    moved = DeviceCage(cage.mesh, points, cage.tris, len(V), cage.num_faces, _pad(V), V=V, F=cage.F)
+    if "half" in cage.__dict__:
+        moved.half = cage.half
+    return moved

@@ -12,8 +12,9 @@ import warp as wp
 from .kernels.offset import offset_vertices
 from .mesh import InputError
 from .topology import vertex_face_csr
-from .device import int_array, vec3d_array, vec3i_array
-from .queries import self_hits
+from .device import device_cage, moved_cage, vec3d_array, vec3i_array
+from .queries import cage_self_hits
+from .transfers import download, upload_together
 
 UNTANGLE_ROUNDS = 8
 MIN_OFFSET = 0.0  # of the mean edge length at the vertex; 0 is the paper's rule (0.05 made hook worse)
@@ -76,17 +77,17 @@ def offset_cage(V: np.ndarray, F: np.ndarray, weights=(0.25, 0.25, 0.25, 0.25),
     w = parse_weights(weights)
     n = len(V)
     offsets, incident = vertex_face_csr(np.asarray(F), n)
-    points = vec3d_array(V)
+    offsets, incident = upload_together([(offsets, wp.int32), (incident, wp.int32)])
     normals = wp.empty(n, dtype=wp.vec3d)
     distance = wp.empty(n, dtype=wp.float64)
     out = wp.empty(n, dtype=wp.vec3d)
     wp.launch(
         offset_vertices,
         dim=n,
-        inputs=[points, vec3i_array(F), int_array(offsets), int_array(incident), wp.vec4d(*w), wp.float64(min_offset)],
+        inputs=[vec3d_array(V), vec3i_array(F), offsets, incident, wp.vec4d(*w), wp.float64(min_offset)],
         outputs=[normals, distance, out],
     )
-    return out.numpy(), normals.numpy(), distance.numpy()
+    return download(out), download(normals), download(distance)
 
 
 def untangle(V_initial: np.ndarray, V_offset: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, int]:
@@ -108,10 +109,12 @@ def untangle(V_initial: np.ndarray, V_offset: np.ndarray, F: np.ndarray) -> tupl
     pulled_back : int, number of vertices whose offset was reduced
     """
     scale = np.ones(len(V_initial))
-    all_faces = np.arange(len(F))
+    cage = None
     for _ in range(UNTANGLE_ROUNDS + 1):
         V = V_initial + scale[:, None] * (V_offset - V_initial)
-        tangled = self_hits(V, F, all_faces) >= 0
+        # only positions change from round to round: the BVH of the first is refitted
+        cage = device_cage(V, F) if cage is None else moved_cage(cage, V)
+        tangled = cage_self_hits(cage) >= 0
         if not tangled.any():
             break
         tangled_vertices = np.unique(F[tangled].reshape(-1))

@@ -1,7 +1,9 @@
-"""Batch geometric queries on the current Warp device, numpy in and out.
+"""Batch geometric queries on the current Warp device.
 
-Each is one kernel launch over all of its inputs; the callers (step 3 and verification) pass only
-what changed or what they must check.
+Each is one kernel launch over all of its inputs; the callers (step 3, tightening and verification)
+pass only what changed or what they must check. Inputs may be numpy arrays (uploaded) or
+``wp.array``s already on the device (used in place, e.g. a :class:`~warpcage.device.DeviceCage`'s
+``points`` and ``tris``); results come back as numpy, one download per array asked for.
 """
 
 from __future__ import annotations
@@ -9,56 +11,68 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
-from .device import DeviceMesh, device_mesh, int_array, vec3d_array, vec3i_array
+from .device import DeviceMesh, all_indices, device_mesh, int_array, vec3d_array, vec3i_array
 from .kernels.intersect import faces_vs_mesh, segments_vs_mesh
 from .kernels.winding import nearest_points
+from .transfers import download, empty_together, upload
 
 
-def faces_hitting(target: DeviceMesh, V: np.ndarray, F: np.ndarray, which: np.ndarray, skip_shared: bool = False,
+def faces_hitting(target: DeviceMesh, V, F, which=None, skip_shared: bool = False,
                   points: wp.array | None = None, tris: wp.array | None = None) -> np.ndarray:
-    """For faces ``F[which]``: index of a face of ``target`` each intersects, or -1."""
-    which = np.asarray(which, dtype=np.int64)
-    out = wp.empty(len(which), dtype=wp.int32)
-    if len(which):
-        wp.launch(
-            faces_vs_mesh,
-            dim=len(which),
-            inputs=[target.id, target.points, target.tris,
-                    points if points is not None else vec3d_array(V),
-                    tris if tris is not None else vec3i_array(F),
-                    int_array(which), int(skip_shared), target.pad],
-            outputs=[out],
-        )
-    return out.numpy().astype(np.int64)
+    """For faces ``F[which]`` (all faces when ``which`` is None): index of a face of ``target``
+    each intersects, or -1.
+
+    ``V`` (n, 3) and ``F`` (m, 3) may be numpy or device arrays; ``points`` and ``tris``, when
+    given, are their device copies (``V`` and ``F`` are then not read).
+    """
+    if which is not None and len(which) == 0:
+        return np.zeros(0, dtype=np.int64)
+    points = vec3d_array(V) if points is None else points
+    tris = vec3i_array(F) if tris is None else tris
+    which = all_indices(tris.shape[0]) if which is None else int_array(which)
+    out = wp.empty(which.shape[0], dtype=wp.int32)
+    if which.shape[0]:
+        wp.launch(faces_vs_mesh, dim=which.shape[0],
+                  inputs=[target.id, target.points, target.tris, points, tris, which, int(skip_shared), target.pad],
+                  outputs=[out])
+    return download(out).astype(np.int64)
 
 
-def segments_hitting(target: DeviceMesh, V: np.ndarray, segments: np.ndarray) -> np.ndarray:
-    """For segments ``(k, 2)`` between vertices of ``V``: a face of ``target`` crossed, or -1."""
+def segments_hitting(target: DeviceMesh, V, segments: np.ndarray) -> np.ndarray:
+    """For segments ``(k, 2)`` between vertices of ``V`` (numpy or device): a face of ``target``
+    crossed, or -1."""
+    if len(segments) == 0:
+        return np.zeros(0, dtype=np.int64)
     out = wp.empty(len(segments), dtype=wp.int32)
-    if len(segments):
-        wp.launch(
-            segments_vs_mesh,
-            dim=len(segments),
-            inputs=[target.id, target.points, target.tris, vec3d_array(V),
-                    wp.array(np.ascontiguousarray(segments, dtype=np.int32), dtype=wp.vec2i), target.pad],
-            outputs=[out],
-        )
-    return out.numpy().astype(np.int64)
+    wp.launch(segments_vs_mesh, dim=len(segments),
+              inputs=[target.id, target.points, target.tris, vec3d_array(V), upload(segments, wp.vec2i), target.pad],
+              outputs=[out])
+    return download(out).astype(np.int64)
 
 
-def nearest_on(target: DeviceMesh, points: np.ndarray, with_sign: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Closest points ``(k, 3)``, their face normals ``(k, 3)`` and inside flags ``(k,)``."""
+def nearest_on(target: DeviceMesh, points, with_sign: bool, normals: bool = True):
+    """Closest points ``(k, 3)`` on ``target`` to ``points`` (numpy or device), their face normals
+    ``(k, 3)`` (None unless ``normals``) and inside flags ``(k,)`` (all False unless ``with_sign``)."""
     k = len(points)
-    nearest = wp.empty(k, dtype=wp.vec3d)
-    normal = wp.empty(k, dtype=wp.vec3d)
+    if k == 0:
+        return np.zeros((0, 3)), np.zeros((0, 3)) if normals else None, np.zeros(0, dtype=bool)
+    both, (nearest, normal) = empty_together([(k, wp.vec3d), (k, wp.vec3d)])  # one download for the two
     inside = wp.empty(k, dtype=wp.int32)
-    if k:
-        wp.launch(nearest_points, dim=k, inputs=[target.id, vec3d_array(points), 1.0e30, int(with_sign)],
-                  outputs=[nearest, normal, inside])
-    return nearest.numpy(), normal.numpy(), inside.numpy().astype(bool)
+    wp.launch(nearest_points, dim=k, inputs=[target.id, vec3d_array(points), 1.0e30, int(with_sign)],
+              outputs=[nearest, normal, inside])
+    if normals:
+        nearest, normal = np.split(download(both).reshape(2 * k, 3), 2)
+    else:
+        nearest, normal = download(nearest), None
+    return nearest, normal, download(inside).astype(bool) if with_sign else np.zeros(k, dtype=bool)
 
 
-def self_hits(V, F, which) -> np.ndarray:
-    """For faces ``F[which]``: another cage face each intersects (not counting neighbours), or -1."""
-    cage = device_mesh(V, F)
-    return faces_hitting(cage, V, F, which, skip_shared=True, points=cage.points, tris=cage.tris)
+def cage_self_hits(cage: DeviceMesh, which=None) -> np.ndarray:
+    """For faces ``which`` of ``cage`` (all when None): another of its faces each intersects (not
+    counting neighbours), or -1; against the cage's own BVH."""
+    return faces_hitting(cage, None, None, which, skip_shared=True, points=cage.points, tris=cage.tris)
+
+
+def self_hits(V, F, which=None) -> np.ndarray:
+    """:func:`cage_self_hits` of the mesh ``(V, F)``, uploading it and building its BVH."""
+    return cage_self_hits(device_mesh(V, F), which)

@@ -26,20 +26,11 @@ from dataclasses import dataclass, field
 import numpy as np
 import warp as wp
 
-from .device import DeviceMesh, device_mesh, int_array, vec3d_array
-from .kernels.intersect import evaluate_fans
-from .queries import faces_hitting, nearest_on, segments_hitting, self_hits
-from .topology import (
-    Fans,
-    HalfEdges,
-    apply_fans,
-    concat_fans,
-    edge_split_fans,
-    face_normals,
-    face_split_fans,
-    unique_edges,
-    vertex_move_fans,
-)
+from .device import DeviceCage, DeviceMesh, device_cage
+from .kernels.intersect import APEX_INSIDE, FOLDS, HITS_CAGE, HITS_MODEL, evaluate_fans
+from .queries import cage_self_hits, faces_hitting, nearest_on, segments_hitting
+from .topology import Fans, apply_fans, concat_fans, edge_split_fans, face_split_fans, unique_edges, vertex_move_fans
+from .transfers import TransferLog, download, upload_together
 
 NUM_DIRECTIONS = 4
 MAX_FAILURES = 6  # failed attempts after which a face is refined instead
@@ -82,6 +73,7 @@ class ResolveRecord:
     initial_inside_vertices: int = -1
     initial_self_intersections: int = -1
     seconds: dict = field(default_factory=lambda: {"detect": 0.0, "evaluate": 0.0, "apply": 0.0})
+    transfers: dict = field(default_factory=dict)  # uploads, downloads, BVH builds: start, per iteration, total
 
     def as_dict(self) -> dict:
         return dict(self.__dict__)
@@ -90,38 +82,43 @@ class ResolveRecord:
 def resolve_intersections(V, F, model: DeviceMesh, options: ResolveOptions | None = None, progress=None):
     """Make the cage ``(V, F)`` free of intersections with ``model`` by local splits and moves.
 
+    Each iteration queries one :class:`~warpcage.device.DeviceCage`: the cage uploaded once, with
+    one BVH, connectivity and normals shared by every query; only query results come back, and the
+    splits are made on the host.
+
     Parameters
     ----------
-    V : (n, 3) float array, offset cage vertices
-    F : (m, 3) int array, cage faces (closed, outward)
+    V : (n, 3) float array or ``wp.array`` of ``wp.vec3d`` on the current device, offset cage vertices
+    F : (m, 3) int array or ``wp.array`` of ``wp.vec3i``, cage faces (closed, outward)
     model : DeviceMesh built with ``winding=True``
     options : ResolveOptions
     progress : callable(str) or None, told one line per iteration
 
     Returns
     -------
-    V : (n', 3) float64 array
-    F : (m', 3) int64 array
-    record : ResolveRecord
+    V : (n', 3) float64 array, or ``wp.array`` of ``wp.vec3d`` when ``V`` was one
+    F : (m', 3) int64 array, or ``wp.array`` of ``wp.vec3i`` when ``F`` was one
+    record : ResolveRecord, with the transfers between host and device in ``transfers``
     """
     options = options or ResolveOptions()
     record = ResolveRecord()
-    V = np.asarray(V, dtype=np.float64).copy()
-    F = np.asarray(F, dtype=np.int64).copy()
+    transfers = TransferLog()
     t_begin = time.perf_counter()
-    face_limit = int(options.max_growth * len(F))
 
     tic = time.perf_counter()
-    face_hit = faces_hitting(model, V, F, np.arange(len(F)))
-    self_hit = self_hits(V, F, np.arange(len(F)))
-    touch = TOUCH_TOLERANCE * float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
-    inside = _inside_or_touching(model, V, touch)
-    failures = np.zeros(len(F), dtype=np.int64)
-    depth = np.zeros(len(F), dtype=np.int64)
+    cage = device_cage(V, F)
+    face_limit = int(options.max_growth * len(cage.F))
+    face_hit = faces_hitting(model, None, None, points=cage.points, tris=cage.tris)
+    self_hit = cage_self_hits(cage)
+    touch = TOUCH_TOLERANCE * float(np.linalg.norm(cage.V.max(axis=0) - cage.V.min(axis=0)))
+    inside = _inside_or_touching(model, cage.V, touch, cage.points)
+    failures = np.zeros(len(cage.F), dtype=np.int64)
+    depth = np.zeros(len(cage.F), dtype=np.int64)
     record.seconds["detect"] += time.perf_counter() - tic
     record.initial_bad_faces = int((face_hit >= 0).sum())
     record.initial_inside_vertices = int(inside.sum())
     record.initial_self_intersections = int((self_hit >= 0).sum())
+    transfers.start()
     rng = np.random.default_rng(0)
     stalled = 0  # iterations in a row that changed nothing
     fewest, fewest_at = np.inf, 0  # fewest problems seen, and when
@@ -137,7 +134,7 @@ def resolve_intersections(V, F, model: DeviceMesh, options: ResolveOptions | Non
         if record.iterations >= options.max_iterations:
             record.stopped = "iteration budget"
             break
-        if len(F) >= face_limit:
+        if len(cage.F) >= face_limit:
             record.stopped = "cage growth limit"
             break
         if options.time_limit is not None and time.perf_counter() - t_begin > options.time_limit:
@@ -155,29 +152,28 @@ def resolve_intersections(V, F, model: DeviceMesh, options: ResolveOptions | Non
             break
 
         tic = time.perf_counter()
-        fans, rank = _propose(V, F, model_bad, self_bad, to_refine, inside, failures, model)
+        fans, rank = _propose(cage, model_bad, self_bad, to_refine, inside, failures, model)
         record.seconds["detect"] += time.perf_counter() - tic
         if len(fans) == 0:
             record.stopped = "no correction left to try"
             break
-        chosen = independent_fans(fans, rank, len(V), rng)
+        chosen = independent_fans(fans, rank, len(cage.V), rng)
         fans, rank = fans.subset(chosen), rank[chosen]
 
         tic = time.perf_counter()
         forced = rank != 1
-        apex, accepted, partial = _evaluate(V, F, fans, model, options.max_steps, (face_hit >= 0) | (self_hit >= 0), forced)
+        apex, accepted, partial = _evaluate(cage, fans, model, options.max_steps, (face_hit >= 0) | (self_hit >= 0), forced)
         record.seconds["evaluate"] += time.perf_counter() - tic
 
         tic = time.perf_counter()
         tried_faces = fans.replaced
         fans, apex, partial, forced = fans.subset(np.flatnonzero(accepted)), apex[accepted], partial[accepted], forced[accepted]
-        applied = applicable_fans(V, F, fans, apex, record)
+        applied, new_cage, created = applicable_fans(cage, fans, apex, record)
         fans, partial, forced = fans.subset(applied), partial[applied] & ~forced[applied], forced[applied]
-        V_new, F_new, created = apply_fans(V, F, fans, apex[applied])
-        keep = np.ones(len(F), dtype=bool)
+        keep = np.ones(len(cage.F), dtype=bool)
         keep[fans.replaced] = False
         # failures follow faces: kept faces keep theirs, faces of failed attempts count one more
-        failed = np.zeros(len(F), dtype=bool)
+        failed = np.zeros(len(cage.F), dtype=bool)
         failed[tried_faces] = True
         failures = np.concatenate([(failures + failed)[keep], _inherited(fans, np.where(partial, 1, np.where(forced, -1, 0)), failures)])
         depth = np.concatenate([depth[keep], _inherited(fans, forced.astype(np.int64), depth)])
@@ -186,14 +182,10 @@ def resolve_intersections(V, F, model: DeviceMesh, options: ResolveOptions | Non
         record.seconds["apply"] += time.perf_counter() - tic
 
         tic = time.perf_counter()
-        created_idx = np.flatnonzero(created)
-        face_hit[created_idx] = faces_hitting(model, V_new, F_new, created_idx)
-        # created faces are clear of the cage (checked on apply), so only old pairs can be left
-        still = np.flatnonzero(self_hit >= 0)
-        self_hit[still] = self_hits(V_new, F_new, still)
-        moved = np.unique(F_new[created_idx].reshape(-1))
-        inside = np.concatenate([inside, np.zeros(len(V_new) - len(V), dtype=bool)])
-        inside[moved] = _inside_or_touching(model, V_new[moved], touch)
+        if len(fans):
+            inside = np.concatenate([inside, np.zeros(len(new_cage.V) - len(cage.V), dtype=bool)])
+            _detect_changed(new_cage, np.flatnonzero(created), model, touch, face_hit, self_hit, inside)
+        cage = new_cage
         record.seconds["detect"] += time.perf_counter() - tic
 
         kinds = np.bincount(fans.kind, minlength=3)
@@ -202,21 +194,36 @@ def resolve_intersections(V, F, model: DeviceMesh, options: ResolveOptions | Non
         record.face_splits += int(kinds[2])
         record.partial_corrections += int(partial.sum())
         record.refinements += int(forced.sum())
-        V, F = V_new, F_new
         stalled = 0 if len(fans) else stalled + 1
+        transfers.iteration()
         if progress is not None:
             progress(
                 f"iteration {record.iterations}: {int((face_hit >= 0).sum())} intersecting faces, "
-                f"{int(inside.sum())} vertices inside, cage {len(V)} vertices / {len(F)} faces"
+                f"{int(inside.sum())} vertices inside, cage {len(cage.V)} vertices / {len(cage.F)} faces"
             )
 
     record.remaining_faces = int((face_hit >= 0).sum())
     record.remaining_self_intersections = int((self_hit >= 0).sum())
     record.remaining_inside_vertices = int(inside.sum())
-    return V, F, record
+    record.transfers = transfers.as_dict()
+    if isinstance(V, wp.array):
+        return cage.points, cage.tris, record
+    return cage.V, cage.F, record
 
 
-def _propose(V, F, model_bad, self_bad, to_refine, inside, failures, model) -> tuple[Fans, np.ndarray]:
+def _detect_changed(cage: DeviceCage, created: np.ndarray, model: DeviceMesh, touch: float,
+                    face_hit: np.ndarray, self_hit: np.ndarray, inside: np.ndarray) -> None:
+    """Re-test, in place, what the applied fans changed: their faces against the model, the faces
+    still marked as self-intersecting against the cage, and the vertices of the new faces."""
+    face_hit[created] = faces_hitting(model, None, None, created, points=cage.points, tris=cage.tris)
+    # created faces are clear of the cage (checked on apply), so only old pairs can be left
+    still = np.flatnonzero(self_hit >= 0)
+    self_hit[still] = cage_self_hits(cage, still)
+    moved = np.unique(cage.F[created].reshape(-1))
+    inside[moved] = _inside_or_touching(model, cage.V[moved], touch)
+
+
+def _propose(cage: DeviceCage, model_bad, self_bad, to_refine, inside, failures, model) -> tuple[Fans, np.ndarray]:
     """Candidate fans for the current problems and their priority class: 0 moves of vertices inside
     the model, 1 ordinary corrections, 2 refinements (lower goes first).
 
@@ -225,16 +232,16 @@ def _propose(V, F, model_bad, self_bad, to_refine, inside, failures, model) -> t
     failed ``MAX_FAILURES`` times is refined: split into three at its best apex even if that does not
     clear it, so that the next corrections work at a finer scale.
     """
+    V, F = cage.V, cage.F
     split_turn = failures[model_bad] % 2 == 0
     to_split = model_bad[split_turn]
     edge_fans = face_fans = None
     if len(to_split):
-        half = HalfEdges(F, len(V))
         edges = unique_edges(F[to_split])
-        crossing = segments_hitting(model, V, edges) >= 0
+        crossing = segments_hitting(model, cage.points, edges) >= 0
         # an edge with an end inside the model cannot be fixed by splitting it: move the end first
         crossing &= ~inside[edges].any(axis=1)
-        edge_fans = edge_split_fans(V, F, half, edges[crossing])
+        edge_fans = edge_split_fans(V, F, cage.half, edges[crossing])
         face_edges = np.sort(np.stack([F[to_split][:, [0, 1]], F[to_split][:, [1, 2]], F[to_split][:, [2, 0]]], 1), axis=2)
         has_crossing = _rows_in(face_edges.reshape(-1, 2), edges[crossing]).reshape(-1, 3).any(axis=1)
         has_inside = inside[F[to_split]].any(axis=1)
@@ -271,9 +278,10 @@ def _inherited(fans: Fans, increment: np.ndarray, counts: np.ndarray) -> np.ndar
     return np.repeat(per_fan, np.diff(fans.pair_offsets))
 
 
-def _inside_or_touching(model: DeviceMesh, points: np.ndarray, tolerance: float) -> np.ndarray:
-    """Cage vertices inside the model, or on it: both need moving before any split can help."""
-    nearest, _, inside = nearest_on(model, points, with_sign=True)
+def _inside_or_touching(model: DeviceMesh, points: np.ndarray, tolerance: float, on_device: wp.array | None = None) -> np.ndarray:
+    """Cage vertices ``points`` (k, 3) inside the model, or on it: both need moving before any split
+    can help. ``on_device`` is their copy on the device, if there is one."""
+    nearest, _, inside = nearest_on(model, points if on_device is None else on_device, with_sign=True, normals=False)
     return inside | (np.linalg.norm(points - nearest, axis=1) <= tolerance)
 
 
@@ -311,14 +319,14 @@ def independent_fans(fans: Fans, rank: np.ndarray, num_vertices: int, rng) -> np
     return np.flatnonzero(taken)
 
 
-def _evaluate(V, F, fans: Fans, model: DeviceMesh, num_steps: int, is_bad: np.ndarray, forced: np.ndarray):
+def _evaluate(cage: DeviceCage, fans: Fans, model: DeviceMesh, num_steps: int, is_bad: np.ndarray, forced: np.ndarray):
     """Choose an apex per fan. Returns apex positions (s, 3), accepted and partial masks (s,).
 
     ``forced`` fans (moves of vertices inside or on the model, and refinements) are accepted at
     their best usable candidate even when it does not shrink the intersecting area: getting the
     vertex out, or the face smaller, is their progress."""
-    s = len(fans)
-    normals, areas = face_normals(V, F)
+    s, V = len(fans), cage.V
+    normals, areas = cage.normals
     fan_of_pair = np.repeat(np.arange(s), np.diff(fans.pair_offsets))
     fan_of_replaced = np.repeat(np.arange(s), np.diff(fans.replaced_offsets))
 
@@ -345,8 +353,8 @@ def _evaluate(V, F, fans: Fans, model: DeviceMesh, num_steps: int, is_bad: np.nd
     starts = np.stack([fans.start, start1, start1, fans.start], axis=1).reshape(-1, 3)
     dirs = np.stack([n0, n1, n2, n3], axis=1).reshape(-1, 3)
 
-    model_hits, bad_area, usable = test_candidates(V, F, fans, starts, dirs, step, num_steps, model)
-    clear = usable & (model_hits == 0)
+    hits_model, bad_area, usable = test_candidates(cage, fans, starts, dirs, step, num_steps, model)
+    clear = usable & ~hits_model
     has_clear = clear.any(axis=1)
     first_clear = np.argmax(clear, axis=1)
     # otherwise: the usable candidate with the least intersecting area, if it shrinks it enough
@@ -365,54 +373,53 @@ def _evaluate(V, F, fans: Fans, model: DeviceMesh, num_steps: int, is_bad: np.nd
     return apex, accepted, accepted & ~has_clear
 
 
-def test_candidates(V, F, fans: Fans, starts, dirs, step, num_steps: int, model: DeviceMesh):
+def test_candidates(cage: DeviceCage, fans: Fans, starts, dirs, step, num_steps: int, model: DeviceMesh):
     """Test every candidate apex of every fan in one kernel launch.
 
     Candidate ``(s, d, k)`` is ``starts[s * D + d] + (k + 1) * step[s] * dirs[s * D + d]`` for ``D``
-    directions (``len(starts) // len(fans)``) and ``k < num_steps``.
+    directions (``len(starts) // len(fans)``) and ``k < num_steps``. The fans' data goes up in
+    two uploads (integers, floats); flags and areas come back.
 
     Returns
     -------
-    model_hits : (s, D * num_steps) int, fan triangles intersecting the model
-    bad_area : (s, D * num_steps) float, their area
+    hits_model : (s, D * num_steps) bool, a fan triangle intersects the model
+    bad_area : (s, D * num_steps) float, the area of those triangles
     usable : (s, D * num_steps) bool, no triangle meets the rest of the cage, folds or degenerates,
-        and the apex is outside the model
+        and the apex is outside the model (``hits_model`` and ``bad_area`` are exact where usable)
     """
     s = len(fans)
     num_dirs = len(starts) // max(s, 1)
-    normals, _ = face_normals(V, F)
-    half = HalfEdges(F, len(V))
-    outer = half.face_of(fans.pairs[:, 1], fans.pairs[:, 0])
-    outer_normal = np.where((outer >= 0)[:, None], normals[np.maximum(outer, 0)], 0.0)
-    fold_cos = _fold_limits(normals, half.face_of(fans.pairs[:, 0], fans.pairs[:, 1]), outer)
-    owner = np.full(len(F), -1, dtype=np.int64)
-    owner[fans.replaced] = np.repeat(np.arange(s), np.diff(fans.replaced_offsets))
-    cage = device_mesh(V, F)
     count = s * num_dirs * num_steps
-    model_hits = wp.empty(count, dtype=wp.int32)
-    bad_area = wp.empty(count, dtype=wp.float64)
-    self_hits = wp.empty(count, dtype=wp.int32)
-    folds = wp.empty(count, dtype=wp.int32)
-    apex_inside = wp.empty(count, dtype=wp.int32)
-    touch = TOUCH_TOLERANCE * float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
-    if count:
-        wp.launch(
-            evaluate_fans,
-            dim=count,
-            inputs=[
-                model.id, model.points, model.tris,
-                cage.id, cage.points, cage.tris, int_array(owner),
-                vec3d_array(starts), vec3d_array(dirs), wp.array(np.asarray(step, dtype=np.float64), dtype=wp.float64),
-                int_array(fans.apex_vertex), int_array(fans.pair_offsets),
-                wp.array(np.ascontiguousarray(fans.pairs, dtype=np.int32), dtype=wp.vec2i),
-                vec3d_array(outer_normal), wp.array(fold_cos, dtype=wp.float64), num_dirs, int(num_steps), cage.pad, touch,
-            ],
-            outputs=[model_hits, bad_area, self_hits, folds, apex_inside],
-        )
     shape = (s, num_dirs * num_steps)
-    usable = (self_hits.numpy().reshape(shape) == 0) & (folds.numpy().reshape(shape) == 0) \
-        & (apex_inside.numpy().reshape(shape) == 0)
-    return model_hits.numpy().reshape(shape), bad_area.numpy().reshape(shape), usable
+    if count == 0:
+        return np.zeros(shape, dtype=bool), np.zeros(shape), np.zeros(shape, dtype=bool)
+    normals, _ = cage.normals
+    outer = cage.half.face_of(fans.pairs[:, 1], fans.pairs[:, 0])
+    outer_normal = np.where((outer >= 0)[:, None], normals[np.maximum(outer, 0)], 0.0)
+    fold_cos = _fold_limits(normals, cage.half.face_of(fans.pairs[:, 0], fans.pairs[:, 1]), outer)
+    owner = np.full(len(cage.F), -1, dtype=np.int64)
+    owner[fans.replaced] = np.repeat(np.arange(s), np.diff(fans.replaced_offsets))
+    owner, apex_id, offsets, pairs = upload_together(
+        [(owner, wp.int32), (fans.apex_vertex, wp.int32), (fans.pair_offsets, wp.int32), (fans.pairs, wp.vec2i)])
+    starts, dirs, outer_normal, step, fold_cos = upload_together(
+        [(starts, wp.vec3d), (dirs, wp.vec3d), (outer_normal, wp.vec3d), (np.broadcast_to(step, (s,)), wp.float64),
+         (fold_cos, wp.float64)])
+    touch = TOUCH_TOLERANCE * float(np.linalg.norm(cage.V.max(axis=0) - cage.V.min(axis=0)))
+    bad_area = wp.empty(count, dtype=wp.float64)
+    flags = wp.empty(count, dtype=wp.int32)
+    wp.launch(
+        evaluate_fans,
+        dim=count,
+        inputs=[
+            model.id, model.points, model.tris, cage.id, cage.points, cage.tris, owner,
+            starts, dirs, step, apex_id, offsets, pairs, outer_normal, fold_cos,
+            num_dirs, int(num_steps), cage.pad, touch,
+        ],
+        outputs=[bad_area, flags],
+    )
+    flags = download(flags).reshape(shape)
+    usable = (flags & (HITS_CAGE | FOLDS | APEX_INSIDE)) == 0
+    return (flags & HITS_MODEL) != 0, download(bad_area).reshape(shape), usable
 
 
 def _fold_limits(normals: np.ndarray, inner: np.ndarray, outer: np.ndarray) -> np.ndarray:
@@ -429,25 +436,31 @@ def _fold_limits(normals: np.ndarray, inner: np.ndarray, outer: np.ndarray) -> n
     return np.where(now <= FOLD_COS, -2.0, FOLD_COS)
 
 
-def applicable_fans(V, F, fans: Fans, apex: np.ndarray, record: ResolveRecord) -> np.ndarray:
-    """Indices of the fans to apply: those whose new faces do not intersect the cage once all are
-    applied (each was checked against the old cage only, not against the other edits)."""
+def applicable_fans(cage: DeviceCage, fans: Fans, apex: np.ndarray, record: ResolveRecord):
+    """The fans to apply: those whose new faces do not intersect the cage once all are applied
+    (each was checked against the old cage only, not against the other edits).
+
+    Returns
+    -------
+    applied : (a,) int, indices into ``fans``
+    cage : DeviceCage, the cage with them applied (``cage`` itself when none is)
+    created : (m',) bool over its faces, those the fans made
+    """
     keep_fans = np.arange(len(fans))
     for _ in range(4):
+        if len(keep_fans) == 0:
+            break
         sub = fans.subset(keep_fans)
-        V_new, F_new, created = apply_fans(V, F, sub, apex[keep_fans])
-        created_idx = np.flatnonzero(created)
-        if len(created_idx) == 0:
-            return keep_fans
-        cage = device_mesh(V_new, F_new)
-        hits = faces_hitting(cage, V_new, F_new, created_idx, skip_shared=True, points=cage.points, tris=cage.tris)
+        V_new, F_new, created = apply_fans(cage.V, cage.F, sub, apex[keep_fans])
+        new_cage = device_cage(V_new, F_new)
+        hits = cage_self_hits(new_cage, np.flatnonzero(created))
         if not np.any(hits >= 0):
-            return keep_fans
+            return keep_fans, new_cage, created
         fan_of_created = np.repeat(np.arange(len(sub)), np.diff(sub.pair_offsets))
         bad_fans = np.unique(fan_of_created[hits >= 0])
         record.undone += len(bad_fans)
         keep_fans = np.delete(keep_fans, bad_fans)
-    return np.zeros(0, dtype=np.int64)
+    return np.zeros(0, dtype=np.int64), cage, np.zeros(len(cage.F), dtype=bool)
 
 
 def _unit(x: np.ndarray) -> np.ndarray:

@@ -1,0 +1,112 @@
+"""Batch queries take numpy or device arrays alike; meshes on the device are made from one upload
+of each array (none for ``wp.array`` input); every copy and BVH build is counted."""
+
+from __future__ import annotations
+
+import numpy as np
+import warp as wp
+
+from warpcage import transfers
+from warpcage.device import device_cage, device_mesh, moved_cage
+from warpcage.queries import cage_self_hits, faces_hitting, nearest_on, segments_hitting, self_hits
+
+from synthetic import icosphere
+
+
+def _bent_sphere():
+    """An icosphere with one vertex pushed through the opposite side: it meets itself."""
+    V, F = icosphere(2)
+    V = V.copy()
+    V[0] = -1.2 * V[0]
+    return V, F
+
+
+def test_device_arrays_answer_as_numpy_does():
+    V, F = icosphere(3)
+    model = device_mesh(V, F, winding=True)
+    cage_V, cage_F = icosphere(1, radius=1.0)
+    cage = device_cage(cage_V, cage_F)
+    on_host = faces_hitting(model, cage_V, cage_F, np.arange(len(cage_F)))
+    assert np.any(on_host >= 0)
+    np.testing.assert_array_equal(faces_hitting(model, None, None, points=cage.points, tris=cage.tris), on_host)
+    np.testing.assert_array_equal(faces_hitting(model, cage.points, cage.tris, [3, 1]), on_host[[3, 1]])
+    edges = np.array([[0, 1], [2, 5]])
+    np.testing.assert_array_equal(segments_hitting(model, cage.points, edges), segments_hitting(model, cage_V, edges))
+    near_host, normal_host, inside_host = nearest_on(model, cage_V, with_sign=True)
+    near_dev, normal_dev, inside_dev = nearest_on(model, cage.points, with_sign=True)
+    np.testing.assert_array_equal(near_dev, near_host)
+    np.testing.assert_array_equal(normal_dev, normal_host)
+    np.testing.assert_array_equal(inside_dev, inside_host)
+    assert nearest_on(model, cage.points, with_sign=False, normals=False)[1] is None
+
+
+def test_self_hits_on_the_cage_bvh():
+    V, F = _bent_sphere()
+    expected = self_hits(V, F)
+    assert np.any(expected >= 0)
+    np.testing.assert_array_equal(cage_self_hits(device_cage(V, F)) >= 0, expected >= 0)
+    which = np.flatnonzero(expected >= 0)
+    assert np.all(cage_self_hits(device_cage(V, F), which) >= 0)
+    assert len(cage_self_hits(device_cage(V, F), np.zeros(0, dtype=np.int64))) == 0
+
+
+def test_a_mesh_from_device_arrays_needs_no_upload():
+    V, F = icosphere(2)
+    V32 = wp.array(V.astype(np.float32), dtype=wp.vec3)
+    flat = wp.array(F.astype(np.int32).reshape(-1), dtype=wp.int32)
+    before = transfers.counts()
+    mesh = device_mesh(V32, flat)
+    spent = transfers.counts().minus(before)
+    assert spent.uploads == 0 and spent.bvh_builds == 1
+    assert spent.downloads == 1  # the six numbers of the bounding box, for the broad-phase padding
+    np.testing.assert_array_equal(mesh.points.numpy(), V.astype(np.float32).astype(np.float64))
+    np.testing.assert_array_equal(mesh.tris.numpy(), F)
+    reference = device_mesh(V.astype(np.float32).astype(np.float64), F)
+    assert mesh.pad == reference.pad
+
+
+def test_numpy_meshes_are_uploaded_once_per_array():
+    V, F = icosphere(2)
+    before = transfers.counts()
+    mesh = device_mesh(V, F)
+    spent = transfers.counts().minus(before)
+    assert spent.uploads == 2 and spent.bvh_builds == 1 and spent.downloads == 0
+    assert spent.uploaded_bytes == V.size * 8 + F.size * 4
+    assert mesh.num_vertices == len(V) and mesh.num_faces == len(F)
+
+
+def test_moving_vertices_refits_the_bvh():
+    V, F = icosphere(2)
+    cage = device_cage(V, F)
+    assert not np.any(cage_self_hits(cage) >= 0)
+    bent, _ = _bent_sphere()
+    before = transfers.counts()
+    moved = moved_cage(cage, bent)
+    spent = transfers.counts().minus(before)
+    assert spent.bvh_refits == 1 and spent.bvh_builds == 0 and spent.uploads == 1
+    np.testing.assert_array_equal(cage_self_hits(moved) >= 0, self_hits(bent, F) >= 0)
+    assert moved.F is cage.F
+
+
+def test_arrays_uploaded_together_come_back_apart():
+    ints, pairs = transfers.upload_together([(np.arange(3), wp.int32), (np.arange(8).reshape(4, 2), wp.vec2i)])
+    np.testing.assert_array_equal(ints.numpy(), np.arange(3))
+    np.testing.assert_array_equal(pairs.numpy(), np.arange(8).reshape(4, 2))
+    whole, (a, b) = transfers.empty_together([(2, wp.vec3d), (3, wp.float64)])
+    a.fill_(wp.vec3d(1.0, 2.0, 3.0))
+    b.fill_(7.0)
+    np.testing.assert_array_equal(transfers.download(whole), [1, 2, 3, 1, 2, 3, 7, 7, 7])
+
+
+def test_transfer_log_splits_start_and_iterations():
+    log = transfers.TransferLog()
+    transfers.upload(np.zeros(3), wp.float64)
+    log.start()
+    for k in range(2):
+        for _ in range(k + 1):
+            transfers.download(transfers.upload(np.zeros(3), wp.float64))
+        log.iteration()
+    record = log.as_dict()
+    assert record["start"]["uploads"] == 1
+    assert record["per_iteration"]["uploads"] == [1, 2] and record["per_iteration"]["downloads"] == [1, 2]
+    assert record["total"]["uploads"] == 4 and record["total"]["uploaded_bytes"] == 4 * 24
