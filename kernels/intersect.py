@@ -242,14 +242,21 @@ def faces_vs_mesh(
     pad: float,
     out_face: wp.array(dtype=wp.int32),
 ):
-    """For faces ``tris[which[i]]``: the index of a face of ``mesh`` it intersects, or -1."""
+    """For faces ``tris[which[i]]``: the index of a face of ``mesh`` it intersects, or -1.
+
+    Between two meshes (``skip_shared`` 0) pairs apart by more than ``pad`` are passed over first
+    (:func:`first_face_met`); within one mesh every candidate goes to :func:`triangle_hits_mesh`.
+    """
     i = wp.tid()
     f = which[i]
     t = tris[f]
-    out_face[i] = triangle_hits_mesh(
-        mesh, mesh_points, mesh_tris, which, -1,
-        points[t[0]], points[t[1]], points[t[2]], t, skip_shared, pad,
-    )
+    if skip_shared == 0:
+        out_face[i] = first_face_met(mesh, mesh_points, mesh_tris, points[t[0]], points[t[1]], points[t[2]], t, pad)
+    else:
+        out_face[i] = triangle_hits_mesh(
+            mesh, mesh_points, mesh_tris, which, -1,
+            points[t[0]], points[t[1]], points[t[2]], t, skip_shared, pad,
+        )
 
 
 @wp.kernel
@@ -349,7 +356,7 @@ def evaluate_fans(
         if triangle_hits_mesh(cage, cage_points, cage_tris, face_owner, s, x, y, apex, ids, 1, pad) >= 0:
             flags = flags | HITS_CAGE
             break
-        if triangle_hits_mesh(model, model_points, model_tris, face_owner, -1, x, y, apex, ids, 0, pad) >= 0:
+        if first_face_met(model, model_points, model_tris, x, y, apex, ids, pad) >= 0:
             flags = flags | HITS_MODEL
             bad_area += wp.float64(0.5) * length
     if (flags & (HITS_CAGE | FOLDS)) == 0:  # only a usable candidate needs the (costlier) sign query
@@ -362,3 +369,53 @@ def evaluate_fans(
                 flags = flags | APEX_INSIDE
     out_bad_area[c] = bad_area
     out_flags[c] = flags
+
+
+# ---------------------------------------------------------------------------------------------
+# Two meshes: candidates apart by a margin are passed over before the exact test
+# ---------------------------------------------------------------------------------------------
+
+
+@wp.func
+def _beyond_plane(a: wp.vec3d, b: wp.vec3d, c: wp.vec3d, p: wp.vec3d, q: wp.vec3d, r: wp.vec3d, margin: float) -> bool:
+    """Whether ``p``, ``q`` and ``r`` all lie more than ``margin`` from the plane of (a, b, c), on
+    the same side (never for a degenerate (a, b, c))."""
+    n = wp.cross(b - a, c - a)
+    m = wp.float64(margin) * wp.length(n)
+    if m == wp.float64(0.0):
+        return False
+    dp = wp.dot(p - a, n)
+    dq = wp.dot(q - a, n)
+    dr = wp.dot(r - a, n)
+    return (dp > m and dq > m and dr > m) or (dp < -m and dq < -m and dr < -m)
+
+
+@wp.func
+def first_face_met(
+    mesh: wp.uint64,
+    points: wp.array(dtype=wp.vec3d),
+    tris: wp.array(dtype=wp.vec3i),
+    a: wp.vec3d, b: wp.vec3d, c: wp.vec3d, ids: wp.vec3i,
+    pad: float,
+) -> int:
+    """Index of a face of ``mesh`` that the triangle (a, b, c) of another mesh intersects, or -1:
+    the same face as :func:`triangle_hits_mesh` with ``skip_shared`` 0 and no owners.
+
+    A candidate whose three vertices lie more than ``pad`` beyond the triangle's plane, on one
+    side, or with the triangle beyond its own plane, cannot meet it: :func:`triangles_intersect`
+    would say so too, its tolerances (1e-10 of the triangles' sizes) being far below ``pad``. Most
+    candidates of a cage face offset from the model are such, and this test is a few dot products
+    against the twelve plane tests of the exact one.
+    """
+    query = wp.mesh_query_aabb(mesh, _box_low(a, b, c, pad), _box_high(a, b, c, pad))
+    face = int(0)
+    while wp.mesh_query_next(query, face):
+        t = tris[face]
+        p = points[t[0]]
+        q = points[t[1]]
+        r = points[t[2]]
+        if _beyond_plane(a, b, c, p, q, r, pad) or _beyond_plane(p, q, r, a, b, c, pad):
+            continue
+        if triangles_intersect(a, b, c, ids, p, q, r, t, 0):
+            return face
+    return -1

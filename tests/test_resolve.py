@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import trimesh
+import warp as wp
 
 from warpcage.audit import audit_cage
 from warpcage.device import device_cage, device_mesh
@@ -134,3 +135,28 @@ def test_fandisk_500_is_made_by_the_papers_method(models_dir, device):
     assert result.report.resolve["stopped"] == "done"
     model_V, model_F, _ = clean_mesh(V, F)
     assert audit_cage(*result.numpy(), model_V, model_F)["valid"]
+
+
+def test_device_arrays_in_give_device_arrays_out(sphere_model):
+    V, F, model = sphere_model
+    cage_V, cage_F = icosphere(1)
+    out_V, out_F, record = resolve_intersections(cage_V, cage_F, model)
+    dev_V, dev_F, dev_record = resolve_intersections(wp.array(cage_V, dtype=wp.vec3d),
+                                                     wp.array(cage_F.astype(np.int32), dtype=wp.vec3i), model)
+    assert isinstance(dev_V, wp.array) and dev_V.dtype == wp.vec3d and dev_F.dtype == wp.vec3i
+    assert dev_V.device == model.points.device
+    np.testing.assert_array_equal(dev_V.numpy(), out_V)
+    np.testing.assert_array_equal(dev_F.numpy(), out_F)
+    assert dev_record.transfers["start"]["uploads"] == 0  # the cage was on the device already
+
+
+def test_each_iteration_sends_the_cage_once_and_builds_one_bvh(sphere_model):
+    V, F, model = sphere_model
+    cage_V, cage_F = icosphere(1)
+    _, _, record = resolve_intersections(cage_V, cage_F, model)
+    per = record.transfers["per_iteration"]
+    assert record.iterations >= 2 and len(per["uploads"]) == record.iterations
+    assert max(per["bvh_builds"]) <= 1 + record.undone  # a rebuild only where an edit is undone
+    assert max(per["uploads"]) <= 10 and max(per["downloads"]) <= 10
+    start = record.transfers["start"]
+    assert start["uploads"] == 2 and start["bvh_builds"] == 1  # V and F, once

@@ -12,14 +12,6 @@ from warpcage.tighten import OUTLIER_FACTOR, pull_in, tighten_outliers
 from synthetic import icosphere
 
 
-def _triangles(F):
-    """The oriented triangles of ``F`` as a sorted array, each rotated to start at its least index."""
-    F = np.asarray(F)
-    turn = np.argmin(F, axis=1)[:, None]
-    rotated = np.take_along_axis(F, (turn + np.arange(3)) % 3, axis=1)
-    return rotated[np.lexsort(rotated.T[::-1])]
-
-
 def _sphere_and_spiky_cage(spikes):
     V, F = icosphere(3)
     cage_V, cage_F = icosphere(2, radius=1.1)
@@ -34,7 +26,9 @@ def test_only_outliers_move_and_end_near_the_median_clearance():
     model = device_mesh(V, F, winding=True)
     out_V, out_F, record = tighten_outliers(cage_V, cage_F, model)
     assert record["outliers"] == 2 and record["moved"] == 2
-    np.testing.assert_array_equal(_triangles(out_F), _triangles(cage_F))
+    np.testing.assert_array_equal(out_F, cage_F)  # moves change positions only
+    per_batch = record["transfers"]["per_iteration"]
+    assert sum(per_batch["bvh_builds"]) == 0 and sum(per_batch["bvh_refits"]) >= 1  # refitted, not rebuilt
     others = np.setdiff1d(np.arange(len(cage_V)), spikes)
     np.testing.assert_array_equal(out_V[others], cage_V[others])
     radius = np.linalg.norm(out_V[spikes], axis=1)
