@@ -7,15 +7,17 @@ Warp device, including a CUDA machine without pymeshlab, on exactly the same inp
 Usage::
 
     # on a machine with pymeshlab: decimate (timed), remesh hulls, write the cases
-    python scripts/device_stages.py prepare --out CASES_DIR [--scale]
-    # anywhere: run the Warp stages on a device and write the per-stage record
-    python scripts/device_stages.py run --cases CASES_DIR --device cuda:0 --out cuda.json
+    python scripts/device_stages.py prepare --out .device/cases [--scale]
+    # anywhere: run the Warp stages on a device and write the per-stage record (+ positions, .npz)
+    python scripts/device_stages.py run --cases .device/cases --device cuda:0 --out cuda.json
     # compare two runs (validity, counts, positions up to float32 rounding)
     python scripts/device_stages.py compare cpu.json cuda.json
 
-``--scale`` adds igea subdivided once (about 1M faces, to a 10k-vertex cage) and twice (about 4M
-faces, to 20k); subdivision is repeated on the run side from ``igea.ply`` so that the large models
-need not be carried.
+``prepare`` copies the model files beside the cases (``CASES_DIR/models``, about 8 MB) so that
+``run`` needs nothing else. ``--scale`` adds igea subdivided once (about 1M faces, to a 10k-vertex
+cage) and twice (about 4M faces, to 20k); subdivision is repeated on the run side from
+``igea.ply`` so that the large models need not be carried. ``run --only NAMES --append`` adds
+cases to an earlier record: a large case in its own process has its own peak GPU memory.
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ import json
 import os
 import platform
 import resource
+import shutil
 import sys
 import time
 from pathlib import Path
@@ -42,6 +45,7 @@ CASES = [  # (model, target vertices, weights)
 ]
 SCALE_CASES = [("igea_x4", 10_000, "tight"), ("igea_x16", 20_000, "tight")]
 WARP_STAGES = ("bvh", "offset", "resolve", "tighten", "verify")  # load and decimate are host work
+FALLBACK_FACES = 300_000  # the shrink-wrap fallback of larger models takes tens of minutes on a CPU
 
 
 def subdivide(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -56,23 +60,30 @@ def subdivide(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return V, F
 
 
-def load_model(name: str):
+def load_model(name: str, models: Path = MODELS):
     from warpcage.mesh import clean_mesh, load_mesh
 
     base, _, level = name.partition("_x")
-    V, F, _ = clean_mesh(*load_mesh(MODELS / f"{base}.ply"))
+    V, F, _ = clean_mesh(*load_mesh(models / f"{base}.ply"))
     for _ in range({"": 0, "4": 1, "16": 2}[level]):
         V, F = subdivide(V, F)
     return V, F
 
 
-def prepare(out: Path, scale: bool) -> None:
+def prepare(out: Path, scale: bool, only: list[str] | None = None) -> None:
     from warpcage.decimate import decimate, target_faces
     from warpcage.shrinkwrap import hull_cage
 
     out.mkdir(parents=True, exist_ok=True)
-    index = []
+    (out / "models").mkdir(exist_ok=True)
+    for path in MODELS.iterdir():  # the run side needs nothing else (contents only: no read-only modes)
+        if path.is_file():
+            shutil.copyfile(path, out / "models" / path.name)
+    index_file = out / "cases.json"
+    index = [c for c in json.loads(index_file.read_text()) if c["model"] not in only] if only and index_file.is_file() else []
     for name, size, weights in CASES + (SCALE_CASES if scale else []):
+        if only and name not in only:
+            continue
         V, F = load_model(name)
         target = target_faces(F, vertices=size)
         tic = time.perf_counter()
@@ -84,10 +95,11 @@ def prepare(out: Path, scale: bool) -> None:
         index.append({"model": name, "vertices": size, "weights": weights, "file": f"{key}.npz",
                       "model_faces": len(F), "decimate_seconds_cpu": seconds})
         print(f"{key} {weights}: {len(F)} faces -> {len(cage[1])} in {seconds:.2f}s", flush=True)
-    (out / "cases.json").write_text(json.dumps(index, indent=1))
+    index_file.write_text(json.dumps(index, indent=1))
 
 
-def run(cases_dir: Path, device: str, out: Path, only: list[str] | None) -> None:
+def run(cases_dir: Path, device: str, out: Path, only: list[str] | None, skip: list[str] | None = None,
+        append: bool = False) -> None:
     import warp as wp
 
     wp.config.log_level = wp.LOG_WARNING
@@ -97,14 +109,14 @@ def run(cases_dir: Path, device: str, out: Path, only: list[str] | None) -> None
     from warpcage.verify import verify_cage
 
     index = json.loads((cases_dir / "cases.json").read_text())
-    records = []
-    positions = {}
+    models_dir = cases_dir / "models" if (cases_dir / "models").is_dir() else MODELS
+    records, positions = _read(out) if append and out.is_file() else ([], {})
     models = {}
     for case in index:
-        if only and case["model"] not in only:
+        if (only and case["model"] not in only) or (skip and case["model"] in skip):
             continue
         if case["model"] not in models:
-            models = {case["model"]: load_model(case["model"])}
+            models = {case["model"]: load_model(case["model"], models_dir)}
         V, F = models[case["model"]]
         data = np.load(cases_dir / case["file"])
         kwargs = dict(weights=case["weights"], device=device, initial_cage=(data["cage_V"], data["cage_F"]), fallback=False)
@@ -115,9 +127,12 @@ def run(cases_dir: Path, device: str, out: Path, only: list[str] | None) -> None
         result = warpcage.generate_cage(V, F, **kwargs)
         record = {**case, "device": device, "strategy": "paper", "valid": result.valid, "first_run_seconds": first_run,
                   "seconds": result.report.seconds, "resolve": {k: result.report.resolve[k] for k in
-                  ("iterations", "edge_splits", "face_splits", "vertex_moves", "stopped")}}
+                  ("iterations", "edge_splits", "face_splits", "vertex_moves", "stopped")},
+                  "transfers": _transfers(result.report)}
         cage_V, cage_F = result.numpy()
-        if not result.valid:  # the fallback's Warp part, from the hull made at preparation
+        if not result.valid and case["model_faces"] > FALLBACK_FACES:
+            record["fallback"] = f"not run: over {FALLBACK_FACES} model faces"
+        elif not result.valid:  # the fallback's Warp part, from the hull made at preparation
             with wp.ScopedDevice(device):
                 tic = time.perf_counter()
                 model = device_mesh(V, F, winding=True)
@@ -133,15 +148,43 @@ def run(cases_dir: Path, device: str, out: Path, only: list[str] | None) -> None
         record.update(cage_vertices=len(cage_V), cage_faces=len(cage_F),
                       cage_sha1=hashlib.sha1(np.ascontiguousarray(cage_F).tobytes()).hexdigest()[:12])
         positions[f"{case['model']}-{case['vertices']}-{case['weights']}"] = cage_V
+        record["peak_host_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # this process so far
         if device.startswith("cuda"):
-            record["gpu_mem_high_mb"] = wp.get_mempool_used_mem_high(device) / 2**20
+            record["gpu_memory"] = _gpu_memory(device)
         if case["model_faces"] < 50_000 and not any("warp_arrays" in r for r in records):
             record["warp_arrays"] = _warp_arrays_stay_on(device, V, F, data)
         records.append(record)
         _write(out, device, records, positions)  # after every case, so that a cut-off run keeps its results
         warp_stages = sum(v for k, v in record["seconds"].items() if k in WARP_STAGES)
+        memory = record.get("gpu_memory", {}).get("mempool_high_mb")
         print(f"{case['model']:14s} {case['vertices']:6d} {case['weights']:5s} valid={record['valid']} "
-              f"{record['strategy']:26s} V={len(cage_V):6d} warp stages {warp_stages:.3f}s {record['seconds']}", flush=True)
+              f"{record['strategy']:26s} V={len(cage_V):6d} warp stages {warp_stages:.3f}s {record['seconds']}"
+              + (f" peak GPU memory {memory:.0f} MB" if memory is not None else ""), flush=True)
+
+
+def _transfers(report) -> dict:
+    """Uploads, downloads and BVH builds/refits of step 3 and of tightening: in total, and in the
+    costliest iteration (a batch of moves, for tightening)."""
+    out = {}
+    for stage in ("resolve", "tighten"):
+        log = (getattr(report, stage) or {}).get("transfers")
+        if log:
+            per = log["per_iteration"]
+            out[stage] = {"total": log["total"], "iterations": len(per["uploads"]),
+                          "max_per_iteration": {k: max(v, default=0) for k, v in per.items()}}
+    return out
+
+
+def _gpu_memory(device: str) -> dict:
+    """Peak and current use of Warp's CUDA memory pool in this process, and the card's size, MB."""
+    import warp as wp
+
+    mb = 2.0 ** 20
+    memory = {"total_mb": wp.get_device(device).total_memory / mb, "free_mb_now": wp.get_device(device).free_memory / mb}
+    if wp.is_mempool_enabled(device):
+        memory.update(mempool_high_mb=wp.get_mempool_used_mem_high(device) / mb,
+                      mempool_current_mb=wp.get_mempool_used_mem_current(device) / mb)
+    return memory
 
 
 def _warp_arrays_stay_on(device: str, V: np.ndarray, F: np.ndarray, data) -> dict:
@@ -160,6 +203,13 @@ def _warp_arrays_stay_on(device: str, V: np.ndarray, F: np.ndarray, data) -> dic
             "valid": result.valid, "same_as_numpy_input": same}
 
 
+def _read(out: Path) -> tuple[list, dict]:
+    """The records and positions of an earlier ``run`` into ``out``."""
+    records = json.loads(out.read_text())["records"]
+    with np.load(out.with_suffix(".npz")) as data:
+        return records, {key: data[key] for key in data.files}
+
+
 def _write(out: Path, device: str, records: list, positions: dict) -> None:
     import warp as wp
 
@@ -170,26 +220,38 @@ def _write(out: Path, device: str, records: list, positions: dict) -> None:
     np.savez_compressed(out.with_suffix(".npz"), **positions)
 
 
+FLOAT32_CLOSE = 1e-5  # max |dV| / diagonal still read as float32 rounding of the BVH and nearest points
+
+
 def compare(a_path: Path, b_path: Path) -> None:
+    """Case by case: validity, cage size, same triangles, vertex distance and stage speed-ups of
+    run ``b`` against run ``a``; then a one-line verdict."""
     a, b = (json.loads(Path(p).read_text()) for p in (a_path, b_path))
     keyed = {(r["model"], r["vertices"], r["weights"]): r for r in b["records"]}
     pos_a, pos_b = np.load(Path(a_path).with_suffix(".npz")), np.load(Path(b_path).with_suffix(".npz"))
     print(f"{'case':28s} {'valid':>11s} {'V':>13s} {'F hash':>6s} {'max |dV| / diag':>16s}  stage speed-up (a/b)")
+    cases = same = close = 0
+    worst = 0.0
     for r in a["records"]:
         key = (r["model"], r["vertices"], r["weights"])
         if key not in keyed:
             continue
         s = keyed[key]
+        cases += 1
         same_F = r["cage_sha1"] == s["cage_sha1"]
         dv = "-"
         if same_F:
             name = "-".join(map(str, key))
             va, vb = pos_a[name], pos_b[name]
-            dv = f"{np.abs(va - vb).max() / np.linalg.norm(va.max(0) - va.min(0)):.1e}"
+            d = float(np.abs(va - vb).max() / np.linalg.norm(va.max(0) - va.min(0)))
+            same, close, worst = same + 1, close + (d <= FLOAT32_CLOSE), max(worst, d)
+            dv = f"{d:.1e}"
         speed = {k: round(r["seconds"][k] / max(s["seconds"].get(k, 0), 1e-9), 1) for k in
                  WARP_STAGES if k in r["seconds"]}
         print(f"{'-'.join(map(str, key)):28s} {str(r['valid']):>5s}/{str(s['valid']):5s} "
               f"{r['cage_vertices']:6d}/{s['cage_vertices']:6d} {'same' if same_F else 'diff':>6s} {dv:>16s}  {speed}")
+    print(f"{cases} cases in both: {same} with the same triangles, {close} of them with every vertex within "
+          f"{FLOAT32_CLOSE:g} of the diagonal (largest {worst:.1e})")
 
 
 def main() -> None:
@@ -198,19 +260,23 @@ def main() -> None:
     p = sub.add_parser("prepare")
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--scale", action="store_true")
+    p.add_argument("--only", default=None, help="comma-separated model names: (re)make only these cases")
     r = sub.add_parser("run")
     r.add_argument("--cases", type=Path, required=True)
     r.add_argument("--device", default="cuda:0")
     r.add_argument("--out", type=Path, required=True)
     r.add_argument("--only", default=None, help="comma-separated model names")
+    r.add_argument("--skip", default=None, help="comma-separated model names")
+    r.add_argument("--append", action="store_true", help="add to the records already in --out")
     c = sub.add_parser("compare")
     c.add_argument("a", type=Path)
     c.add_argument("b", type=Path)
     args = parser.parse_args()
     if args.command == "prepare":
-        prepare(args.out, args.scale)
+        prepare(args.out, args.scale, args.only.split(",") if args.only else None)
     elif args.command == "run":
-        run(args.cases, args.device, args.out, args.only.split(",") if args.only else None)
+        names = {k: getattr(args, k).split(",") if getattr(args, k) else None for k in ("only", "skip")}
+        run(args.cases, args.device, args.out, names["only"], names["skip"], args.append)
     else:
         compare(args.a, args.b)
 

@@ -19,6 +19,8 @@ from warpcage import cli
 from warpcage.audit import audit_cage
 from warpcage.mesh import load_mesh
 
+pytest.importorskip("pymeshlab", reason="the cages of these tests are decimated, and audited, with pymeshlab")
+
 IS_ROOT = hasattr(os, "geteuid") and os.geteuid() == 0
 OPTIONS = ("--vertices", "--faces", "--weights", "--max-steps", "--max-iterations", "--time-limit", "--device",
            "--report", "--keep-invalid", "--no-tighten")

@@ -31,6 +31,7 @@ def test_target_faces_rejects(kwargs):
 
 @pytest.mark.parametrize("mesh, target", [(lambda: icosphere(4), 300), (lambda: torus(n_major=64, n_minor=24), 400)])
 def test_decimation_hits_target_and_keeps_topology(mesh, target):
+    pytest.importorskip("pymeshlab", reason="decimation needs pymeshlab")
     V, F = mesh()
     dV, dF = decimate(V, F, target)
     assert abs(len(dF) - target) <= 0.02 * target
@@ -41,6 +42,7 @@ def test_decimation_hits_target_and_keeps_topology(mesh, target):
 
 def test_parameters_do_not_leak_between_calls():
     """Every parameter is passed on every call, so results do not depend on earlier calls."""
+    pytest.importorskip("pymeshlab", reason="decimation needs pymeshlab")
     V, F = icosphere(4)
     first = decimate(V, F, 200)
     decimate(*torus(), 100)  # a different call in between

@@ -43,6 +43,7 @@ def loaded(models_dir):
 @pytest.mark.parametrize("name", CLOSED_MODELS + OPEN_OR_RAW_MODELS)
 def test_every_model_gets_a_valid_cage(loaded, name, size, weights, device):
     """Closed, open, multi-part and raw models alike: a valid cage, confirmed by the audit."""
+    pytest.importorskip("pymeshlab", reason="decimation and the audit need pymeshlab")
     V, F = loaded(name)
     result = warpcage.generate_cage(V, F, vertices=size, weights=weights, device=device)
     report = result.report
@@ -58,6 +59,7 @@ def test_every_model_gets_a_valid_cage(loaded, name, size, weights, device):
 
 def test_initial_cage_lands_near_target(loaded, device):
     """On closed inputs the decimated initial cage is within 2% of the vertex target."""
+    pytest.importorskip("pymeshlab", reason="decimation and the audit need pymeshlab")
     for name in ("bunny", "hand_smpl", "hook"):
         V, F = loaded(name)
         result = warpcage.generate_cage(V, F, vertices=1000, device=device)
@@ -65,6 +67,7 @@ def test_initial_cage_lands_near_target(loaded, device):
 
 
 def test_face_target(loaded, device):
+    pytest.importorskip("pymeshlab", reason="decimation and the audit need pymeshlab")
     V, F = loaded("bunny")
     result = warpcage.generate_cage(V, F, faces=800, device=device)
     assert abs(result.report.initial_cage["faces"] - 800) <= 16
@@ -72,6 +75,7 @@ def test_face_target(loaded, device):
 
 
 def test_synthetic_blob_is_valid_and_audited(device):
+    pytest.importorskip("pymeshlab", reason="decimation and the audit need pymeshlab")
     V, F = perturbed_sphere(seed=3)
     result = warpcage.generate_cage(V, F, vertices=80, device=device)
     assert result.valid, result.report.status
@@ -79,6 +83,7 @@ def test_synthetic_blob_is_valid_and_audited(device):
 
 
 def test_report_fields(device):
+    pytest.importorskip("pymeshlab", reason="decimation and the audit need pymeshlab")
     V, F = icosphere(3)
     result = warpcage.generate_cage(V, F, vertices=60, device=device)
     d = result.report.as_dict()
@@ -99,6 +104,7 @@ def test_given_initial_cage_needs_no_decimation(device):
 
 
 def test_warp_arrays_in_and_out(device):
+    pytest.importorskip("pymeshlab", reason="decimation and the audit need pymeshlab")
     V, F = icosphere(3)
     V_wp = wp.array(V.astype(np.float32), dtype=wp.vec3, device=device)
     F_wp = wp.array(F.reshape(-1).astype(np.int32), dtype=wp.int32, device=device)
@@ -133,6 +139,7 @@ def test_unknown_device_is_a_value_error():
 
 def test_fallback_off_reports_failure_plainly(loaded, device):
     """adis16480 at 300 vertices defeats the paper's method (its decimation self-intersects)."""
+    pytest.importorskip("pymeshlab", reason="decimation and the audit need pymeshlab")
     V, F = loaded("adis16480")
     result = warpcage.generate_cage(V, F, vertices=300, fallback=False, device=device, max_iterations=30)
     assert not result.valid

@@ -23,6 +23,8 @@ from warpcage import cli, generate_cage
 from warpcage.audit import audit_cage
 from warpcage.mesh import load_mesh, save_mesh
 
+pytest.importorskip("pymeshlab", reason="decimation and the audit need pymeshlab")
+
 PROPERTY_SETTINGS = settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 # A rotation under which step 3 stalls on the 12 x 6 torus at 30 vertices, so that the fallback

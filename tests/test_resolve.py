@@ -32,6 +32,7 @@ def test_inscribed_cage_is_pushed_clear(sphere_model):
     assert record.stopped == "done"
     assert record.remaining_faces == 0 and record.remaining_inside_vertices == 0
     assert record.edge_splits + record.face_splits + record.vertex_moves > 0
+    pytest.importorskip("pymeshlab", reason="the independent audit needs pymeshlab")
     assert audit_cage(out_V, out_F, V, F)["valid"]
 
 
@@ -43,6 +44,7 @@ def test_vertex_inside_model_is_moved_out(sphere_model):
     out_V, out_F, record = resolve_intersections(cage_V, cage_F, model)
     assert record.initial_inside_vertices == 1
     assert record.remaining_inside_vertices == 0 and record.remaining_faces == 0
+    pytest.importorskip("pymeshlab", reason="the independent audit needs pymeshlab")
     assert audit_cage(out_V, out_F, V, F)["valid"]
 
 
@@ -74,12 +76,16 @@ def test_growth_budget(sphere_model):
 
 
 def test_blob_models():
+    results = []
     for seed in range(3):
         V, F = perturbed_sphere(seed, subdivisions=3, amplitude=0.3)
         model = device_mesh(V, F, winding=True)
         cage_V, cage_F = icosphere(1, radius=float(np.linalg.norm(V, axis=1).mean()))
         out_V, out_F, record = resolve_intersections(cage_V, cage_F, model)
         assert record.stopped == "done", (seed, record.as_dict())
+        results.append((out_V, out_F, V, F))
+    pytest.importorskip("pymeshlab", reason="the independent audit needs pymeshlab")
+    for seed, (out_V, out_F, V, F) in enumerate(results):
         assert audit_cage(out_V, out_F, V, F)["valid"], seed
 
 
@@ -125,7 +131,7 @@ def test_a_fold_already_there_does_not_block_the_fans_beside_it(sphere_model):
 
 def test_fandisk_500_is_made_by_the_papers_method(models_dir, device):
     """fandisk's offset folds thin spikes; step 3 once stalled next to them ("no progress")."""
-    pytest.importorskip("pymeshlab")
+    pytest.importorskip("pymeshlab", reason="decimation and the independent audit need pymeshlab")
     import warpcage
     from warpcage.mesh import clean_mesh
 

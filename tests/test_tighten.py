@@ -4,6 +4,7 @@ and the cage stays valid."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from warpcage.audit import audit_cage
 from warpcage.device import device_mesh
@@ -22,7 +23,6 @@ def _sphere_and_spiky_cage(spikes):
 def test_only_outliers_move_and_end_near_the_median_clearance():
     spikes = np.array([0, 5])
     V, F, cage_V, cage_F = _sphere_and_spiky_cage(spikes)
-    assert audit_cage(cage_V, cage_F, V, F)["valid"]
     model = device_mesh(V, F, winding=True)
     out_V, out_F, record = tighten_outliers(cage_V, cage_F, model)
     assert record["outliers"] == 2 and record["moved"] == 2
@@ -34,6 +34,8 @@ def test_only_outliers_move_and_end_near_the_median_clearance():
     radius = np.linalg.norm(out_V[spikes], axis=1)
     assert np.all(radius < 1.0 + OUTLIER_FACTOR * 0.1 * 0.5), radius  # well inside the outlier bound
     assert np.all(radius > 1.0)
+    pytest.importorskip("pymeshlab", reason="the independent audit needs pymeshlab")
+    assert audit_cage(cage_V, cage_F, V, F)["valid"]  # a valid cage before, and after
     assert audit_cage(out_V, out_F, V, F)["valid"]
 
 
@@ -54,4 +56,5 @@ def test_a_move_that_would_cross_the_model_is_not_made():
                                   rng=np.random.default_rng(0))
     assert moves > 0
     assert np.linalg.norm(out_V, axis=1).min() > 0.99
+    pytest.importorskip("pymeshlab", reason="the independent audit needs pymeshlab")
     assert audit_cage(out_V, out_F, V, F)["valid"]
