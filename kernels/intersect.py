@@ -305,14 +305,21 @@ def faces_vs_mesh(
     pad: float,
     out_face: wp.array(dtype=wp.int32),
 ):
-    """For faces ``tris[which[i]]``: the index of a face of ``mesh`` it intersects, or -1."""
+    """For faces ``tris[which[i]]``: the index of a face of ``mesh`` it intersects, or -1.
+
+    Between two meshes (``skip_shared`` 0) pairs apart by more than ``pad`` are passed over first
+    (:func:`first_face_met`); within one mesh every candidate goes to :func:`triangle_hits_mesh`.
+    """
     i = wp.tid()
     f = which[i]
     t = tris[f]
-    out_face[i] = triangle_hits_mesh(
-        mesh, mesh_points, mesh_tris, which, -1,
-        points[t[0]], points[t[1]], points[t[2]], t, skip_shared, pad,
-    )
+    if skip_shared == 0:
+        out_face[i] = first_face_met(mesh, mesh_points, mesh_tris, points[t[0]], points[t[1]], points[t[2]], t, pad)
+    else:
+        out_face[i] = triangle_hits_mesh(
+            mesh, mesh_points, mesh_tris, which, -1,
+            points[t[0]], points[t[1]], points[t[2]], t, skip_shared, pad,
+        )
 
 
 @wp.kernel
@@ -340,6 +347,13 @@ def segments_vs_mesh(
             return
 
 
+# what rules a candidate apex out (bits of ``evaluate_fans``'s flags); 0 is a clear candidate
+HITS_MODEL = wp.constant(1)
+HITS_CAGE = wp.constant(2)
+FOLDS = wp.constant(4)
+APEX_INSIDE = wp.constant(8)
+
+
 @wp.kernel
 def evaluate_fans(
     model: wp.uint64,
@@ -362,22 +376,26 @@ def evaluate_fans(
     pad: float,
     touch: float,
     model_signed: int,
-    out_model_hits: wp.array(dtype=wp.int32),
     out_bad_area: wp.array(dtype=wp.float64),
-    out_self_hits: wp.array(dtype=wp.int32),
-    out_folds: wp.array(dtype=wp.int32),
-    out_apex_inside: wp.array(dtype=wp.int32),
+    out_flags: wp.array(dtype=wp.int32),
 ):
     """Test every candidate apex position of every fan against the model and the cage.
 
     A fan ``s`` is the triangles ``(x, y, apex)`` for its pairs ``fan_pairs[fan_offsets[s]:...]``;
     candidate ``(s, d, k)`` puts the apex at ``apex_start[i] + (k + 1) * apex_step[s] * apex_dirs[i]``
-    with ``i = s * num_dirs + d``. Outputs per candidate: fan triangles hitting the model and their
-    area, triangles hitting the rest of the cage, and triangles folded over their outer neighbour
-    (the cosine of their normals at most ``fan_fold_cos[j]``) or slivers (an angle below
-    ``MIN_ANGLE_DEGREES``, :mod:`.quality`), and whether the apex is inside the model (by the
-    model's fast winding number, when ``model_signed``; the model needs
-    ``support_winding_number=True``) or within ``touch`` of it.
+    with ``i = s * num_dirs + d``. Outputs per candidate: flags, and the area of its triangles that
+    intersect the model. Flags:
+
+    - ``FOLDS``: a triangle folded over its outer neighbour (the cosine of their normals at most
+      ``fan_fold_cos[j]``), or a sliver (an angle below ``MIN_ANGLE_DEGREES``, :mod:`.quality`);
+    - ``HITS_CAGE``: a triangle meets the rest of the cage;
+    - ``HITS_MODEL``: a triangle meets the model;
+    - ``APEX_INSIDE``: the apex is inside the model (by the model's fast winding number, when
+      ``model_signed``; the model needs ``support_winding_number=True``) or within ``touch`` of it.
+
+    A candidate is usable when none but ``HITS_MODEL`` is set. ``FOLDS`` or ``HITS_CAGE`` ends
+    its test (``HITS_MODEL`` and the area are then partial: nothing reads them for an unusable
+    candidate), and ``APEX_INSIDE`` is only tested when neither is set.
     """
     c = wp.tid()
     s = c // (num_dirs * num_steps)
@@ -385,10 +403,8 @@ def evaluate_fans(
     k = c % num_steps
     i = s * num_dirs + d
     apex = apex_start[i] + apex_dirs[i] * (wp.float64(k + 1) * apex_step[s])
-    model_hits = int(0)
+    flags = int(0)
     bad_area = wp.float64(0.0)
-    self_hits = int(0)
-    folds = int(0)
     for j in range(fan_offsets[s], fan_offsets[s + 1]):
         pair = fan_pairs[j]
         x = cage_points[pair[0]]
@@ -397,23 +413,71 @@ def evaluate_fans(
         normal = wp.cross(y - x, apex - x)
         length = wp.length(normal)
         if is_sliver(x, y, apex) or wp.dot(normal, fan_outer_normal[j]) <= fan_fold_cos[j] * length:
-            folds += 1
-        if triangle_hits_mesh(model, model_points, model_tris, face_owner, -1, x, y, apex, ids, 0, pad) >= 0:
-            model_hits += 1
-            bad_area += wp.float64(0.5) * length
+            flags = flags | FOLDS
+            break
         if triangle_hits_mesh(cage, cage_points, cage_tris, face_owner, s, x, y, apex, ids, 1, pad) >= 0:
-            self_hits += 1
-    out_model_hits[c] = model_hits
-    out_bad_area[c] = bad_area
-    out_self_hits[c] = self_hits
-    out_folds[c] = folds
-    apex_inside = int(0)
-    if self_hits == 0 and folds == 0:  # only a usable candidate needs the (costlier) sign query
+            flags = flags | HITS_CAGE
+            break
+        if first_face_met(model, model_points, model_tris, x, y, apex, ids, pad) >= 0:
+            flags = flags | HITS_MODEL
+            bad_area += wp.float64(0.5) * length
+    if (flags & (HITS_CAGE | FOLDS)) == 0:  # only a usable candidate needs the (costlier) sign query
         apex32 = wp.vec3(float(apex[0]), float(apex[1]), float(apex[2]))
         query = wp.mesh_query_point_sign_winding_number(model, apex32, 1.0e30)
         if query.sign < 0.0 and model_signed != 0:
-            apex_inside = 1
+            flags = flags | APEX_INSIDE
         elif query.result:
             if wp.length(wp.mesh_eval_position(model, query.face, query.u, query.v) - apex32) <= touch:
-                apex_inside = 1
-    out_apex_inside[c] = apex_inside
+                flags = flags | APEX_INSIDE
+    out_bad_area[c] = bad_area
+    out_flags[c] = flags
+
+
+# ---------------------------------------------------------------------------------------------
+# Two meshes: candidates apart by a margin are passed over before the exact test
+# ---------------------------------------------------------------------------------------------
+
+
+@wp.func
+def _beyond_plane(a: wp.vec3d, b: wp.vec3d, c: wp.vec3d, p: wp.vec3d, q: wp.vec3d, r: wp.vec3d, margin: float) -> bool:
+    """Whether ``p``, ``q`` and ``r`` all lie more than ``margin`` from the plane of (a, b, c), on
+    the same side (never for a degenerate (a, b, c))."""
+    n = wp.cross(b - a, c - a)
+    m = wp.float64(margin) * wp.length(n)
+    if m == wp.float64(0.0):
+        return False
+    dp = wp.dot(p - a, n)
+    dq = wp.dot(q - a, n)
+    dr = wp.dot(r - a, n)
+    return (dp > m and dq > m and dr > m) or (dp < -m and dq < -m and dr < -m)
+
+
+@wp.func
+def first_face_met(
+    mesh: wp.uint64,
+    points: wp.array(dtype=wp.vec3d),
+    tris: wp.array(dtype=wp.vec3i),
+    a: wp.vec3d, b: wp.vec3d, c: wp.vec3d, ids: wp.vec3i,
+    pad: float,
+) -> int:
+    """Index of a face of ``mesh`` that the triangle (a, b, c) of another mesh intersects, or -1:
+    the same face as :func:`triangle_hits_mesh` with ``skip_shared`` 0 and no owners.
+
+    A candidate whose three vertices lie more than ``pad`` beyond the triangle's plane, on one
+    side, or with the triangle beyond its own plane, cannot meet it: :func:`triangles_intersect`
+    would say so too, its tolerances (1e-10 of the triangles' sizes) being far below ``pad``. Most
+    candidates of a cage face offset from the model are such, and this test is a few dot products
+    against the twelve plane tests of the exact one.
+    """
+    query = wp.mesh_query_aabb(mesh, _box_low(a, b, c, pad), _box_high(a, b, c, pad))
+    face = int(0)
+    while wp.mesh_query_next(query, face):
+        t = tris[face]
+        p = points[t[0]]
+        q = points[t[1]]
+        r = points[t[2]]
+        if _beyond_plane(a, b, c, p, q, r, pad) or _beyond_plane(p, q, r, a, b, c, pad):
+            continue
+        if triangles_intersect(a, b, c, ids, p, q, r, t, 0):
+            return face
+    return -1

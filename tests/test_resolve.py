@@ -5,9 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import trimesh
+import warp as wp
 
 from warpcage.audit import audit_cage
-from warpcage.device import device_mesh
+from warpcage.device import device_cage, device_mesh
 from warpcage.queries import faces_hitting, nearest_on
 from warpcage import resolve
 from warpcage.resolve import ResolveOptions, independent_fans, resolve_intersections
@@ -31,6 +32,7 @@ def test_inscribed_cage_is_pushed_clear(sphere_model):
     assert record.stopped == "done"
     assert record.remaining_faces == 0 and record.remaining_inside_vertices == 0
     assert record.edge_splits + record.face_splits + record.vertex_moves > 0
+    pytest.importorskip("pymeshlab", reason="the independent audit needs pymeshlab")
     assert audit_cage(out_V, out_F, V, F)["valid"]
 
 
@@ -42,6 +44,7 @@ def test_vertex_inside_model_is_moved_out(sphere_model):
     out_V, out_F, record = resolve_intersections(cage_V, cage_F, model)
     assert record.initial_inside_vertices == 1
     assert record.remaining_inside_vertices == 0 and record.remaining_faces == 0
+    pytest.importorskip("pymeshlab", reason="the independent audit needs pymeshlab")
     assert audit_cage(out_V, out_F, V, F)["valid"]
 
 
@@ -73,12 +76,16 @@ def test_growth_budget(sphere_model):
 
 
 def test_blob_models():
+    results = []
     for seed in range(3):
         V, F = perturbed_sphere(seed, subdivisions=3, amplitude=0.3)
         model = device_mesh(V, F, winding=True)
         cage_V, cage_F = icosphere(1, radius=float(np.linalg.norm(V, axis=1).mean()))
         out_V, out_F, record = resolve_intersections(cage_V, cage_F, model)
         assert record.stopped == "done", (seed, record.as_dict())
+        results.append((out_V, out_F, V, F))
+    pytest.importorskip("pymeshlab", reason="the independent audit needs pymeshlab")
+    for seed, (out_V, out_F, V, F) in enumerate(results):
         assert audit_cage(out_V, out_F, V, F)["valid"], seed
 
 
@@ -118,13 +125,13 @@ def test_a_fold_already_there_does_not_block_the_fans_beside_it(sphere_model):
     assert normals[half.face_of([p], [m])[0]] @ normals[half.face_of([m], [p])[0]] < -0.95  # the fold
     fans = vertex_move_fans(cage_V, cage_F, np.array([r]))
     out = cage_V[r] / np.linalg.norm(cage_V[r])
-    hits, _, usable = resolve.test_candidates(cage_V, cage_F, fans, fans.start, out[None] * 1e-3, np.ones(1), 1, model)
-    assert hits[0, 0] == 0 and usable[0, 0]
+    hits, _, usable = resolve.test_candidates(device_cage(cage_V, cage_F), fans, fans.start, out[None] * 1e-3, np.ones(1), 1, model)
+    assert not hits[0, 0] and usable[0, 0]
 
 
 def test_fandisk_500_is_made_by_the_papers_method(models_dir, device):
     """fandisk's offset folds thin spikes; step 3 once stalled next to them ("no progress")."""
-    pytest.importorskip("pymeshlab")
+    pytest.importorskip("pymeshlab", reason="decimation and the independent audit need pymeshlab")
     import warpcage
     from warpcage.mesh import clean_mesh
 
@@ -134,3 +141,28 @@ def test_fandisk_500_is_made_by_the_papers_method(models_dir, device):
     assert result.report.resolve["stopped"] == "done"
     model_V, model_F, _ = clean_mesh(V, F)
     assert audit_cage(*result.numpy(), model_V, model_F)["valid"]
+
+
+def test_device_arrays_in_give_device_arrays_out(sphere_model):
+    V, F, model = sphere_model
+    cage_V, cage_F = icosphere(1)
+    out_V, out_F, record = resolve_intersections(cage_V, cage_F, model)
+    dev_V, dev_F, dev_record = resolve_intersections(wp.array(cage_V, dtype=wp.vec3d),
+                                                     wp.array(cage_F.astype(np.int32), dtype=wp.vec3i), model)
+    assert isinstance(dev_V, wp.array) and dev_V.dtype == wp.vec3d and dev_F.dtype == wp.vec3i
+    assert dev_V.device == model.points.device
+    np.testing.assert_array_equal(dev_V.numpy(), out_V)
+    np.testing.assert_array_equal(dev_F.numpy(), out_F)
+    assert dev_record.transfers["start"]["uploads"] == 0  # the cage was on the device already
+
+
+def test_each_iteration_sends_the_cage_once_and_builds_one_bvh(sphere_model):
+    V, F, model = sphere_model
+    cage_V, cage_F = icosphere(1)
+    _, _, record = resolve_intersections(cage_V, cage_F, model)
+    per = record.transfers["per_iteration"]
+    assert record.iterations >= 2 and len(per["uploads"]) == record.iterations
+    assert max(per["bvh_builds"]) <= 1 + record.undone  # a rebuild only where an edit is undone
+    assert max(per["uploads"]) <= 10 and max(per["downloads"]) <= 10
+    start = record.transfers["start"]
+    assert start["uploads"] == 2 and start["bvh_builds"] == 1  # V and F, once
