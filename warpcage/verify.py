@@ -27,7 +27,7 @@ from .kernels.winding import winding_numbers
 from .kernels.quality import MIN_ANGLE_DEGREES
 from .mesh import bbox_diagonal, is_closed, signed_volume
 from .quality import cage_quality
-from .queries import faces_hitting, nearest_on
+from .queries import cage_self_hits, faces_hitting, nearest_on
 from .topology import edge_counts, vertex_fan_count
 
 EXACT_WINDING_BUDGET = 8_000_000  # point-triangle pairs for an exact count on an invalid cage
@@ -128,29 +128,29 @@ def verify_cage(V: np.ndarray, F: np.ndarray, model_V: np.ndarray, model_F: np.n
     for key in ("degenerate_faces", "sliver_faces", "duplicate_vertices"):
         counts[key] = quality[key]
 
-    hits = faces_hitting(model, V, F, np.arange(len(F)))
+    cage = device_mesh(V, F, winding=True)  # the cage goes up once; every query below reads it there
+    hits = faces_hitting(model, None, None, points=cage.points, tris=cage.tris)
     counts["cage_model_intersections"] = int((hits >= 0).sum())
     details["intersecting_faces"] = np.flatnonzero(hits >= 0)
 
-    cage = device_mesh(V, F, winding=True)
-    self_hits = faces_hitting(cage, V, F, np.arange(len(F)), skip_shared=True, points=cage.points, tris=cage.tris)
+    self_hits = cage_self_hits(cage)
     counts["self_intersections"] = int((self_hits >= 0).sum())
     details["self_intersecting_faces"] = np.flatnonzero(self_hits >= 0)
 
     # one BVH query per model vertex gives its distance to the cage and, when needed, its fast sign
     if closed and counts["cage_model_intersections"] == 0:
-        nearest = nearest_on(cage, model_V, with_sign=False)[0]
+        nearest = nearest_on(cage, model.points, with_sign=False, normals=False)[0]
         outside, method = _outside_by_component(V, F, model_V, model_F)
     else:  # already invalid: count the outside vertices for the report
         exact = len(model_V) * len(F) <= EXACT_WINDING_BUDGET
-        nearest, _, fast_inside = nearest_on(cage, model_V, with_sign=not exact)
+        nearest, _, fast_inside = nearest_on(cage, model.points, with_sign=not exact, normals=False)
         outside, method = _model_vertices_outside(V, F, model_V, None if exact else fast_inside)
     counts["model_vertices_outside"] = int(outside.sum())
     details["outside_vertices"] = np.flatnonzero(outside)
     details["winding_method"] = method
 
     to_cage = np.linalg.norm(nearest - model_V, axis=1)
-    to_model = np.linalg.norm(nearest_on(model, V, with_sign=False)[0] - V, axis=1)
+    to_model = np.linalg.norm(nearest_on(model, cage.points, with_sign=False, normals=False)[0] - V, axis=1)
     model_volume = signed_volume(model_V, model_F) if is_closed(model_F) else 0.0  # an open model has none
     distances = {
         "model_to_cage_max": float(to_cage.max() / diag),
