@@ -11,4 +11,4 @@ from .mesh import InputError, load_mesh, save_mesh
 from .pipeline import CageResult, generate_cage
 
 __all__ = ["generate_cage", "CageResult", "load_mesh", "save_mesh", "InputError", "bind", "deform", "Binding"]
-__version__ = "0.1.0"
+__version__ = "0.2.0"
