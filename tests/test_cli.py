@@ -367,8 +367,8 @@ def test_no_valid_cage_exits_1_and_writes_no_cage(capsys, tmp_path, model, verif
     report = json.loads(report_path.read_text())
     assert report["valid"] is False and report["status"] != "valid"
     assert "1 self-intersecting cage faces" in report["status"]
-    assert [a["strategy"] for a in report["attempts"]] == ["paper", "envelope", "envelope", "hull"]  # the whole plan
-    assert [a["valid"] for a in report["attempts"]] == [False, False, False, False]
+    assert [a["strategy"] for a in report["attempts"]] == ["paper"] + ["envelope"] * 3 + ["hull"]  # the whole plan
+    assert not any(a["valid"] for a in report["attempts"])
     assert report["output"] == ""  # nothing was written
 
 

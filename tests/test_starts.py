@@ -19,11 +19,11 @@ pytest.importorskip("pymeshlab")
 @pytest.mark.parametrize(
     "closed, flat, components, faces, expected",
     [
-        (True, False, 1, 10_000, ["paper", "envelope", "envelope", "hull"]),
-        (False, False, 1, 10_000, ["envelope", "envelope", "hull"]),  # open: the paper's start cannot work
-        (True, False, 3, 10_000, ["envelope", "envelope", "hull"]),  # several parts
-        (True, True, 1, 10_000, ["envelope", "envelope", "hull"]),
-        (True, False, 1, 5_000_000, ["envelope", "paper", "envelope", "hull"]),  # decimating the model costs more
+        (True, False, 1, 10_000, ["paper", "envelope", "envelope", "envelope", "hull"]),
+        (False, False, 1, 10_000, ["envelope", "envelope", "envelope", "hull"]),  # open: the paper's start cannot work
+        (True, False, 3, 10_000, ["envelope", "envelope", "envelope", "hull"]),  # several parts
+        (True, True, 1, 10_000, ["envelope", "envelope", "envelope", "hull"]),
+        (True, False, 1, 5_000_000, ["envelope", "paper", "envelope", "envelope", "hull"]),  # decimating the model costs more
     ],
 )
 def test_auto_plan(closed, flat, components, faces, expected):
@@ -32,7 +32,7 @@ def test_auto_plan(closed, flat, components, faces, expected):
 
 def test_named_strategy_is_tried_alone():
     assert plan("hull", True, False, 1, 100) == ["hull"]
-    assert plan("envelope", True, False, 1, 100) == ["envelope", "envelope"]  # the second one wider
+    assert plan("envelope", True, False, 1, 100) == ["envelope", "envelope", "envelope"]  # its three tries
 
 
 def test_unknown_strategy_is_an_input_error():
@@ -89,21 +89,22 @@ def test_stalled_start_falls_through_to_the_next(monkeypatch):
     assert result.report.resolve["iterations"] <= 1 or result.report.initial_cage["source"].endswith("envelope")
 
 
-def test_a_failed_envelope_is_tried_again_wider(monkeypatch):
-    """When the envelope at the usual clearance gives no valid cage, the next try doubles it."""
+def test_a_failed_envelope_is_tried_for_shape_then_wider(monkeypatch):
+    """When the envelope gives no valid cage, the next try decimates it for shape, the one after
+    doubles its clearance."""
     import warpcage.pipeline as pipeline
 
-    widths = []
+    tries = []
     real = pipeline.envelope_start
 
-    def recording(model, model_V, model_F, vertices, faces, widen=1.0):
-        widths.append(widen)
-        V, F, record = real(model, model_V, model_F, vertices, faces, widen)
-        return (V if widen > 1 else 0.9 * V), F, record  # the first shell sunk into the model
+    def recording(model, model_V, model_F, vertices, faces, attempt=0):
+        tries.append(attempt)
+        V, F, record = real(model, model_V, model_F, vertices, faces, attempt)
+        return (V if attempt == 2 else 0.9 * V), F, record  # the first two shells sunk into the model
 
     monkeypatch.setattr(pipeline, "envelope_start", recording)
     V, F = INPUTS["open"]()
     result = warpcage.generate_cage(V, F, vertices=80, max_iterations=1, device="cpu")
-    assert widths == [1.0, 2.0]
-    assert [a["strategy"] for a in result.report.attempts] == ["envelope", "envelope"]
+    assert tries == [0, 1, 2]
+    assert [a["strategy"] for a in result.report.attempts] == ["envelope"] * 3
     assert result.valid and result.report.initial_cage["envelope"]["widen"] == 2.0

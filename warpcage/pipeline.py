@@ -201,8 +201,8 @@ def _try_starts(starts, model_V, model_F, model, given, settings: Settings, watc
     attempts = []
     for start in starts:
         say(f"start: {start}")
-        widen = 2.0 ** sum(a.strategy == "envelope" for a in attempts)  # the second envelope: wider
-        attempt = _attempt(start, model_V, model_F, model, given, settings, watch, say, widen,
+        tries = sum(a.strategy == "envelope" for a in attempts)  # each envelope try differs
+        attempt = _attempt(start, model_V, model_F, model, given, settings, watch, say, tries,
                            last=len(attempts) == len(starts) - 1)
         attempts.append(attempt)
         report.attempts.append(attempt.summary())
@@ -236,11 +236,11 @@ class Attempt:
 
 
 def _attempt(start, model_V, model_F, model, given, settings: Settings, watch: Stopwatch, say,
-             widen: float = 1.0, last: bool = True) -> Attempt:
+             tries: int = 0, last: bool = True) -> Attempt:
     """Make a cage from one start and verify it; ``last`` says no start comes after this one."""
     mine = Stopwatch()
     with mine.stage("start"):
-        V, F, initial = _start(start, model_V, model_F, model, given, settings, say, widen)
+        V, F, initial = _start(start, model_V, model_F, model, given, settings, say, tries)
     initial.update(vertices=len(V), faces=len(F))
     resolved, tightened, stopped = {}, {}, "done"
     if not initial.get("usable", True):
@@ -305,7 +305,7 @@ def _repair_again(V, F, model, settings: Settings):
     return V2, F2, record
 
 
-def _start(start, model_V, model_F, model, given, settings: Settings, say, widen: float):
+def _start(start, model_V, model_F, model, given, settings: Settings, say, tries: int):
     """The initial cage ``(V, F, record)`` of one start."""
     if start == "given":
         return given[0], given[1], {"source": "given", "target": None}
@@ -315,8 +315,8 @@ def _start(start, model_V, model_F, model, given, settings: Settings, say, widen
         say(f"decimating {len(model_F)} faces to the target")
         V, F, record = paper_start(model_V, model_F, settings.vertices, settings.faces)
     elif start == "envelope":
-        say("building the envelope of the model" + (f" at {widen:g} times the clearance" if widen != 1 else ""))
-        V, F, record = envelope_start(model, model_V, model_F, settings.vertices, settings.faces, widen)
+        say("building the envelope of the model" + (f" (try {tries + 1})" if tries else ""))
+        V, F, record = envelope_start(model, model_V, model_F, settings.vertices, settings.faces, tries)
     else:
         say("shrink-wrapping the convex hull")
         size = settings.vertices if settings.vertices is not None else max(int(settings.faces) // 2, 4)

@@ -4,9 +4,10 @@
   decimates to a closed manifold around it: one closed, manifold, non-flat component.
 - ``envelope``: a closed shell around the model at a clearance set by the cage size
   (:mod:`warpcage.envelope`), decimated the same way. It works on any triangle set; its cost
-  follows the shell's area, not the model's face count. It is tried twice: the second time at
-  twice the clearance, which closes the small tunnels and gaps (raw scans, thin CAD plates) that
-  a small cage cannot follow.
+  follows the shell's area, not the model's face count. It is tried three times
+  (``ENVELOPE_TRIES``): the shell decimated for fidelity; decimated for shape (thin CAD plates,
+  whose offset otherwise leaves slivers); at twice the clearance, which closes the small tunnels
+  and gaps (raw scans) that a small cage cannot follow.
 - ``hull``: the shrink-wrapped convex hull (:mod:`warpcage.shrinkwrap`), the last resort; it
   ignores the weights, and is made valid by construction rather than by steps 2-3.
 """
@@ -35,17 +36,18 @@ def plan(strategy: str, closed: bool, flat: bool, components: int, faces: int) -
 
     ``auto`` tries the paper's start only where it can work (one closed, non-flat component) and
     where it is not the costlier one (large models go to the envelope first), then the envelope,
-    then the hull. A named strategy is tried alone (the envelope at both clearances).
+    then the hull. A named strategy is tried alone (the envelope in each of its tries).
     """
     if strategy not in STRATEGIES:
         raise InputError(f"unknown strategy '{strategy}': use one of {', '.join(STRATEGIES)}")
+    envelopes = ["envelope"] * len(ENVELOPE_TRIES)
     if strategy != "auto":
-        return ["envelope", "envelope"] if strategy == "envelope" else [strategy]
+        return envelopes if strategy == "envelope" else [strategy]
     if not closed or flat or components > 1:
-        return ["envelope", "envelope", "hull"]
+        return envelopes + ["hull"]
     if faces > ENVELOPE_FIRST_FACES:
-        return ["envelope", "paper", "envelope", "hull"]
-    return ["paper", "envelope", "envelope", "hull"]
+        return envelopes[:1] + ["paper"] + envelopes[1:] + ["hull"]
+    return ["paper"] + envelopes + ["hull"]
 
 
 def paper_start(model_V, model_F, vertices, faces) -> tuple[np.ndarray, np.ndarray, dict]:
@@ -72,9 +74,15 @@ def paper_start(model_V, model_F, vertices, faces) -> tuple[np.ndarray, np.ndarr
     return V, F, record
 
 
-def envelope_start(model, model_V, model_F, vertices, faces, widen: float = 1.0) -> tuple[np.ndarray, np.ndarray, dict]:
-    """The envelope of the model (at ``widen`` times the usual clearance), decimated to the target.
+ENVELOPE_TRIES = ((1.0, None), (1.0, True), (2.0, None))  # (clearance factor, decimate for shape) per try
+
+
+def envelope_start(model, model_V, model_F, vertices, faces, attempt: int = 0) -> tuple[np.ndarray, np.ndarray, dict]:
+    """The envelope of the model, decimated to the target, as the ``attempt``-th try of
+    ``ENVELOPE_TRIES`` has it: the usual shell, decimated for fidelity (or for shape, where that
+    leaves fewer slivers); the same shell decimated for shape; a shell at twice the clearance.
     Returns ``(V, F, record)``."""
+    widen, for_shape = ENVELOPE_TRIES[min(attempt, len(ENVELOPE_TRIES) - 1)]
     size = vertices if vertices is not None else max(int(faces) // 2, 4)
     tic = time.perf_counter()
     V, F, shell = envelope(model, model_V, model_F, size, widen)
@@ -87,8 +95,9 @@ def envelope_start(model, model_V, model_F, vertices, faces, widen: float = 1.0)
     target = target_faces(F, vertices, faces)
     record["target_faces"] = target
     shell_V, shell_F = V, F
-    V, F = decimate(shell_V, shell_F, target)
-    slivers = _slivers(V, F)
+    V, F = decimate(shell_V, shell_F, target, shapely=bool(for_shape))
+    record["decimated_for_shape"] = bool(for_shape)
+    slivers = _slivers(V, F) if for_shape is None else 0
     if slivers:  # thin CAD plates: decimate again for shape, keep the one with fewer slivers left
         shaped_V, shaped_F = decimate(shell_V, shell_F, target, shapely=True)
         if _slivers(shaped_V, shaped_F) < slivers and is_closed_manifold(shaped_F, len(shaped_V)):
