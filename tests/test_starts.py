@@ -108,3 +108,13 @@ def test_a_failed_envelope_is_tried_for_shape_then_wider(monkeypatch):
     assert tries == [0, 1, 2]
     assert [a["strategy"] for a in result.report.attempts] == ["envelope"] * 3
     assert result.valid and result.report.initial_cage["envelope"]["widen"] == 2.0
+
+
+def test_hull_shrinking_keeps_to_the_time_limit():
+    """With no time left the hull is not shrunk at all: still a valid cage, and said so."""
+    V, F = perturbed_sphere(3, subdivisions=3)
+    free = warpcage.generate_cage(V, F, vertices=80, strategy="hull", device="cpu")
+    rushed = warpcage.generate_cage(V, F, vertices=80, strategy="hull", time_limit=1e-6, device="cpu")
+    assert free.valid and rushed.valid
+    assert rushed.report.attempts[0]["stopped"] == "time limit" and free.report.attempts[0]["stopped"] == "done"
+    assert rushed.report.initial_cage["moves"] == 0 < free.report.initial_cage["moves"]

@@ -29,7 +29,8 @@ from .verify import connected_components, verify_cage
 
 MAX_REPORTED_LOCATIONS = 200
 HOPELESS_CROSSING = 0.25  # an offset cage crossing the model on more of its faces is given up (if a start is left)
-HOPELESS_MIN_FACES = 1000  # ... when it has at least this many faces (small cages cross a lot and still finish)
+HOPELESS_MIN_FACES = 1000
+HULL_SECONDS = 60.0  # the hull's shrinking stops after this long unless the user's time limit says otherwise  # ... when it has at least this many faces (small cages cross a lot and still finish)
 
 
 @dataclass
@@ -240,12 +241,14 @@ def _attempt(start, model_V, model_F, model, given, settings: Settings, watch: S
     """Make a cage from one start and verify it; ``last`` says no start comes after this one."""
     mine = Stopwatch()
     with mine.stage("start"):
-        V, F, initial = _start(start, model_V, model_F, model, given, settings, say, tries)
+        V, F, initial = _start(start, model_V, model_F, model, given, settings, say, tries, watch.total())
     initial.update(vertices=len(V), faces=len(F))
     resolved, tightened, stopped = {}, {}, "done"
     if not initial.get("usable", True):
         stopped = initial.get("why_not", "the start is not a closed manifold")
-    elif start != "hull":  # the hull is a cage by construction: no steps 2-4
+    elif start == "hull":  # a cage by construction: no steps 2-4
+        stopped = initial.get("stopped", "done")
+    else:
         V, F, initial, resolved, tightened, stopped = _steps(V, F, initial, model, bbox_diagonal(model_V), settings,
                                                              watch, mine, say, last)
     with mine.stage("verify"):
@@ -305,8 +308,8 @@ def _repair_again(V, F, model, settings: Settings):
     return V2, F2, record
 
 
-def _start(start, model_V, model_F, model, given, settings: Settings, say, tries: int):
-    """The initial cage ``(V, F, record)`` of one start."""
+def _start(start, model_V, model_F, model, given, settings: Settings, say, tries: int, time_used: float):
+    """The initial cage ``(V, F, record)`` of one start (``time_used``: seconds the run has taken)."""
     if start == "given":
         return given[0], given[1], {"source": "given", "target": None}
     target = {"target": settings.vertices if settings.vertices is not None else settings.faces,
@@ -320,7 +323,8 @@ def _start(start, model_V, model_F, model, given, settings: Settings, say, tries
     else:
         say("shrink-wrapping the convex hull")
         size = settings.vertices if settings.vertices is not None else max(int(settings.faces) // 2, 4)
-        V, F, record = shrinkwrap_cage(model_V, model_F, model, max(int(size), 4))
+        limit = HULL_SECONDS if settings.time_limit is None else max(settings.time_limit - time_used, 0.0)
+        V, F, record = shrinkwrap_cage(model_V, model_F, model, max(int(size), 4), time_limit=limit)
         record["source"] = record.pop("strategy")
     return V, F, {**target, **record}
 

@@ -9,6 +9,8 @@ has deep concavities, but it is a cage; the report says which strategy made it.
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 from .device import DeviceMesh
@@ -97,11 +99,13 @@ def inflate(V: np.ndarray, F: np.ndarray, model: DeviceMesh, diag: float) -> np.
     return out
 
 
-def shrinkwrap_cage(model_V: np.ndarray, model_F: np.ndarray, model: DeviceMesh, target_vertices: int, hull=None):
+def shrinkwrap_cage(model_V: np.ndarray, model_F: np.ndarray, model: DeviceMesh, target_vertices: int, hull=None,
+                    time_limit: float | None = None):
     """A valid-by-construction cage of about ``target_vertices`` vertices around the model.
 
     ``hull`` may bring the remeshed hull ``(V, F)`` of :func:`hull_cage`, made earlier or elsewhere
-    (it is the only part that needs pymeshlab).
+    (it is the only part that needs pymeshlab). ``time_limit`` (seconds, from the call) stops the
+    shrinking: the cage is then looser, not broken (the report says it stopped).
 
     Returns
     -------
@@ -109,10 +113,14 @@ def shrinkwrap_cage(model_V: np.ndarray, model_F: np.ndarray, model: DeviceMesh,
     F : (m, 3) int64 array
     record : dict, what was done
     """
+    tic = time.perf_counter()
     diag = bbox_diagonal(model_V)
     V, F = hull if hull is not None else hull_cage(model_V, model_F, target_vertices)
     V = inflate(V, F, model, diag)
     edge = float(np.mean(np.linalg.norm(V[F[:, 1]] - V[F[:, 0]], axis=1)))
+    deadline = None if time_limit is None else tic + time_limit
     V, F, moves = pull_in(V, F, model, 0.25 * edge, np.arange(len(V)), rounds=SHRINK_ROUNDS, steps=SHRINK_STEPS,
-                          rng=np.random.default_rng(0), min_fraction=0.02)
-    return V, F, {"strategy": "shrink-wrapped convex hull", "hull_vertices": len(V), "moves": moves}
+                          rng=np.random.default_rng(0), min_fraction=0.02, deadline=deadline)
+    stopped = "time limit" if deadline is not None and time.perf_counter() >= deadline else "done"
+    return V, F, {"strategy": "shrink-wrapped convex hull", "hull_vertices": len(V), "moves": moves,
+                  "stopped": stopped}

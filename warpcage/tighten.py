@@ -14,6 +14,8 @@ rest of the cage (the same test as step 3) is taken. Moves of one batch share no
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import warp as wp
 
@@ -30,7 +32,8 @@ OUTLIER_STEPS = 8
 
 
 def pull_in(V: np.ndarray, F: np.ndarray, model: DeviceMesh, clearance: float, movable: np.ndarray, *,
-            rounds: int, steps: int, rng, min_fraction: float = 0.0) -> tuple[np.ndarray, np.ndarray, int]:
+            rounds: int, steps: int, rng, min_fraction: float = 0.0,
+            deadline: float | None = None) -> tuple[np.ndarray, np.ndarray, int]:
     """Move the ``movable`` vertices of the cage ``(V, F)`` towards the model.
 
     Parameters
@@ -45,6 +48,9 @@ def pull_in(V: np.ndarray, F: np.ndarray, model: DeviceMesh, clearance: float, m
         Passes over ``movable``, and positions tested per move.
     min_fraction : float
         Stop early once a round moves fewer than this fraction of ``V``.
+    deadline : float, optional
+        ``time.perf_counter()`` after which no new batch of moves starts (the cage stays valid,
+        only less pulled in).
 
     Returns
     -------
@@ -53,12 +59,13 @@ def pull_in(V: np.ndarray, F: np.ndarray, model: DeviceMesh, clearance: float, m
     moves : int
     """
     cage, moves = pull_cage_in(device_cage(V, F), model, clearance, movable, rounds=rounds, steps=steps, rng=rng,
-                               min_fraction=min_fraction)
+                               min_fraction=min_fraction, deadline=deadline)
     return cage.V, cage.F, moves
 
 
 def pull_cage_in(cage: DeviceCage, model: DeviceMesh, clearance: float, movable: np.ndarray, *, rounds: int,
-                 steps: int, rng, min_fraction: float = 0.0, log: TransferLog | None = None) -> tuple[DeviceCage, int]:
+                 steps: int, rng, min_fraction: float = 0.0, log: TransferLog | None = None,
+                 deadline: float | None = None) -> tuple[DeviceCage, int]:
     """:func:`pull_in` on a cage on the device; each batch of moves queries one state of it, and
     its BVH is refitted, not rebuilt (moves keep the faces). ``log`` is told of every batch."""
     moves = 0
@@ -66,7 +73,7 @@ def pull_cage_in(cage: DeviceCage, model: DeviceMesh, clearance: float, movable:
         extent = float(np.linalg.norm(cage.V.max(axis=0) - cage.V.min(axis=0)))
         remaining = np.asarray(movable, dtype=np.int64)
         moved_this_round = 0
-        while len(remaining):
+        while len(remaining) and (deadline is None or time.perf_counter() < deadline):
             fans = vertex_move_fans(cage.V, cage.F, remaining)
             fans = fans.subset(independent_fans(fans, np.zeros(len(fans)), len(cage.V), rng))
             remaining = np.setdiff1d(remaining, fans.apex_vertex)
