@@ -17,6 +17,7 @@ from datetime import datetime
 
 import pytest
 
+from commands import run_command
 import warpcage
 from synthetic import icosphere, perturbed_sphere, torus
 from warpcage import cli
@@ -32,13 +33,7 @@ EXPECTED = {"big": "timeout", "corrupt": "error", "sphere": "valid", "spot": "va
 
 
 def run_batch_cli(capsys, *argv: str) -> tuple[int, str, str]:
-    capsys.readouterr()
-    try:
-        code = cli.main(["batch", *argv])
-    except SystemExit as exc:
-        code = exc.code
-    out, err = capsys.readouterr()
-    return code, out, err
+    return run_command(capsys, "batch", *argv)
 
 
 def summary(outdir) -> dict[str, dict]:

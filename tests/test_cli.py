@@ -13,6 +13,7 @@ import pytest
 import trimesh
 import warp as wp
 
+from commands import run_command
 import warpcage.mesh
 import warpcage.pipeline
 from snapshots import folder_snapshot
@@ -29,28 +30,8 @@ OPTIONS = ("--vertices", "--faces", "--weights", "--max-steps", "--max-iteration
 
 
 def run_cli(capsys, *argv: str) -> tuple[int, str, str]:
-    """Run ``warpcage generate ARGV`` in this process.
-
-    Parameters
-    ----------
-    capsys : pytest fixture
-    *argv : str
-        Arguments after ``generate``.
-
-    Returns
-    -------
-    code : int
-        The exit code, from the return value or from argparse's ``SystemExit``.
-    out, err : str
-        What was printed on stdout and stderr.
-    """
-    capsys.readouterr()
-    try:
-        code = cli.main(["generate", *argv])
-    except SystemExit as exc:
-        code = exc.code
-    out, err = capsys.readouterr()
-    return code, out, err
+    """Run ``warpcage generate ARGV`` in this process (see :func:`commands.run_command`)."""
+    return run_command(capsys, "generate", *argv)
 
 
 def error_line(err: str) -> str:

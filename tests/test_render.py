@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 import trimesh
 
+from commands import run_command
 import warpcage.png
 from snapshots import folder_snapshot
 from synthetic import box, icosphere, perturbed_sphere
@@ -113,13 +114,7 @@ def files(tmp_path) -> tuple[str, str]:
 
 def run_render(capsys, *argv: str) -> tuple[int, str, str]:
     """Run ``warpcage render ARGV`` in this process; the exit code and what it printed."""
-    capsys.readouterr()
-    try:
-        code = cli.main(["render", *argv])
-    except SystemExit as exc:
-        code = exc.code
-    out, err = capsys.readouterr()
-    return code, out, err
+    return run_command(capsys, "render", *argv)
 
 
 def test_render_writes_a_png_of_the_asked_size(capsys, tmp_path, files):

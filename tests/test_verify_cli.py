@@ -9,6 +9,7 @@ import json
 import numpy as np
 import pytest
 
+from commands import run_command
 import warpcage
 from warpcage import cli
 from warpcage.mesh import load_mesh, save_mesh
@@ -16,13 +17,7 @@ from warpcage.pipeline import generate_cage
 
 
 def run(capsys, *argv: str) -> tuple[int, str, str]:
-    capsys.readouterr()
-    try:
-        code = cli.main(list(argv))
-    except SystemExit as exc:
-        code = exc.code
-    out, err = capsys.readouterr()
-    return code, out, err
+    return run_command(capsys, *argv)
 
 
 def verify_json(capsys, model, cage) -> tuple[int, dict]:

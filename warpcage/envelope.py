@@ -113,7 +113,7 @@ def outer_sheets(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray, 
     return V[used], F_kept.reshape(-1, 3), int((~keep).sum())
 
 
-def weld_degenerate(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def weld_coincident(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Merge vertices at one position (marching cubes puts one on a grid corner that lies exactly
     on the level set for each edge there) and drop the faces that collapse."""
     rows = np.ascontiguousarray(V).view(np.dtype((np.void, V.dtype.itemsize * 3))).reshape(-1)
@@ -154,7 +154,7 @@ def envelope(model: DeviceMesh, model_V: np.ndarray, model_F: np.ndarray, target
     scale = envelope_scale(max(area, 1e-12 * diag * diag), high - low, target_vertices, widen)
     margin = scale.clearance + 2.0 * scale.cell
     V, F = level_set(model, low - margin, high + margin, scale)
-    V, F = weld_degenerate(V, F)
+    V, F = weld_coincident(V, F)
     V, F, dropped = outer_sheets(V, F)
     if signed_volume(V, F) < 0:
         F = F[:, ::-1].copy()

@@ -276,9 +276,10 @@ def _steps(V, F, initial, model, diag: float, settings: Settings, watch: Stopwat
         V, initial = _offset(V, F, initial, settings, diag)
         if settings.offset:  # a cage taken as it is is not re-meshed either
             V, F, initial["sliver_repair"] = remove_slivers(V, F)
-        crossing = int((faces_hitting(model, V, F, np.arange(len(F))) >= 0).sum())
-    if not last and len(F) >= HOPELESS_MIN_FACES and crossing > HOPELESS_CROSSING * len(F):
-        return V, F, initial, {}, {}, f"the offset cage crosses the model on {crossing} of {len(F)} faces"
+    if not last and len(F) >= HOPELESS_MIN_FACES:  # else step 3's own first test is the only one
+        crossing = int((faces_hitting(model, V, F) >= 0).sum())
+        if crossing > HOPELESS_CROSSING * len(F):
+            return V, F, initial, {}, {}, f"the offset cage crosses the model on {crossing} of {len(F)} faces"
     with mine.stage("resolve"):
         say(f"resolving intersections of a {len(V)}-vertex cage")
         left = None if settings.time_limit is None else max(0.0, settings.time_limit - watch.total() - mine.total())

@@ -52,8 +52,9 @@ def coincident(points: np.ndarray, V: np.ndarray, tolerance: float) -> np.ndarra
     return clash
 
 
-def cage_quality(V: np.ndarray, F: np.ndarray, diag: float) -> dict:
-    """Triangle quality of the mesh ``(V, F)``, lengths relative to ``diag``.
+def cage_quality(V: np.ndarray, F: np.ndarray, diag: float, points=None, tris=None) -> dict:
+    """Triangle quality of the mesh ``(V, F)``, lengths relative to ``diag``; ``points`` and
+    ``tris``, when given, are its device copies (``wp.vec3d``, ``wp.vec3i``).
 
     Returns
     -------
@@ -68,7 +69,8 @@ def cage_quality(V: np.ndarray, F: np.ndarray, diag: float) -> dict:
     altitude = wp.empty(n, dtype=wp.float64)
     ratio = wp.empty(n, dtype=wp.float64)
     if n:
-        wp.launch(triangle_quality, dim=n, inputs=[vec3d_array(V), vec3i_array(F)], outputs=[angle, altitude, ratio])
+        wp.launch(triangle_quality, dim=n, inputs=[points if points is not None else vec3d_array(V),
+                  tris if tris is not None else vec3i_array(F)], outputs=[angle, altitude, ratio])
     angle, altitude, ratio = angle.numpy(), altitude.numpy() / diag, ratio.numpy()
     degenerate = altitude < ALTITUDE_TOLERANCE
     return {

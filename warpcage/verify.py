@@ -123,12 +123,12 @@ def verify_cage(V: np.ndarray, F: np.ndarray, model_V: np.ndarray, model_F: np.n
         counts["unreferenced_vertices"] = int(len(V) - len(np.unique(F)))
     volume = signed_volume(V, F)
     counts["outward"] = bool(closed and volume > 0.0)
+    cage = device_mesh(V, F, winding=True)  # the cage goes up once; every query below reads it there
     diag = bbox_diagonal(model_V)
-    quality = cage_quality(V, F, diag)
+    quality = cage_quality(V, F, diag, points=cage.points, tris=cage.tris)
     for key in ("degenerate_faces", "sliver_faces", "duplicate_vertices"):
         counts[key] = quality[key]
 
-    cage = device_mesh(V, F, winding=True)  # the cage goes up once; every query below reads it there
     hits = faces_hitting(model, None, None, points=cage.points, tris=cage.tris)
     counts["cage_model_intersections"] = int((hits >= 0).sum())
     details["intersecting_faces"] = np.flatnonzero(hits >= 0)
