@@ -150,7 +150,7 @@ def run(cases_dir: Path, device: str, out: Path, only: list[str] | None, skip: l
         positions[f"{case['model']}-{case['vertices']}-{case['weights']}"] = cage_V
         record["peak_host_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # this process so far
         if device.startswith("cuda"):
-            record["gpu_memory"] = _gpu_memory(device)
+            record["gpu_memory"] = gpu_memory(device)
         if case["model_faces"] < 50_000 and not any("warp_arrays" in r for r in records):
             record["warp_arrays"] = _warp_arrays_stay_on(device, V, F, data)
         records.append(record)
@@ -175,7 +175,7 @@ def _transfers(report) -> dict:
     return out
 
 
-def _gpu_memory(device: str) -> dict:
+def gpu_memory(device: str) -> dict:
     """Peak and current use of Warp's CUDA memory pool in this process, and the card's size, MB."""
     import warp as wp
 

@@ -6,11 +6,13 @@
 #   stages.log   per-stage times as they run
 #   cuda.json    the per-stage record (cuda.npz: the cages' vertices), peak GPU memory per case
 #   compare.txt  CPU against CUDA, case by case: validity, same triangles, vertex distance, speed-ups
+#   large.md     generate_cage end to end at 1M and 4M faces (large.json, large.log), peak memory
 #
-# SKIP_TESTS=1 or SKIP_STAGES=1 leave a part out (compare then reads the cuda.json already in $OUT);
+# SKIP_TESTS=1, SKIP_STAGES=1 or SKIP_LARGE=1 leave a part out (compare then reads the cuda.json already in $OUT);
 # DEVICE (default cuda:0) names another Warp device, CASES and CPU_RECORD other inputs.
 # Needs a CUDA GPU and python with warp-lang, numpy, trimesh, pytest and hypothesis importable
-# (PYTHONPATH will do); not pymeshlab, nor an installed warpcage (this checkout is used). Made
+# (PYTHONPATH will do), and pymeshlab for the large models (the tests that need it skip without it);
+# not an installed warpcage (this checkout is used). Made
 # beforehand where pymeshlab is, and carried in .device/ (git-ignored, about 11 MB):
 #   python scripts/device_stages.py prepare --out .device/cases --scale
 #   python scripts/device_stages.py run --cases .device/cases --device cpu --out .device/cpu.json
@@ -45,7 +47,13 @@ nvidia-smi >> "$OUT/gpu.txt" 2>&1 || true
 python -c "import warp as wp, sys; wp.init(); wp.get_device('$DEVICE')" \
     || { echo "Warp sees no device $DEVICE (see $OUT/gpu.txt)" >&2; exit 1; }
 
-tests=0 runs=0
+tests=0 runs=0 large=0
+if [ -z "${SKIP_LARGE:-}" ]; then
+    echo "large models on $DEVICE ..."
+    python scripts/large_models.py --device "$DEVICE" --out "$OUT/large" > "$OUT/large.log" 2>&1
+    large=$?
+fi
+
 if [ -z "${SKIP_TESTS:-}" ]; then
     echo "tests on $DEVICE ..."
     WARPCAGE_TEST_DEVICE=$DEVICE python -m pytest -q -ra -p no:cacheprovider tests > "$OUT/tests.log" 2>&1
@@ -66,5 +74,5 @@ fi
 python scripts/device_stages.py compare "$CPU_RECORD" "$OUT/cuda.json" > "$OUT/compare.txt" 2>&1
 compared=$?
 rm -rf "$SITE"
-echo "tests: exit $tests; stages: exit $runs; compare: exit $compared (details under $OUT)"
-[ $tests -eq 0 ] && [ $runs -eq 0 ] && [ $compared -eq 0 ]
+echo "large: exit $large; tests: exit $tests; stages: exit $runs; compare: exit $compared (details under $OUT)"
+[ $large -eq 0 ] && [ $tests -eq 0 ] && [ $runs -eq 0 ] && [ $compared -eq 0 ]

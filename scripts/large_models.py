@@ -7,6 +7,9 @@ memory of the process. Writes a JSON file and a Markdown table.
 Usage::
 
     python scripts/large_models.py [--device cpu] [--out docs/benchmarks/large/cpu]
+
+On a CUDA device an untimed run of the base model first compiles every kernel (Warp caches them for
+the cases' processes), and each row also gives the peak of Warp's CUDA memory pool.
 """
 
 from __future__ import annotations
@@ -30,7 +33,7 @@ def run_case(name: str, vertices: int, device: str) -> dict:
 
     wp.config.log_level = wp.LOG_WARNING
     import warpcage
-    from device_stages import load_model
+    from device_stages import gpu_memory, load_model
 
     V, F = load_model(name)
     tic = time.perf_counter()
@@ -42,7 +45,8 @@ def run_case(name: str, vertices: int, device: str) -> dict:
             "cage_vertices": report.final_cage["vertices"], "seconds": round(seconds, 2),
             "stages": report.seconds, "model_to_cage_max": report.distances.get("model_to_cage_max"),
             "min_angle": report.quality.get("min_angle"),
-            "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, 1)}
+            "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, 1),
+            **({"gpu_memory": gpu_memory(device)} if wp.get_device(device).is_cuda else {})}
 
 
 def main() -> int:
@@ -56,13 +60,17 @@ def main() -> int:
         print(json.dumps(run_case(name, int(vertices), args.device)))
         return 0
     rows = []
-    for name, vertices in CASES:
+    cases = list(CASES)
+    if args.device != "cpu":
+        cases.insert(0, ("igea_x4", 2_000))  # compiles the kernels (cached for the timed cases); not reported
+    for name, vertices in cases:
         done = subprocess.run([sys.executable, __file__, "--device", args.device, "--case", f"{name}:{vertices}"],
                               capture_output=True, text=True)
         row = json.loads(done.stdout.strip().splitlines()[-1]) if done.returncode == 0 else \
             {"model": name, "vertices": vertices, "error": done.stderr.strip().splitlines()[-1:]}
-        rows.append(row)
         print(json.dumps(row), flush=True)
+        if name in dict(CASES):
+            rows.append(row)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     from benchmark import machine_info
 
@@ -70,16 +78,16 @@ def main() -> int:
     machine = f"{info['cpu']}, {info['usable_cores']} cores, Warp device {args.device}, commit {info['git_commit'][:7]}"
     args.out.with_suffix(".json").write_text(json.dumps({"machine": machine, "rows": rows}, indent=1) + "\n")
     lines = [f"# Large models end to end ({machine})", "",
-             "| model | faces | target | valid | strategy (attempts) | s | stages (s) | max distance | peak RSS (MB) |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "| model | faces | target | valid | strategy (attempts) | s | stages (s) | max distance | peak RSS (MB) "
+             "| peak GPU pool (MB) |", "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         if "error" in r:
-            lines.append(f"| {r['model']} | | {r['vertices']} | error: {r['error']} | | | | | |")
+            lines.append(f"| {r['model']} | | {r['vertices']} | error: {r['error']} | | | | | | |")
             continue
         stages = ", ".join(f"{k} {v:.1f}" for k, v in r["stages"].items() if k != "total")
         lines.append(f"| {r['model']} | {r['faces']} | {r['vertices']} | {r['valid']} | {r['strategy']} "
                      f"({', '.join(r['attempts'])}) | {r['seconds']:.1f} | {stages} | {r['model_to_cage_max']:.4f} | "
-                     f"{r['peak_rss_mb']:.0f} |")
+                     f"{r['peak_rss_mb']:.0f} | {r.get('gpu_memory', {}).get('mempool_high_mb', float('nan')):.0f} |")
     args.out.with_suffix(".md").write_text("\n".join(lines) + "\n")
     return 0
 
