@@ -16,6 +16,7 @@ from warpcage.mesh import (
     check_output_path,
     check_writable,
     clean_mesh,
+    distinct_rows,
     load_mesh,
     mesh_arrays,
     numeric_array,
@@ -310,6 +311,41 @@ def test_clean_mesh_merges_only_exact_duplicates():
     assert record.merged_vertices == 0
     assert record.unreferenced_vertices == 1  # vertex 0 now appears in no face
     assert len(V2) == 8 and len(F2) == 12
+
+
+def test_clean_mesh_merges_signed_zeros_and_keeps_vertex_order():
+    V, F = box()
+    V = V - V[0]  # vertex 0 at the origin
+    V_in = np.concatenate([V, -V[[0]]])  # -0.0 in every coordinate: the same position
+    F_in = F.copy()
+    face = np.flatnonzero((F == 0).any(axis=1))[0]
+    F_in[face, F[face] == 0] = 8  # one face uses the -0.0 copy
+    V2, F2, record = clean_mesh(V_in, F_in)
+    assert record.merged_vertices == 1 and record.unreferenced_vertices == 0
+    np.testing.assert_array_equal(V2, V)  # first occurrences, in their input order
+    assert face_keys(V2, F2) == face_keys(V, F)
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_distinct_rows_matches_numpy_unique(seed):
+    rng = np.random.default_rng(seed)
+    A = rng.integers(0, 4, size=(int(rng.integers(1, 80)), 3)).astype(np.float64)
+    first, inverse = distinct_rows(A)
+    assert len(first) == len(np.unique(A, axis=0))
+    assert np.all(np.diff(first) > 0)
+    np.testing.assert_array_equal(A[first][inverse], A)
+    for row, f in enumerate(first):  # each representative is the row's first occurrence
+        assert not (A[:f] == A[f]).all(axis=1).any(), row
+
+
+def test_distinct_rows_survives_hash_collisions(monkeypatch):
+    import warpcage.mesh as mesh
+
+    monkeypatch.setattr(mesh, "_row_hash", lambda A: np.zeros(len(A), dtype=np.uint64))  # all collide
+    A = np.array([[3, 1, 2], [0, 0, 0], [3, 1, 2], [5, 5, 5], [0, 0, 0]], dtype=np.int64)
+    first, inverse = mesh.distinct_rows(A)
+    np.testing.assert_array_equal(first, [0, 1, 3])
+    np.testing.assert_array_equal(inverse, [0, 1, 0, 2, 1])
 
 
 def test_clean_mesh_reorients_an_inside_out_closed_mesh():

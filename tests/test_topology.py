@@ -12,6 +12,7 @@ from warpcage.topology import (
     concat_fans,
     edge_split_fans,
     face_split_fans,
+    is_closed_oriented,
     unique_edges,
     vertex_face_csr,
     vertex_fan_count,
@@ -99,3 +100,19 @@ def test_vertex_fan_count_detects_pinched_vertex():
     fans = vertex_fan_count(F, len(V))
     assert fans[0] == 2
     assert np.all(fans[[1, 2, 3, 5, 6, 7]] == 1) and fans[4] == 0
+
+
+def test_is_closed_oriented_agrees_with_edge_counts():
+    from warpcage.topology import edge_counts
+
+    rng = np.random.default_rng(3)
+    V, F = icosphere(2)
+    cases = {"closed": F, "flipped face": np.concatenate([F[:1, ::-1], F[1:]]), "hole": F[1:],
+             "doubled face": np.concatenate([F, F[:1]]), "two copies": np.concatenate([F, F + len(V)]),
+             "copy inside out": np.concatenate([F, F[:, ::-1]]), "empty": F[:0]}
+    for _ in range(10):
+        cases[f"random {_}"] = rng.integers(0, 6, size=(int(rng.integers(1, 12)), 3))
+    for name, G in cases.items():
+        expected = bool(np.all(edge_counts(G)[1] == 2) and np.all(edge_counts(G, directed=True)[1] == 1))
+        assert is_closed_oriented(G) == expected, name
+    assert is_closed_oriented(F) and not is_closed_oriented(F[1:])

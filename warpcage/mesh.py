@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .topology import edge_counts
+from .topology import is_closed_oriented
 
 WRITE_FORMATS = (".obj", ".ply", ".stl", ".off")
 
@@ -204,11 +204,11 @@ def clean_mesh(V, F) -> tuple[np.ndarray, np.ndarray, CleanupRecord]:
     record = CleanupRecord(input_vertices=len(V), input_faces=len(F))
 
     # Exact duplicates only: welding by a tolerance would change the geometry we must enclose.
-    unique_V, inverse = np.unique(V, axis=0, return_inverse=True)
-    inverse = inverse.reshape(-1)
-    record.merged_vertices = len(V) - len(unique_V)
-    F = inverse[F]
-    V = unique_V
+    first, inverse = distinct_rows(V + 0.0)  # + 0.0: -0.0 becomes 0.0, the same position
+    record.merged_vertices = len(V) - len(first)
+    if len(first) < len(V):
+        F = inverse[F]
+        V = V[first]
 
     diag = bbox_diagonal(V)
     if diag == 0.0:
@@ -219,26 +219,26 @@ def clean_mesh(V, F) -> tuple[np.ndarray, np.ndarray, CleanupRecord]:
     F = F[~topo_degenerate]
 
     # Duplicate faces: same vertex set, whatever the orientation. Keep the first.
-    sorted_F = np.sort(F, axis=1)
-    keys = (sorted_F[:, 0] * len(V) + sorted_F[:, 1]) * len(V) + sorted_F[:, 2]  # exact below 2^63
-    _, first = np.unique(keys, return_index=True) if len(V) < 2_000_000 else np.unique(sorted_F, axis=0, return_index=True)
-    first.sort()
+    first, _ = distinct_rows(np.sort(F, axis=1))
     record.duplicate_faces = len(F) - len(first)
-    F = F[first]
+    if len(first) < len(F):
+        F = F[first]
 
-    if len(F) and is_closed(F) and signed_volume(V, F) < 0.0:
+    closed = bool(len(F)) and is_closed(F)
+    if closed and signed_volume(V, F) < 0.0:
         F = F[:, ::-1].copy()
         record.reoriented = True
 
     area2 = np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
     zero_area = area2 <= 1e-14 * diag * diag
     record.degenerate_faces = int(topo_degenerate.sum() + zero_area.sum())
-    F = F[~zero_area]
+    if zero_area.any():
+        F = F[~zero_area]
     if len(F) == 0:
         raise InputError("every face is degenerate (zero area)")
 
     V, F, record.unreferenced_vertices = _drop_unreferenced(V, F)
-    record.closed = is_closed(F)
+    record.closed = is_closed(F) if zero_area.any() else closed  # renumbering keeps closedness
     record.flat = is_planar(V)  # flat sheets get a thin shell from the envelope start
     return V, F, record
 
@@ -279,7 +279,53 @@ def is_planar(V: np.ndarray) -> bool:
 
 def is_closed(F: np.ndarray) -> bool:
     """Every undirected edge has exactly two faces and every directed edge appears once."""
-    return bool(np.all(edge_counts(F)[1] == 2) and np.all(edge_counts(F, directed=True)[1] == 1))
+    return is_closed_oriented(F)
+
+
+def _row_hash(A: np.ndarray) -> np.ndarray:
+    """A 64-bit hash ``(n,)`` of each row's bits: one round of splitmix64 per column."""
+    h = np.full(len(A), 0x9E3779B97F4A7C15, dtype=np.uint64)
+    for column in A.view(np.uint64).reshape(len(A), -1).T:
+        h ^= column
+        h *= np.uint64(0xBF58476D1CE4E5B9)
+        h ^= h >> np.uint64(31)
+    return h
+
+
+def distinct_rows(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The distinct rows of ``A`` (n, k), 8-byte items, compared bit for bit.
+
+    Returns
+    -------
+    first : (u,) int64 array
+        Ascending index of each distinct row's first occurrence.
+    inverse : (n,) int64 array
+        For each row, the position in ``first`` of its equal.
+
+    Rows are grouped by a 64-bit hash, one sort, and the grouping is then checked row by row;
+    ``np.unique(axis=0)``, several times slower, is used only if two different rows share a hash.
+    """
+    A = np.ascontiguousarray(A)
+    n = len(A)
+    if n == 0:
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    h = _row_hash(A)
+    order = np.argsort(h, kind="stable")  # stable: a group's first member is its smallest index
+    h = h[order]
+    starts = np.empty(n, dtype=bool)
+    starts[0] = True
+    np.not_equal(h[1:], h[:-1], out=starts[1:])
+    group = np.cumsum(starts) - 1
+    leaders = order[starts]
+    if len(leaders) < n and not np.array_equal(A[order], A[leaders[group]]):
+        _, leaders, group_of = np.unique(A, axis=0, return_index=True, return_inverse=True)
+        order, group = np.arange(n), group_of.reshape(-1)
+    by_index = np.argsort(leaders)
+    renumber = np.empty(len(leaders), dtype=np.int64)
+    renumber[by_index] = np.arange(len(leaders))
+    inverse = np.empty(n, dtype=np.int64)
+    inverse[order] = renumber[group]
+    return leaders[by_index].astype(np.int64), inverse
 
 
 def signed_volume(V: np.ndarray, F: np.ndarray) -> float:

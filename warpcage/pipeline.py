@@ -25,7 +25,7 @@ from .resolve import ResolveOptions, resolve_intersections
 from .shrinkwrap import shrinkwrap_cage
 from .starts import envelope_start, paper_start, plan
 from .tighten import tighten_outliers
-from .verify import connected_components, verify_cage
+from .verify import model_facts, verify_cage
 
 MAX_REPORTED_LOCATIONS = 200
 HOPELESS_CROSSING = 0.25  # an offset cage crossing the model on more of its faces is given up (if a start is left)
@@ -173,12 +173,13 @@ def generate_cage(
         with watch.stage("bvh"):
             model = device_mesh(model_V, model_F, winding=True)
             model.signed = cleanup.closed  # an open model has no inside: only its distance counts
-            report.input["components"] = int(len(np.unique(connected_components(model_F, len(model_V)))))
+            facts = model_facts(model_V, model_F, closed=cleanup.closed)
+            report.input["components"] = facts.components
             wp.synchronize_device(o.device)  # CUDA builds the BVH asynchronously: charge it to this stage
         starts = ["given"] if given is not None else plan(o.strategy, cleanup.closed, cleanup.flat,
                                                           report.input["components"], len(model_F))
-        kept = _try_starts(starts if o.fallback else starts[:1], model_V, model_F, model, given, settings, watch,
-                           say, report)
+        kept = _try_starts(starts if o.fallback else starts[:1], model_V, model_F, model, facts, given, settings,
+                           watch, say, report)
         out_V, out_F = (vec3d_array(kept.V), vec3i_array(kept.F)) if device_input else (kept.V, kept.F)
 
     _fill_report(report, kept, model_V, watch)
@@ -196,14 +197,14 @@ def _settings_and_report(o) -> tuple[Settings, Report]:
     return settings, Report(options=options, device=o.device, warp_version=wp.config.version)
 
 
-def _try_starts(starts, model_V, model_F, model, given, settings: Settings, watch: Stopwatch, say, report):
+def _try_starts(starts, model_V, model_F, model, facts, given, settings: Settings, watch: Stopwatch, say, report):
     """Each start of the plan in turn until one gives a valid cage; the attempt kept: the valid one,
     else the one with the fewest problems."""
     attempts = []
     for start in starts:
         say(f"start: {start}")
         tries = sum(a.strategy == "envelope" for a in attempts)  # each envelope try differs
-        attempt = _attempt(start, model_V, model_F, model, given, settings, watch, say, tries,
+        attempt = _attempt(start, model_V, model_F, model, facts, given, settings, watch, say, tries,
                            last=len(attempts) == len(starts) - 1)
         attempts.append(attempt)
         report.attempts.append(attempt.summary())
@@ -236,9 +237,10 @@ class Attempt:
                 "seconds": {k: round(v, 4) for k, v in self.seconds.items()}}
 
 
-def _attempt(start, model_V, model_F, model, given, settings: Settings, watch: Stopwatch, say,
+def _attempt(start, model_V, model_F, model, facts, given, settings: Settings, watch: Stopwatch, say,
              tries: int = 0, last: bool = True) -> Attempt:
-    """Make a cage from one start and verify it; ``last`` says no start comes after this one."""
+    """Make a cage from one start and verify it (``facts``: the model's, for verification);
+    ``last`` says no start comes after this one."""
     mine = Stopwatch()
     with mine.stage("start"):
         V, F, initial = _start(start, model_V, model_F, model, given, settings, say, tries, watch.total())
@@ -253,7 +255,7 @@ def _attempt(start, model_V, model_F, model, given, settings: Settings, watch: S
                                                              watch, mine, say, last)
     with mine.stage("verify"):
         say("verifying")
-        check = verify_cage(V, F, model_V, model_F, model)
+        check = verify_cage(V, F, model_V, model_F, model, facts)
     if start == "envelope":  # the start is the shell, then its decimation
         mine.seconds["envelope"] = initial["envelope"]["seconds"]
         mine.seconds["start"] -= mine.seconds["envelope"]

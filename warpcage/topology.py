@@ -272,9 +272,27 @@ def vertex_fan_count(F: np.ndarray, num_vertices: int) -> np.ndarray:
     return np.bincount(cycles, minlength=num_vertices)
 
 
+def is_closed_oriented(F: np.ndarray) -> bool:
+    """Every edge in exactly two faces, once in each direction (true of no faces at all).
+
+    Equivalently: no edge joins a vertex to itself, no directed edge appears twice, and the
+    directed edges reversed are the same set. Two sorts of ``3m`` keys, where counting undirected and directed edges takes four.
+    """
+    if len(F) == 0:
+        return True
+    E = directed_edges(np.asarray(F, dtype=np.int64))
+    if np.any(E[:, 0] == E[:, 1]):  # a face with a repeated vertex: its edge (a, a) is its own reverse
+        return False
+    base = int(E.max()) + 1
+    forward = np.sort(E[:, 0] * base + E[:, 1])
+    if np.any(forward[1:] == forward[:-1]):
+        return False
+    return bool(np.array_equal(forward, np.sort(E[:, 1] * base + E[:, 0])))
+
+
 def is_closed_manifold(F: np.ndarray, num_vertices: int) -> bool:
     """At least 4 faces, every edge in exactly two faces and once in each direction, and one fan
     of faces around every referenced vertex."""
-    if len(F) < 4 or not (np.all(edge_counts(F)[1] == 2) and np.all(edge_counts(F, directed=True)[1] == 1)):
+    if len(F) < 4 or not is_closed_oriented(F):
         return False
     return bool(np.all(vertex_fan_count(F, num_vertices)[np.unique(F)] == 1))

@@ -30,9 +30,33 @@ from .quality import cage_quality
 from .queries import cage_self_hits, faces_hitting, nearest_on
 from .topology import edge_counts, vertex_fan_count
 
-EXACT_WINDING_BUDGET = 8_000_000  # point-triangle pairs for an exact count on an invalid cage
+EXACT_WINDING_BUDGET = 8_000_000  # point-triangle pairs for an exact count, or exact checks, on an invalid cage
 SAMPLE_SIZE = 1024
 COMPONENT_SAMPLE = 64
+
+
+@dataclass
+class ModelFacts:
+    """What verification needs of the model beyond its BVH, computed once per model.
+
+    ``closed``: every edge in two faces, once each way; ``labels`` ``(n,)``: component label per
+    vertex (:func:`connected_components`); ``volume``: signed volume, 0 for an open model.
+    """
+
+    closed: bool
+    labels: np.ndarray
+    volume: float
+
+    @property
+    def components(self) -> int:
+        return int(len(np.unique(self.labels)))
+
+
+def model_facts(model_V: np.ndarray, model_F: np.ndarray, closed: bool | None = None) -> ModelFacts:
+    """:class:`ModelFacts` of the model; ``closed`` when already known (the clean-up tells it)."""
+    closed = is_closed(model_F) if closed is None else bool(closed)
+    return ModelFacts(closed, connected_components(model_F, len(model_V)),
+                      signed_volume(model_V, model_F) if closed else 0.0)
 
 
 @dataclass
@@ -93,8 +117,10 @@ def connected_components(F: np.ndarray, num_vertices: int) -> np.ndarray:
                 break
 
 
-def verify_cage(V: np.ndarray, F: np.ndarray, model_V: np.ndarray, model_F: np.ndarray, model: DeviceMesh) -> Verification:
-    """Check the cage ``(V, F)`` against the model ``(model_V, model_F)`` (and its BVH ``model``).
+def verify_cage(V: np.ndarray, F: np.ndarray, model_V: np.ndarray, model_F: np.ndarray, model: DeviceMesh,
+                facts: ModelFacts | None = None) -> Verification:
+    """Check the cage ``(V, F)`` against the model ``(model_V, model_F)`` (and its BVH ``model``;
+    ``facts``, :func:`model_facts`, are computed here when not given).
 
     Returns
     -------
@@ -138,9 +164,10 @@ def verify_cage(V: np.ndarray, F: np.ndarray, model_V: np.ndarray, model_F: np.n
     details["self_intersecting_faces"] = np.flatnonzero(self_hits >= 0)
 
     # one BVH query per model vertex gives its distance to the cage and, when needed, its fast sign
+    facts = model_facts(model_V, model_F) if facts is None else facts
     if closed and counts["cage_model_intersections"] == 0:
         nearest = nearest_on(cage, model.points, with_sign=False, normals=False)[0]
-        outside, method = _outside_by_component(V, F, model_V, model_F)
+        outside, method = _outside_by_component(V, F, model_V, facts.labels)
     else:  # already invalid: count the outside vertices for the report
         exact = len(model_V) * len(F) <= EXACT_WINDING_BUDGET
         nearest, _, fast_inside = nearest_on(cage, model.points, with_sign=not exact, normals=False)
@@ -151,7 +178,7 @@ def verify_cage(V: np.ndarray, F: np.ndarray, model_V: np.ndarray, model_F: np.n
 
     to_cage = np.linalg.norm(nearest - model_V, axis=1)
     to_model = np.linalg.norm(nearest_on(model, cage.points, with_sign=False, normals=False)[0] - V, axis=1)
-    model_volume = signed_volume(model_V, model_F) if is_closed(model_F) else 0.0  # an open model has none
+    model_volume = facts.volume  # an open model has none
     distances = {
         "model_to_cage_max": float(to_cage.max() / diag),
         "model_to_cage_mean": float(to_cage.mean() / diag),
@@ -173,7 +200,7 @@ def verify_cage(V: np.ndarray, F: np.ndarray, model_V: np.ndarray, model_F: np.n
     return Verification(bool(valid), counts, distances, quality, details)
 
 
-def _outside_by_component(V, F, model_V, model_F) -> tuple[np.ndarray, str]:
+def _outside_by_component(V, F, model_V, labels) -> tuple[np.ndarray, str]:
     """Model vertices outside a closed cage that meets the model nowhere, exactly.
 
     A connected component of the model then lies wholly on one side of the cage, so the exact
@@ -181,7 +208,6 @@ def _outside_by_component(V, F, model_V, model_F) -> tuple[np.ndarray, str]:
     ``COMPONENT_SAMPLE`` vertices more is checked as well, as a guard on the argument.
     """
     n = len(model_V)
-    labels = connected_components(model_F, n)
     _, representatives = np.unique(labels, return_index=True)  # isolated vertices are their own component
     sample = np.linspace(0, n - 1, min(COMPONENT_SAMPLE, n)).astype(np.int64)
     confirm = np.unique(np.concatenate([representatives, sample]))
@@ -192,12 +218,24 @@ def _outside_by_component(V, F, model_V, model_F) -> tuple[np.ndarray, str]:
 
 def _model_vertices_outside(V, F, model_V, fast_inside: np.ndarray | None) -> tuple[np.ndarray, str]:
     """Model vertices outside a cage that is open or meets the model: exact at every vertex, or
-    (given the fast signs) the fast sign confirmed exactly on a sample and wherever it says outside."""
+    (given the fast signs) the fast sign confirmed exactly on a sample and where it says outside.
+
+    The cage is invalid already, so the exact checks stay within ``EXACT_WINDING_BUDGET``
+    point-triangle pairs: beyond that the vertices flagged outside are confirmed on an even sample
+    of them, and the count is the fast sign's, so that a badly broken cage of a large model costs
+    no more to check than a valid one.
+    """
     n = len(model_V)
     if fast_inside is None:
         return exact_winding(model_V, V, F) < 0.5, "exact"
-    sample = np.linspace(0, n - 1, min(SAMPLE_SIZE, n)).astype(np.int64)
-    confirm = np.unique(np.concatenate([sample, np.flatnonzero(~fast_inside)]))
+    points = max(COMPONENT_SAMPLE, EXACT_WINDING_BUDGET // max(len(F), 1))
+    flagged = np.flatnonzero(~fast_inside)
+    sample = np.linspace(0, n - 1, min(SAMPLE_SIZE, n, points)).astype(np.int64)
+    method = "fast winding number, confirmed exactly where outside"
+    if len(flagged) + len(sample) > points:
+        flagged = flagged[np.linspace(0, len(flagged) - 1, min(len(flagged), points)).astype(np.int64)]
+        method = "fast winding number, confirmed exactly on a sample"
+    confirm = np.unique(np.concatenate([sample, flagged]))
     outside = ~fast_inside
     outside[confirm] = exact_winding(model_V[confirm], V, F) < 0.5
-    return outside, "fast winding number, confirmed exactly where outside"
+    return outside, method
