@@ -81,6 +81,29 @@ def test_fast_winding_count_matches_exact_count(sphere, monkeypatch):
     np.testing.assert_array_equal(fast.details["outside_vertices"], exact.details["outside_vertices"])
 
 
+def test_broken_cage_confirms_within_the_budget(sphere, monkeypatch):
+    """A cage that leaves most of the model out: the exact checks stay within the budget's points,
+    and the count is still the fast sign's count of every outside vertex."""
+    V, F, model = sphere
+    cut = box((-0.9, -0.9, -0.9), (0.9, 0.9, 0.9))
+    exact = verify_cage(*cut, V, F, model)
+    sizes = []
+    original = verify_module.exact_winding
+
+    def recording(points, *mesh):
+        sizes.append(len(points))
+        return original(points, *mesh)
+
+    monkeypatch.setattr(verify_module, "exact_winding", recording)
+    monkeypatch.setattr(verify_module, "EXACT_WINDING_BUDGET", 12 * 10)  # 10 points of the 12-face box
+    monkeypatch.setattr(verify_module, "COMPONENT_SAMPLE", 10)
+    capped = verify_cage(*cut, V, F, model)
+    assert exact.counts["model_vertices_outside"] > 10
+    assert capped.details["winding_method"] == "fast winding number, confirmed exactly on a sample"
+    assert sizes and max(sizes) <= 10
+    assert capped.counts["model_vertices_outside"] == exact.counts["model_vertices_outside"]
+
+
 def test_clear_cage_decides_whole_components():
     """A closed cage clear of a two-part model: exactly the part it leaves out counts as outside."""
     A, FA = icosphere(2)

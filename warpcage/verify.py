@@ -230,11 +230,14 @@ def _model_vertices_outside(V, F, model_V, fast_inside: np.ndarray | None) -> tu
         return exact_winding(model_V, V, F) < 0.5, "exact"
     points = max(COMPONENT_SAMPLE, EXACT_WINDING_BUDGET // max(len(F), 1))
     flagged = np.flatnonzero(~fast_inside)
-    sample = np.linspace(0, n - 1, min(SAMPLE_SIZE, n, points)).astype(np.int64)
+    sample_size = min(SAMPLE_SIZE, n)
     method = "fast winding number, confirmed exactly where outside"
-    if len(flagged) + len(sample) > points:
-        flagged = flagged[np.linspace(0, len(flagged) - 1, min(len(flagged), points)).astype(np.int64)]
+    if len(flagged) + sample_size > points:
+        sample_size = min(sample_size, points // 2)
+        keep = min(len(flagged), points - sample_size)
+        flagged = flagged[np.linspace(0, len(flagged) - 1, keep).astype(np.int64)]
         method = "fast winding number, confirmed exactly on a sample"
+    sample = np.linspace(0, n - 1, sample_size).astype(np.int64)
     confirm = np.unique(np.concatenate([sample, flagged]))
     outside = ~fast_inside
     outside[confirm] = exact_winding(model_V[confirm], V, F) < 0.5
