@@ -49,14 +49,19 @@ def nearest_points(
     out_normal: wp.array(dtype=wp.vec3d),
     out_inside: wp.array(dtype=wp.int32),
 ):
-    """Closest point on ``mesh`` and its face normal, and (with ``with_sign``) whether the point is
-    inside by the BVH winding number (the mesh needs ``support_winding_number=True``)."""
+    """Closest point on ``mesh`` and its face normal, and whether the point is inside: by the BVH
+    winding number when ``with_sign`` is 1 (the mesh needs ``support_winding_number=True``), by the
+    angle-weighted pseudo-normal at the closest point when it is 2 (a closed mesh; much cheaper)."""
     i = wp.tid()
     p64 = points[i]
     p = wp.vec3(float(p64[0]), float(p64[1]), float(p64[2]))
     inside = int(0)
-    if with_sign != 0:
+    if with_sign == 1:
         query = wp.mesh_query_point_sign_winding_number(mesh, p, max_dist)
+        if query.sign < 0.0:
+            inside = 1
+    elif with_sign == 2:
+        query = wp.mesh_query_point_sign_normal(mesh, p, max_dist)
         if query.sign < 0.0:
             inside = 1
     else:

@@ -246,8 +246,8 @@ def compare(a_path: Path, b_path: Path) -> None:
             d = float(np.abs(va - vb).max() / np.linalg.norm(va.max(0) - va.min(0)))
             same, close, worst = same + 1, close + (d <= FLOAT32_CLOSE), max(worst, d)
             dv = f"{d:.1e}"
-        speed = {k: round(r["seconds"][k] / max(s["seconds"].get(k, 0), 1e-9), 1) for k in
-                 WARP_STAGES if k in r["seconds"]}
+        speed = {k: round(r["seconds"][k] / s["seconds"][k], 1) for k in WARP_STAGES  # stages that ran in both
+                 if min(r["seconds"].get(k, 0.0), s["seconds"].get(k, 0.0)) >= 1e-3}
         print(f"{'-'.join(map(str, key)):28s} {str(r['valid']):>5s}/{str(s['valid']):5s} "
               f"{r['cage_vertices']:6d}/{s['cage_vertices']:6d} {'same' if same_F else 'diff':>6s} {dv:>16s}  {speed}")
     print(f"{cases} cases in both: {same} with the same triangles, {close} of them with every vertex within "

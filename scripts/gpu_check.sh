@@ -56,7 +56,9 @@ fi
 
 if [ -z "${SKIP_TESTS:-}" ]; then
     echo "tests on $DEVICE ..."
-    WARPCAGE_TEST_DEVICE=$DEVICE python -m pytest -q -ra -p no:cacheprovider tests > "$OUT/tests.log" 2>&1
+    # TESTS_TIMEOUT (seconds, default none) interrupts pytest as Ctrl-C would: its summary is still written
+    WARPCAGE_TEST_DEVICE=$DEVICE timeout -s INT "${TESTS_TIMEOUT:-0}" \
+        python -m pytest -q -ra --tb=short -p no:cacheprovider tests > "$OUT/tests.log" 2>&1
     tests=$?
 fi
 

@@ -62,14 +62,14 @@ def main() -> int:
     rows = []
     cases = list(CASES)
     if args.device != "cpu":
-        cases.insert(0, ("igea_x4", 2_000))  # compiles the kernels (cached for the timed cases); not reported
+        cases.insert(0, ("igea_x4", 2_500))  # compiles the kernels (cached for the timed cases); not reported
     for name, vertices in cases:
         done = subprocess.run([sys.executable, __file__, "--device", args.device, "--case", f"{name}:{vertices}"],
                               capture_output=True, text=True)
         row = json.loads(done.stdout.strip().splitlines()[-1]) if done.returncode == 0 else \
             {"model": name, "vertices": vertices, "error": done.stderr.strip().splitlines()[-1:]}
         print(json.dumps(row), flush=True)
-        if name in dict(CASES):
+        if (name, vertices) in CASES:
             rows.append(row)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     from benchmark import machine_info

@@ -3,7 +3,9 @@
 A valid cage of the model is made once (``generate_cage``), then broken in four ways:
 ``dented`` (50 vertices pushed through the model), ``shrunk`` (scaled by 0.9 about its centre:
 crossings everywhere and most of the model outside), ``open`` (one face removed) and ``inward``
-(orientation reversed). Each is verified against the same model BVH, after one untimed warm-up.
+(orientation reversed). Each is verified against the same model BVH and model facts (components,
+closedness, volume: computed once per run, as ``generate_cage`` does, and timed apart), after one
+untimed warm-up.
 Writes a JSON file and a Markdown table.
 
 Usage::
@@ -61,7 +63,7 @@ def main() -> int:
     from device_stages import load_model
     from warpcage.device import device_mesh
     from warpcage.mesh import clean_mesh
-    from warpcage.verify import verify_cage
+    from warpcage.verify import model_facts, verify_cage
 
     model_V, model_F, cleanup = clean_mesh(*load_model(args.model))
     result = warpcage.generate_cage(model_V, model_F, vertices=args.vertices, device=args.device)
@@ -72,11 +74,14 @@ def main() -> int:
     with wp.ScopedDevice(args.device):
         model = device_mesh(model_V, model_F, winding=True)
         model.signed = cleanup.closed
+        tic = time.perf_counter()
+        facts = model_facts(model_V, model_F, closed=cleanup.closed, volume=cleanup.volume)
+        facts_seconds = time.perf_counter() - tic
         cages = broken_cages(np.asarray(result.V), np.asarray(result.F), model_V)
-        verify_cage(*cages["valid"], model_V, model_F, model)  # warm-up: kernels compiled, caches filled
+        verify_cage(*cages["valid"], model_V, model_F, model, facts)  # warm-up: kernels compiled
         for name, (V, F) in cages.items():
             tic = time.perf_counter()
-            check = verify_cage(V, F, model_V, model_F, model)
+            check = verify_cage(V, F, model_V, model_F, model, facts)
             seconds = time.perf_counter() - tic
             rows.append({"cage": name, "valid": check.valid, "seconds": round(seconds, 2),
                          "problems": check.problems(), "winding_method": check.details.get("winding_method")})
@@ -86,10 +91,12 @@ def main() -> int:
     machine = f"{info['cpu']}, {info['usable_cores']} cores, Warp device {args.device}, commit {info['git_commit'][:7]}"
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.with_suffix(".json").write_text(json.dumps({"machine": machine, "model": args.model,
-                                                         "model_faces": int(len(model_F)), "rows": rows}, indent=1) + "\n")
+                                                         "model_faces": int(len(model_F)),
+                                                         "model_facts_seconds": round(facts_seconds, 2), "rows": rows}, indent=1) + "\n")
     base = rows[0]["seconds"]
     lines = [f"# Verifying valid and broken cages ({machine})", "",
-             f"{args.model}, {len(model_F)} faces, cage of {len(result.V)} vertices.", "",
+             f"{args.model}, {len(model_F)} faces, cage of {len(result.V)} vertices; the model's facts, computed "
+             f"once per run, took {facts_seconds:.2f} s more.", "",
              "| cage | valid | seconds | over valid | problems found | enclosure by |", "|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(f"| {r['cage']} | {r['valid']} | {r['seconds']:.2f} | {r['seconds'] / base:.2f} | "

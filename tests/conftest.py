@@ -55,8 +55,8 @@ def verify_fails(monkeypatch):
 
     real = warpcage.pipeline.verify_cage
 
-    def failing(V, F, model_V, model_F, model):
-        check = real(V, F, model_V, model_F, model)
+    def failing(*args, **kwargs):
+        check = real(*args, **kwargs)
         check.counts["self_intersections"] = 1
         check.details["self_intersecting_faces"] = np.array([0])
         check.valid = False

@@ -26,9 +26,10 @@ from warpcage.batch import Job, resumed_row
 from warpcage.executors import Failure, ProcessExecutor
 from warpcage.inputs import gather_inputs, output_names
 from warpcage.mesh import InputError, load_mesh, save_mesh
+from conftest import TEST_DEVICE
 
 TIMEOUT = "3"  # seconds: the small models take under 1 s in a warm worker, the big one about 11 s
-OPTIONS = ["--vertices", "100", "--device", "cpu", "--timeout-per-model", TIMEOUT]
+OPTIONS = ["--vertices", "100", "--device", TEST_DEVICE, "--timeout-per-model", TIMEOUT]
 EXPECTED = {"big": "timeout", "corrupt": "error", "sphere": "valid", "spot": "valid", "torus": "valid"}
 
 
@@ -185,7 +186,7 @@ def test_resume_redoes_only_what_changed(capsys, first_run, models, tmp_path):
     assert report["input"]["sha256"] == sha256(inputs / "sphere.ply")
 
     spot = inputs / "spot.ply"  # a changed option: redone
-    code, _, err = run_batch_cli(capsys, str(spot), "-o", str(outdir), "--resume", "-q", "--vertices", "90", "--device", "cpu")
+    code, _, err = run_batch_cli(capsys, str(spot), "-o", str(outdir), "--resume", "-q", "--vertices", "90", "--device", TEST_DEVICE)
     assert code == cli.EXIT_VALID, err
     assert summary(outdir)["spot"]["resumed"] == "False"
     assert json.loads((outdir / "spot.report.json").read_text())["request"]["vertices"] == 90
@@ -258,10 +259,10 @@ def test_device_list_gives_one_worker_per_entry(capsys, tmp_path):
     save_mesh(inputs / "sphere.ply", *perturbed_sphere(1, subdivisions=3))
     save_mesh(inputs / "torus.obj", *torus())
     code, _, err = run_batch_cli(capsys, str(inputs), "-o", str(tmp_path / "two"), "-q", "--vertices", "60",
-                                 "--device", "cpu,cpu")
+                                 "--device", f"{TEST_DEVICE},{TEST_DEVICE}")
     assert code == cli.EXIT_VALID, err
     code, _, err = run_batch_cli(capsys, str(inputs), "-o", str(tmp_path / "one"), "-q", "--vertices", "60",
-                                 "--device", "cpu", "--workers", "1")
+                                 "--device", TEST_DEVICE, "--workers", "1")
     assert code == cli.EXIT_VALID, err
     for name in ("sphere", "torus"):
         assert sha256(tmp_path / "two" / f"{name}.ply") == sha256(tmp_path / "one" / f"{name}.ply")

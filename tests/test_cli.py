@@ -21,6 +21,7 @@ from synthetic import perturbed_sphere
 from warpcage import cli
 from warpcage.audit import audit_cage
 from warpcage.mesh import load_mesh
+from conftest import TEST_DEVICE
 
 pytest.importorskip("pymeshlab", reason="the cages of these tests are decimated, and audited, with pymeshlab")
 
@@ -85,7 +86,7 @@ def _restore_permissions(folder) -> None:
 
 def test_writes_a_valid_cage(capsys, tmp_path, model):
     cage = tmp_path / "cage.obj"
-    code, out, err = run_cli(capsys, model, "-o", str(cage), "--vertices", "60", "--device", "cpu")
+    code, out, err = run_cli(capsys, model, "-o", str(cage), "--vertices", "60", "--device", TEST_DEVICE)
     assert code == cli.EXIT_VALID, err
     assert "Traceback" not in err
     assert "valid cage:" in out and f"wrote {cage}" in out
@@ -97,7 +98,7 @@ def test_writes_a_valid_cage(capsys, tmp_path, model):
 @pytest.mark.parametrize("ext", [".ply", ".off", ".stl"])
 def test_writes_each_output_format(capsys, tmp_path, model, ext):
     cage, report_path = tmp_path / f"cage{ext}", tmp_path / "report.json"
-    code, _, err = run_cli(capsys, model, "-o", str(cage), "--faces", "120", "--device", "cpu", "-q",
+    code, _, err = run_cli(capsys, model, "-o", str(cage), "--faces", "120", "--device", TEST_DEVICE, "-q",
                            "--report", str(report_path))
     assert code == cli.EXIT_VALID, err
     report = json.loads(report_path.read_text())
@@ -110,7 +111,7 @@ def test_writes_each_output_format(capsys, tmp_path, model, ext):
 
 def test_report_json(capsys, tmp_path, model):
     cage, report_path = tmp_path / "cage.obj", tmp_path / "report.json"
-    code, _, err = run_cli(capsys, model, "-o", str(cage), "--vertices", "60", "--device", "cpu", "-q",
+    code, _, err = run_cli(capsys, model, "-o", str(cage), "--vertices", "60", "--device", TEST_DEVICE, "-q",
                            "--report", str(report_path))
     assert code == cli.EXIT_VALID, err
     report = json.loads(report_path.read_text())
@@ -135,7 +136,7 @@ def test_no_tighten_keeps_step_3_cage(capsys, tmp_path):
     reports = {}
     for flag in ((), ("--no-tighten",)):
         cage, report_path = tmp_path / "cage.obj", tmp_path / f"report{len(flag)}.json"
-        code, _, err = run_cli(capsys, "-o", str(cage), "--vertices", "60", "--device", "cpu", "-q",
+        code, _, err = run_cli(capsys, "-o", str(cage), "--vertices", "60", "--device", TEST_DEVICE, "-q",
                                "--report", str(report_path), *flag)
         assert code == cli.EXIT_VALID, err
         reports[bool(flag)] = json.loads(report_path.read_text())
@@ -148,14 +149,14 @@ def test_no_tighten_keeps_step_3_cage(capsys, tmp_path):
 
 def test_bundled_model_is_the_default(capsys, tmp_path):
     cage = tmp_path / "spot.obj"
-    code, _, err = run_cli(capsys, "-o", str(cage), "--vertices", "100", "--device", "cpu", "-q")
+    code, _, err = run_cli(capsys, "-o", str(cage), "--vertices", "100", "--device", TEST_DEVICE, "-q")
     assert code == cli.EXIT_VALID, err
     assert_valid_cage(cage, cli.bundled_model())
 
 
 def test_target_larger_than_the_model_uses_the_model(capsys, tmp_path, model):
     cage, report_path = tmp_path / "cage.obj", tmp_path / "report.json"
-    code, _, err = run_cli(capsys, model, "-o", str(cage), "--vertices", "5000", "--device", "cpu", "-q",
+    code, _, err = run_cli(capsys, model, "-o", str(cage), "--vertices", "5000", "--device", TEST_DEVICE, "-q",
                            "--report", str(report_path))
     assert code == cli.EXIT_VALID, err
     assert_valid_cage(cage, model)
@@ -168,7 +169,7 @@ def test_relative_obj_indices_are_a_valid_model(capsys, tmp_path):
     model = tmp_path / "relative.obj"
     model.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf -4 -2 -3\nf -4 -3 -1\nf -4 -1 -2\nf -3 -2 -1\n")
     cage = tmp_path / "cage.obj"
-    code, _, err = run_cli(capsys, str(model), "-o", str(cage), "--device", "cpu", "-q")
+    code, _, err = run_cli(capsys, str(model), "-o", str(cage), "--device", TEST_DEVICE, "-q")
     assert code == cli.EXIT_VALID, err
     assert_valid_cage(cage, model)
 
@@ -253,20 +254,20 @@ BAD_INPUTS = [
     pytest.param(lambda d, m: [m, "-o", _out(d), "--vertices", "0"], "must be positive", id="vertices-0"),
     pytest.param(lambda d, m: [m, "-o", _out(d), "--vertices", "-5"], "must be positive", id="vertices-negative"),
     pytest.param(lambda d, m: [m, "-o", _out(d), "--vertices", "many"], "whole number", id="vertices-not-a-number"),
-    pytest.param(lambda d, m: [m, "-o", _out(d), "--vertices", "3", "--device", "cpu"], "at least 4",
+    pytest.param(lambda d, m: [m, "-o", _out(d), "--vertices", "3", "--device", TEST_DEVICE], "at least 4",
                  id="vertices-3"),
-    pytest.param(lambda d, m: [m, "-o", _out(d), "--faces", "3", "--device", "cpu"], "at least 4", id="faces-3"),
+    pytest.param(lambda d, m: [m, "-o", _out(d), "--faces", "3", "--device", TEST_DEVICE], "at least 4", id="faces-3"),
     pytest.param(lambda d, m: [m, "-o", _out(d), "--faces", "100", "--vertices", "60"], "not allowed",
                  id="faces-and-vertices"),
-    pytest.param(lambda d, m: [m, "-o", _out(d), "--weights", "0.5,0.5,0.5,0.5", "--device", "cpu"], "sum to 1",
+    pytest.param(lambda d, m: [m, "-o", _out(d), "--weights", "0.5,0.5,0.5,0.5", "--device", TEST_DEVICE], "sum to 1",
                  id="weights-sum"),
-    pytest.param(lambda d, m: [m, "-o", _out(d), "--weights=-0.1,0.4,0.4,0.3", "--device", "cpu"], "non-negative",
+    pytest.param(lambda d, m: [m, "-o", _out(d), "--weights=-0.1,0.4,0.4,0.3", "--device", TEST_DEVICE], "non-negative",
                  id="weights-negative"),
-    pytest.param(lambda d, m: [m, "-o", _out(d), "--weights", "nan,0,0,1", "--device", "cpu"], "finite",
+    pytest.param(lambda d, m: [m, "-o", _out(d), "--weights", "nan,0,0,1", "--device", TEST_DEVICE], "finite",
                  id="weights-nan"),
-    pytest.param(lambda d, m: [m, "-o", _out(d), "--weights", "0.5,0.5", "--device", "cpu"], "four numbers",
+    pytest.param(lambda d, m: [m, "-o", _out(d), "--weights", "0.5,0.5", "--device", TEST_DEVICE], "four numbers",
                  id="weights-two-numbers"),
-    pytest.param(lambda d, m: [m, "-o", _out(d), "--weights", "snug", "--device", "cpu"], "preset",
+    pytest.param(lambda d, m: [m, "-o", _out(d), "--weights", "snug", "--device", TEST_DEVICE], "preset",
                  id="weights-unknown-preset"),
     pytest.param(lambda d, m: [m, "-o", _out(d), "--device", "tpu"], "unknown or unavailable device",
                  id="device-unknown"),
@@ -283,7 +284,7 @@ BAD_INPUTS = [
     pytest.param(lambda d, m: [m, "-o", _out(d), "--report", _mkdir(d / "report.json")], "directory",
                  id="report-is-directory"),
     pytest.param(lambda d, m: [m, "-o", _out(d), "--report", m], "input file", id="report-is-input"),
-    pytest.param(lambda d, m: [m, "-o", _out(d), "--report", _out(d), "--device", "cpu"], "report",
+    pytest.param(lambda d, m: [m, "-o", _out(d), "--report", _out(d), "--device", TEST_DEVICE], "report",
                  id="report-is-output"),
 ]
 
@@ -337,7 +338,7 @@ def test_bad_options_and_outputs_are_found_before_the_model_is_read(capsys, tmp_
 
 def test_no_valid_cage_exits_1_and_writes_no_cage(capsys, tmp_path, model, verify_fails):
     cage, report_path = tmp_path / "cage.obj", tmp_path / "report.json"
-    code, out, err = run_cli(capsys, model, "-o", str(cage), "--vertices", "60", "--device", "cpu", "-q",
+    code, out, err = run_cli(capsys, model, "-o", str(cage), "--vertices", "60", "--device", TEST_DEVICE, "-q",
                              "--report", str(report_path))
     assert code == cli.EXIT_INVALID
     assert "Traceback" not in err
@@ -355,7 +356,7 @@ def test_no_valid_cage_exits_1_and_writes_no_cage(capsys, tmp_path, model, verif
 
 def test_keep_invalid_writes_the_best_attempt(capsys, tmp_path, model, verify_fails):
     cage, report_path = tmp_path / "cage.obj", tmp_path / "report.json"
-    code, _, err = run_cli(capsys, model, "-o", str(cage), "--vertices", "60", "--device", "cpu", "-q",
+    code, _, err = run_cli(capsys, model, "-o", str(cage), "--vertices", "60", "--device", TEST_DEVICE, "-q",
                            "--keep-invalid", "--report", str(report_path))
     assert code == cli.EXIT_INVALID
     assert "Traceback" not in err
@@ -373,7 +374,7 @@ def test_internal_error_is_one_line_and_writes_nothing(capsys, tmp_path, model, 
 
     monkeypatch.setattr(warpcage.pipeline, "verify_cage", broken)
     before = folder_snapshot(tmp_path)
-    code, _, err = run_cli(capsys, model, "-o", str(tmp_path / "cage.obj"), "--vertices", "60", "--device", "cpu",
+    code, _, err = run_cli(capsys, model, "-o", str(tmp_path / "cage.obj"), "--vertices", "60", "--device", TEST_DEVICE,
                            "-q", "--report", str(tmp_path / "report.json"))
     assert code == cli.EXIT_INVALID
     assert "internal error (RuntimeError: boom)" in error_line(err)
@@ -385,7 +386,7 @@ def test_internal_error_with_multiline_message_is_one_line(capsys, tmp_path, mod
         raise RuntimeError("Failed to apply filter\nDetails: more")
 
     monkeypatch.setattr(warpcage.pipeline, "verify_cage", broken)
-    code, _, err = run_cli(capsys, model, "-o", str(tmp_path / "cage.obj"), "--vertices", "60", "--device", "cpu",
+    code, _, err = run_cli(capsys, model, "-o", str(tmp_path / "cage.obj"), "--vertices", "60", "--device", TEST_DEVICE,
                            "-q")
     assert code == cli.EXIT_INVALID
     assert "internal error" in error_line(err)
@@ -397,7 +398,7 @@ def test_write_failure_is_one_line_and_leaves_nothing(capsys, tmp_path, model, m
 
     monkeypatch.setattr(trimesh.Trimesh, "export", failing_export)
     before = folder_snapshot(tmp_path)
-    code, _, err = run_cli(capsys, model, "-o", str(tmp_path / "cage.obj"), "--vertices", "60", "--device", "cpu",
+    code, _, err = run_cli(capsys, model, "-o", str(tmp_path / "cage.obj"), "--vertices", "60", "--device", TEST_DEVICE,
                            "-q")
     assert code != cli.EXIT_VALID
     assert "No space left on device" in error_line(err)
@@ -446,7 +447,7 @@ def _run_module(*argv: str, cwd) -> subprocess.CompletedProcess:
 
 def test_process_exit_codes(tmp_path, model):
     cage = tmp_path / "cage.obj"
-    ok = _run_module(model, "-o", str(cage), "--vertices", "60", "--device", "cpu", cwd=tmp_path)
+    ok = _run_module(model, "-o", str(cage), "--vertices", "60", "--device", TEST_DEVICE, cwd=tmp_path)
     assert ok.returncode == 0, ok.stderr
     assert "Traceback" not in ok.stderr
     assert f"wrote {cage}" in ok.stdout
@@ -461,7 +462,7 @@ def test_process_exit_codes(tmp_path, model):
 
 
 def test_process_quiet_prints_nothing_on_stdout(tmp_path, model):
-    done = _run_module(model, "-o", str(tmp_path / "cage.obj"), "--vertices", "60", "--device", "cpu", "-q",
+    done = _run_module(model, "-o", str(tmp_path / "cage.obj"), "--vertices", "60", "--device", TEST_DEVICE, "-q",
                        cwd=tmp_path)
     assert done.returncode == 0, done.stderr
     assert done.stdout == ""
@@ -478,7 +479,7 @@ def test_flat_inputs_get_a_thin_shell(tmp_path, text):
     source = _write(tmp_path / "flat.obj", text)
     out = tmp_path / "cage.obj"
     report = tmp_path / "report.json"
-    code = cli.main(["generate", source, "-o", str(out), "--vertices", "40", "--device", "cpu", "-q",
+    code = cli.main(["generate", source, "-o", str(out), "--vertices", "40", "--device", TEST_DEVICE, "-q",
                      "--report", str(report)])
     assert code == 0 and out.is_file()
     data = json.loads(report.read_text())
@@ -488,7 +489,7 @@ def test_flat_inputs_get_a_thin_shell(tmp_path, text):
 @pytest.mark.parametrize("strategy", ["paper", "envelope", "hull"])
 def test_strategy_option_names_the_start(tmp_path, strategy):
     out, report = tmp_path / "cage.obj", tmp_path / "report.json"
-    code = cli.main(["generate", "-o", str(out), "--vertices", "100", "--strategy", strategy, "--device", "cpu",
+    code = cli.main(["generate", "-o", str(out), "--vertices", "100", "--strategy", strategy, "--device", TEST_DEVICE,
                      "-q", "--report", str(report)])
     data = json.loads(report.read_text())
     assert code == 0 and data["strategy"] == strategy and [a["strategy"] for a in data["attempts"]] == [strategy]
@@ -497,6 +498,7 @@ def test_strategy_option_names_the_start(tmp_path, strategy):
 CUDA_AVAILABLE = wp.is_cuda_available()
 
 
+@pytest.mark.skipif(TEST_DEVICE != "cpu", reason="about runs on the CPU")
 @pytest.mark.parametrize("device", [["--device", "cpu"], [], ["--device", "cpu", "-q"]], ids=["cpu", "default", "quiet"])
 def test_process_says_nothing_about_cuda_unless_asked(tmp_path, model, device):
     if not device and CUDA_AVAILABLE:

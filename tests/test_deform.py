@@ -12,6 +12,7 @@ import warp as wp
 import warpcage
 from warpcage.cli import bundled_model, main
 from warpcage.kernels.coordinates import deform_point_mvc
+from conftest import TEST_DEVICE
 
 REPO = Path(__file__).resolve().parents[1]
 METHODS = ("mvc", "green")
@@ -21,8 +22,8 @@ METHODS = ("mvc", "green")
 def spot():
     """The bundled Spot (2930 vertices) and a valid cage of about 100 vertices around it."""
     V, F = warpcage.load_mesh(bundled_model())
-    with wp.ScopedDevice("cpu"):
-        result = warpcage.generate_cage(V, F, vertices=100, device="cpu")
+    with wp.ScopedDevice(TEST_DEVICE):
+        result = warpcage.generate_cage(V, F, vertices=100, device=TEST_DEVICE)
     assert result.valid
     cage_V, cage_F = result.numpy()
     return V, F, cage_V, cage_F
@@ -182,7 +183,7 @@ def test_cli_deform(spot, tmp_path, capsys):
     warpcage.save_mesh(cage, cage_V, cage_F)
     R = rotation([0, 1, 0], 0.5)
     warpcage.save_mesh(moved, cage_V @ R.T, cage_F)
-    assert main(["deform", str(model), str(cage), str(moved), "-o", str(out), "--method", "green", "--device", "cpu"]) == 0
+    assert main(["deform", str(model), str(cage), str(moved), "-o", str(out), "--method", "green", "--device", TEST_DEVICE]) == 0
     out_V, _ = warpcage.load_mesh(out)
     np.testing.assert_allclose(out_V, V @ R.T, atol=1e-9)
     assert "wrote" in capsys.readouterr().out
@@ -193,9 +194,9 @@ def test_cli_deform_mismatched_cage_exits_2(spot, tmp_path, capsys):
     model, cage, other, out = (tmp_path / name for name in ("model.ply", "cage.ply", "other.ply", "out.ply"))
     warpcage.save_mesh(model, V, F)
     warpcage.save_mesh(cage, cage_V, cage_F)
-    small = warpcage.generate_cage(V, F, vertices=40, device="cpu")
+    small = warpcage.generate_cage(V, F, vertices=40, device=TEST_DEVICE)
     warpcage.save_mesh(other, *small.numpy())
-    assert main(["deform", str(model), str(cage), str(other), "-o", str(out), "--device", "cpu"]) == 2
+    assert main(["deform", str(model), str(cage), str(other), "-o", str(out), "--device", TEST_DEVICE]) == 2
     error = capsys.readouterr().err.strip()
     assert len(error.splitlines()) == 1 and "must have the vertices and faces of the cage" in error
     assert not out.exists()
@@ -206,9 +207,9 @@ def test_cli_deform_outside_model_exits_2(spot, tmp_path, capsys):
     model, cage, out = (tmp_path / name for name in ("model.ply", "cage.ply", "out.ply"))
     warpcage.save_mesh(model, V * 3, F)
     warpcage.save_mesh(cage, cage_V, cage_F)
-    assert main(["deform", str(model), str(cage), str(cage), "-o", str(out), "--device", "cpu"]) == 2
+    assert main(["deform", str(model), str(cage), str(cage), "-o", str(out), "--device", TEST_DEVICE]) == 2
     assert "outside the cage" in capsys.readouterr().err
-    assert main(["deform", str(model), str(cage), str(cage), "-o", str(out), "--device", "cpu", "--allow-outside"]) == 0
+    assert main(["deform", str(model), str(cage), str(cage), "-o", str(out), "--device", TEST_DEVICE, "--allow-outside"]) == 0
     assert out.exists()
 
 
@@ -218,7 +219,7 @@ def test_simulation_example_writes_frames(tmp_path):
     spec.loader.exec_module(example)
     sheet = tmp_path / "sheet.png"
     frames = example.main(["--frames", "3", "--size", "64", "--cage-vertices", "60", "--steps", "20",
-                           "--out-dir", str(tmp_path), "--sheet", str(sheet), "--device", "cpu"])
+                           "--out-dir", str(tmp_path), "--sheet", str(sheet), "--device", TEST_DEVICE])
     assert len(frames) == 3 and sheet.exists()
     for path in frames + [sheet]:
         assert Path(path).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

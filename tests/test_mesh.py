@@ -22,6 +22,7 @@ from warpcage.mesh import (
     numeric_array,
     save_mesh,
     signed_volume,
+    sorted_distinct_rows,
 )
 
 FLOAT32_EPS = float(np.finfo(np.float32).eps)
@@ -313,7 +314,7 @@ def test_clean_mesh_merges_only_exact_duplicates():
     assert len(V2) == 8 and len(F2) == 12
 
 
-def test_clean_mesh_merges_signed_zeros_and_keeps_vertex_order():
+def test_clean_mesh_merges_signed_zeros():
     V, F = box()
     V = V - V[0]  # vertex 0 at the origin
     V_in = np.concatenate([V, -V[[0]]])  # -0.0 in every coordinate: the same position
@@ -322,8 +323,17 @@ def test_clean_mesh_merges_signed_zeros_and_keeps_vertex_order():
     F_in[face, F[face] == 0] = 8  # one face uses the -0.0 copy
     V2, F2, record = clean_mesh(V_in, F_in)
     assert record.merged_vertices == 1 and record.unreferenced_vertices == 0
-    np.testing.assert_array_equal(V2, V)  # first occurrences, in their input order
     assert face_keys(V2, F2) == face_keys(V, F)
+
+
+@pytest.mark.parametrize("seed", range(10))
+def test_sorted_distinct_rows_is_numpy_unique(seed):
+    rng = np.random.default_rng(seed)
+    A = rng.integers(-2, 3, size=(int(rng.integers(1, 80)), 3)).astype(np.float64) * 0.5
+    unique, inverse = sorted_distinct_rows(A)
+    expected, expected_inverse = np.unique(A, axis=0, return_inverse=True)
+    np.testing.assert_array_equal(unique, expected)
+    np.testing.assert_array_equal(inverse, expected_inverse.reshape(-1))
 
 
 @pytest.mark.parametrize("seed", range(20))
@@ -356,7 +366,7 @@ def test_clean_mesh_reorients_an_inside_out_closed_mesh():
     V2, F2, record = clean_mesh(V, inside_out)
 
     assert record.reoriented is True
-    assert signed_volume(V2, F2) == pytest.approx(2.0)
+    assert signed_volume(V2, F2) == pytest.approx(2.0) == record.volume
     assert face_keys(V2, F2) == face_keys(V, F)
 
 
@@ -365,6 +375,8 @@ def test_clean_mesh_does_not_reorient_an_outward_mesh():
     V2, F2, record = clean_mesh(V, F)
     assert record.reoriented is False
     assert signed_volume(V2, F2) == pytest.approx(signed_volume(V, F)) and signed_volume(V2, F2) > 0
+    assert record.volume == pytest.approx(signed_volume(V2, F2))
+    assert clean_mesh(V, F[1:])[2].volume == 0.0  # an open mesh encloses nothing
 
 
 def test_clean_mesh_does_not_reorient_an_open_mesh():

@@ -17,6 +17,7 @@ from synthetic import icosphere, perturbed_sphere
 from warpcage.device import resolve_device
 from warpcage.mesh import InputError
 from warpcage.options import CageOptions, check_options
+from conftest import TEST_DEVICE
 
 CUDA_AVAILABLE = wp.is_cuda_available()
 
@@ -33,7 +34,7 @@ def test_defaults_match_generate_cage(device):
 def test_numpy_scalars_become_python_types():
     options = check_options(vertices=np.int64(300), max_steps=np.int32(4), max_growth=np.float32(2.0),
                             time_limit=np.float64(1.5), tighten=np.bool_(False), weights=np.full(4, 0.25),
-                            device="cpu")
+                            device=TEST_DEVICE)
     assert type(options.vertices) is int and options.vertices == 300
     assert type(options.max_steps) is int and type(options.max_growth) is float
     assert type(options.time_limit) is float and options.tighten is False
@@ -42,7 +43,7 @@ def test_numpy_scalars_become_python_types():
 
 def test_initial_cage_as_a_mesh_becomes_a_pair():
     V, F = icosphere(1)
-    V0, F0 = check_options(initial_cage=trimesh.Trimesh(V, F, process=False), device="cpu").initial_cage
+    V0, F0 = check_options(initial_cage=trimesh.Trimesh(V, F, process=False), device=TEST_DEVICE).initial_cage
     np.testing.assert_array_equal(V0, V)
     np.testing.assert_array_equal(F0, F)
 
@@ -107,7 +108,7 @@ def test_generate_cage_checks_options_before_any_work(kwargs, fragment, monkeypa
 ])
 def test_generate_cage_bad_arrays_are_one_input_error(args, fragment):
     with pytest.raises(InputError) as info:
-        warpcage.generate_cage(*args, vertices=40, device="cpu")
+        warpcage.generate_cage(*args, vertices=40, device=TEST_DEVICE)
     assert fragment in str(info.value) and "\n" not in str(info.value)
 
 

@@ -15,6 +15,7 @@ from warpcage.audit import audit_cage
 from warpcage.mesh import InputError, clean_mesh
 
 from synthetic import icosphere, perturbed_sphere
+from conftest import TEST_DEVICE
 
 CLOSED_MODELS = ["bunny", "spot", "hand_smpl", "hook", "three_holes", "fandisk", "adis16480", "rabbit_parts", "igea"]
 OPEN_OR_RAW_MODELS = ["camelhead", "beetle", "bunny_raw_zipper"]
@@ -153,10 +154,10 @@ def test_fallback_off_reports_failure_plainly(loaded, device):
 
 def test_a_valid_cage_given_without_offset_comes_back_unchanged():
     V, F = icosphere(2)
-    first = warpcage.generate_cage(V, F, vertices=60, device="cpu")
+    first = warpcage.generate_cage(V, F, vertices=60, device=TEST_DEVICE)
     assert first.valid
-    again = warpcage.generate_cage(V, F, initial_cage=first.numpy(), offset=False, tighten=False, device="cpu")
+    again = warpcage.generate_cage(V, F, initial_cage=first.numpy(), offset=False, tighten=False, device=TEST_DEVICE)
     assert again.valid and again.report.strategy == "given"
     assert np.array_equal(again.numpy()[0], first.numpy()[0]) and np.array_equal(again.numpy()[1], first.numpy()[1])
-    moved = warpcage.generate_cage(V, F, initial_cage=first.numpy(), tighten=False, device="cpu")
+    moved = warpcage.generate_cage(V, F, initial_cage=first.numpy(), tighten=False, device=TEST_DEVICE)
     assert not np.array_equal(moved.numpy()[0], first.numpy()[0])  # the default offsets it again

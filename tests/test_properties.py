@@ -22,6 +22,7 @@ from synthetic import box, perturbed_sphere, torus
 from warpcage import cli, generate_cage
 from warpcage.audit import audit_cage
 from warpcage.mesh import load_mesh, save_mesh
+from conftest import TEST_DEVICE
 
 pytest.importorskip("pymeshlab", reason="decimation and the audit need pymeshlab")
 
@@ -154,7 +155,7 @@ def test_cli_leaves_a_valid_cage_or_no_file(mesh, transform, target, ext):
         save_mesh(model, apply(transform, V), F)
         out, err = io.StringIO(), io.StringIO()
         with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-            code = cli.main(["generate", model, "-o", cage, "--vertices", str(target), "--device", "cpu", "-q",
+            code = cli.main(["generate", model, "-o", cage, "--vertices", str(target), "--device", TEST_DEVICE, "-q",
                              "--report", report])
         assert "Traceback" not in err.getvalue()
         assert code in (cli.EXIT_VALID, cli.EXIT_INVALID), err.getvalue()

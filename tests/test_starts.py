@@ -12,6 +12,7 @@ from warpcage.starts import plan
 
 from synthetic import perturbed_sphere
 from test_envelope import INPUTS
+from conftest import TEST_DEVICE
 
 pytest.importorskip("pymeshlab")
 
@@ -38,13 +39,13 @@ def test_named_strategy_is_tried_alone():
 def test_unknown_strategy_is_an_input_error():
     V, F = perturbed_sphere(0, subdivisions=2)
     with pytest.raises(InputError, match="unknown strategy 'fast'"):
-        warpcage.generate_cage(V, F, vertices=50, strategy="fast", device="cpu")
+        warpcage.generate_cage(V, F, vertices=50, strategy="fast", device=TEST_DEVICE)
 
 
 @pytest.mark.parametrize("strategy", ["paper", "envelope", "hull"])
 def test_every_strategy_gives_an_audited_cage(strategy):
     V, F = perturbed_sphere(3, subdivisions=3)
-    result = warpcage.generate_cage(V, F, vertices=80, strategy=strategy, device="cpu")
+    result = warpcage.generate_cage(V, F, vertices=80, strategy=strategy, device=TEST_DEVICE)
     assert result.valid, result.report.status
     assert result.report.strategy == strategy
     assert [a["strategy"] for a in result.report.attempts] == [strategy]  # the first try made it
@@ -55,7 +56,7 @@ def test_every_strategy_gives_an_audited_cage(strategy):
 @pytest.mark.parametrize("name", INPUTS)
 def test_auto_cages_every_kind_of_input_from_the_envelope(name):
     V, F = INPUTS[name]()
-    result = warpcage.generate_cage(V, F, vertices=100, device="cpu")
+    result = warpcage.generate_cage(V, F, vertices=100, device=TEST_DEVICE)
     assert result.valid, result.report.status
     assert result.report.strategy == "envelope"  # no wasted attempt at the paper's start
     assert result.report.attempts[0]["strategy"] == "envelope"
@@ -64,8 +65,8 @@ def test_auto_cages_every_kind_of_input_from_the_envelope(name):
 
 def test_weights_still_set_the_distance_on_the_envelope_start():
     V, F = INPUTS["open"]()
-    tight = warpcage.generate_cage(V, F, vertices=100, weights="tight", device="cpu").report
-    loose = warpcage.generate_cage(V, F, vertices=100, weights="loose", device="cpu").report
+    tight = warpcage.generate_cage(V, F, vertices=100, weights="tight", device=TEST_DEVICE).report
+    loose = warpcage.generate_cage(V, F, vertices=100, weights="loose", device=TEST_DEVICE).report
     assert tight.strategy == loose.strategy == "envelope"
     assert loose.distances["model_to_cage_mean"] > 1.2 * tight.distances["model_to_cage_mean"]
 
@@ -82,7 +83,7 @@ def test_stalled_start_falls_through_to_the_next(monkeypatch):
 
     monkeypatch.setattr(pipeline, "paper_start", broken)
     V, F = perturbed_sphere(5, subdivisions=3)
-    result = warpcage.generate_cage(V, F, vertices=80, max_iterations=1, device="cpu")
+    result = warpcage.generate_cage(V, F, vertices=80, max_iterations=1, device=TEST_DEVICE)
     assert [a["strategy"] for a in result.report.attempts] == ["paper", "envelope"]  # the first envelope made it
     assert [a["valid"] for a in result.report.attempts] == [False, True]
     assert result.valid and result.report.strategy == "envelope"
@@ -104,7 +105,7 @@ def test_a_failed_envelope_is_tried_for_shape_then_wider(monkeypatch):
 
     monkeypatch.setattr(pipeline, "envelope_start", recording)
     V, F = INPUTS["open"]()
-    result = warpcage.generate_cage(V, F, vertices=80, max_iterations=1, device="cpu")
+    result = warpcage.generate_cage(V, F, vertices=80, max_iterations=1, device=TEST_DEVICE)
     assert tries == [0, 1, 2]
     assert [a["strategy"] for a in result.report.attempts] == ["envelope"] * 3
     assert result.valid and result.report.initial_cage["envelope"]["widen"] == 2.0
@@ -113,8 +114,8 @@ def test_a_failed_envelope_is_tried_for_shape_then_wider(monkeypatch):
 def test_hull_shrinking_keeps_to_the_time_limit():
     """With no time left the hull is not shrunk at all: still a valid cage, and said so."""
     V, F = perturbed_sphere(3, subdivisions=3)
-    free = warpcage.generate_cage(V, F, vertices=80, strategy="hull", device="cpu")
-    rushed = warpcage.generate_cage(V, F, vertices=80, strategy="hull", time_limit=1e-6, device="cpu")
+    free = warpcage.generate_cage(V, F, vertices=80, strategy="hull", device=TEST_DEVICE)
+    rushed = warpcage.generate_cage(V, F, vertices=80, strategy="hull", time_limit=1e-6, device=TEST_DEVICE)
     assert free.valid and rushed.valid
     assert rushed.report.attempts[0]["stopped"] == "time limit" and free.report.attempts[0]["stopped"] == "done"
     assert rushed.report.initial_cage["moves"] == 0 < free.report.initial_cage["moves"]

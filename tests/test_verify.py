@@ -99,9 +99,19 @@ def test_broken_cage_confirms_within_the_budget(sphere, monkeypatch):
     monkeypatch.setattr(verify_module, "COMPONENT_SAMPLE", 10)
     capped = verify_cage(*cut, V, F, model)
     assert exact.counts["model_vertices_outside"] > 10
-    assert capped.details["winding_method"] == "fast winding number, confirmed exactly on a sample"
+    assert capped.details["winding_method"] == "fast sign, confirmed exactly on a sample"
     assert sizes and max(sizes) <= 10
     assert capped.counts["model_vertices_outside"] == exact.counts["model_vertices_outside"]
+
+
+def test_large_open_cage_has_no_outside_count(sphere, monkeypatch):
+    V, F, model = sphere
+    cage_V, cage_F = box((-1.5, -1.5, -1.5), (1.5, 1.5, 1.5))
+    monkeypatch.setattr(verify_module, "EXACT_WINDING_BUDGET", 0)
+    check = verify_cage(cage_V, cage_F[1:], V, F, model)
+    assert not check.valid and check.counts["model_vertices_outside"] == -1
+    assert check.details["winding_method"] == "not counted: the cage is not closed"
+    assert "3 open edges" in check.problems() and not any("outside" in p for p in check.problems())
 
 
 def test_clear_cage_decides_whole_components():

@@ -14,6 +14,7 @@ import warpcage
 from warpcage import cli
 from warpcage.mesh import load_mesh, save_mesh
 from warpcage.pipeline import generate_cage
+from conftest import TEST_DEVICE
 
 
 def run(capsys, *argv: str) -> tuple[int, str, str]:
@@ -21,7 +22,7 @@ def run(capsys, *argv: str) -> tuple[int, str, str]:
 
 
 def verify_json(capsys, model, cage) -> tuple[int, dict]:
-    code, out, err = run(capsys, "verify", str(model), str(cage), "--json", "--device", "cpu")
+    code, out, err = run(capsys, "verify", str(model), str(cage), "--json", "--device", TEST_DEVICE)
     assert "Traceback" not in err
     return code, json.loads(out)
 
@@ -31,7 +32,7 @@ def spot_cage(tmp_path_factory) -> tuple[str, str]:
     """The bundled model and a valid 100-vertex cage of it, as files."""
     folder = tmp_path_factory.mktemp("verify")
     V, F = load_mesh(cli.bundled_model())
-    result = generate_cage(V, F, vertices=100, device="cpu")
+    result = generate_cage(V, F, vertices=100, device=TEST_DEVICE)
     assert result.valid
     save_mesh(folder / "cage.ply", *result.numpy())
     return cli.bundled_model(), str(folder / "cage.ply")
@@ -39,7 +40,7 @@ def spot_cage(tmp_path_factory) -> tuple[str, str]:
 
 def test_valid_cage_exits_0(capsys, spot_cage):
     model, cage = spot_cage
-    code, out, _ = run(capsys, "verify", model, cage, "--device", "cpu")
+    code, out, _ = run(capsys, "verify", model, cage, "--device", TEST_DEVICE)
     assert code == cli.EXIT_VALID and out.startswith("valid cage\n")
     code, report = verify_json(capsys, model, cage)
     assert code == cli.EXIT_VALID and report["valid"] is True and report["problems"] == []
@@ -86,7 +87,7 @@ def test_cage_with_a_face_removed(capsys, spot_cage, tmp_path):
     assert code == cli.EXIT_INVALID and report["valid"] is False
     assert report["counts"]["boundary_edges"] == 3
     assert "3 open edges" in report["problems"]
-    code, out, _ = run(capsys, "verify", model, str(tmp_path / "open.ply"), "--device", "cpu")
+    code, out, _ = run(capsys, "verify", model, str(tmp_path / "open.ply"), "--device", TEST_DEVICE)
     assert code == cli.EXIT_INVALID and out.startswith("NOT A VALID CAGE: 3 open edges")
 
 
@@ -104,7 +105,7 @@ def test_unreadable_files_exit_2(capsys, spot_cage, tmp_path):
     model, cage = spot_cage
     (tmp_path / "junk.obj").write_text("this is not a mesh\n")
     for args in ((model, str(tmp_path / "missing.ply")), (str(tmp_path / "junk.obj"), cage), (model, str(tmp_path))):
-        code, out, err = run(capsys, "verify", *args, "--device", "cpu")
+        code, out, err = run(capsys, "verify", *args, "--device", TEST_DEVICE)
         assert code == cli.EXIT_USAGE and out == ""
         assert "Traceback" not in err and err.strip().splitlines()[-1].startswith("warpcage: error: ")
 
@@ -121,7 +122,7 @@ def test_version(capsys):
 def test_generate_report_records_the_input(capsys, tmp_path):
     model = cli.bundled_model()
     code, _, err = run(capsys, "generate", model, "-o", str(tmp_path / "c.ply"), "--vertices", "60",
-                       "--device", "cpu", "-q", "--report", str(tmp_path / "r.json"))
+                       "--device", TEST_DEVICE, "-q", "--report", str(tmp_path / "r.json"))
     assert code == cli.EXIT_VALID, err
     report = json.loads((tmp_path / "r.json").read_text())
     assert report["input"]["sha256"] == hashlib.sha256(open(model, "rb").read()).hexdigest()

@@ -34,6 +34,7 @@ class CleanupRecord:
     reoriented: bool = False
     closed: bool = False  # every edge in two faces, consistently oriented
     flat: bool = False  # all vertices on one plane
+    volume: float = 0.0  # enclosed volume of a closed result (0 when open); not part of the report
     extra: dict = field(default_factory=dict)
 
     def as_dict(self) -> dict:
@@ -204,11 +205,9 @@ def clean_mesh(V, F) -> tuple[np.ndarray, np.ndarray, CleanupRecord]:
     record = CleanupRecord(input_vertices=len(V), input_faces=len(F))
 
     # Exact duplicates only: welding by a tolerance would change the geometry we must enclose.
-    first, inverse = distinct_rows(V + 0.0)  # + 0.0: -0.0 becomes 0.0, the same position
-    record.merged_vertices = len(V) - len(first)
-    if len(first) < len(V):
-        F = inverse[F]
-        V = V[first]
+    V, inverse = sorted_distinct_rows(V)
+    record.merged_vertices = record.input_vertices - len(V)
+    F = inverse[F]
 
     diag = bbox_diagonal(V)
     if diag == 0.0:
@@ -225,11 +224,14 @@ def clean_mesh(V, F) -> tuple[np.ndarray, np.ndarray, CleanupRecord]:
         F = F[first]
 
     closed = bool(len(F)) and is_closed(F)
-    if closed and signed_volume(V, F) < 0.0:
+    corner = V[F[:, 0]]
+    normal = np.cross(V[F[:, 1]] - corner, V[F[:, 2]] - corner)  # twice the area, for volume and area both
+    volume = float(np.einsum("ij,ij->", corner, normal)) / 6.0 if closed else 0.0  # a . (b - a) x (c - a) = a . b x c
+    if volume < 0.0:
         F = F[:, ::-1].copy()
-        record.reoriented = True
+        record.reoriented, volume = True, -volume
 
-    area2 = np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
+    area2 = np.sqrt(np.einsum("ij,ij->i", normal, normal))
     zero_area = area2 <= 1e-14 * diag * diag
     record.degenerate_faces = int(topo_degenerate.sum() + zero_area.sum())
     if zero_area.any():
@@ -239,6 +241,7 @@ def clean_mesh(V, F) -> tuple[np.ndarray, np.ndarray, CleanupRecord]:
 
     V, F, record.unreferenced_vertices = _drop_unreferenced(V, F)
     record.closed = is_closed(F) if zero_area.any() else closed  # renumbering keeps closedness
+    record.volume = volume if record.closed and not zero_area.any() else signed_volume(V, F) if record.closed else 0.0
     record.flat = is_planar(V)  # flat sheets get a thin shell from the envelope start
     return V, F, record
 
@@ -280,6 +283,25 @@ def is_planar(V: np.ndarray) -> bool:
 def is_closed(F: np.ndarray) -> bool:
     """Every undirected edge has exactly two faces and every directed edge appears once."""
     return is_closed_oriented(F)
+
+
+def sorted_distinct_rows(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``np.unique(A, axis=0, return_inverse=True)`` for a float array ``A`` (n, k), about twice
+    as fast: one ``lexsort`` of the columns instead of a sort of structured rows.
+
+    Returns
+    -------
+    unique : (u, k) array, the distinct rows in lexicographic order
+    inverse : (n,) int64 array, for each row the index of its equal in ``unique``
+    """
+    order = np.lexsort(A.T[::-1])  # the first column is the primary key
+    rows = A[order]
+    starts = np.empty(len(A), dtype=bool)
+    starts[:1] = True
+    np.any(rows[1:] != rows[:-1], axis=1, out=starts[1:])
+    inverse = np.empty(len(A), dtype=np.int64)
+    inverse[order] = np.cumsum(starts) - 1
+    return rows[starts], inverse
 
 
 def _row_hash(A: np.ndarray) -> np.ndarray:

@@ -173,7 +173,7 @@ def generate_cage(
         with watch.stage("bvh"):
             model = device_mesh(model_V, model_F, winding=True)
             model.signed = cleanup.closed  # an open model has no inside: only its distance counts
-            facts = model_facts(model_V, model_F, closed=cleanup.closed)
+            facts = model_facts(model_V, model_F, closed=cleanup.closed, volume=cleanup.volume)
             report.input["components"] = facts.components
             wp.synchronize_device(o.device)  # CUDA builds the BVH asynchronously: charge it to this stage
         starts = ["given"] if given is not None else plan(o.strategy, cleanup.closed, cleanup.flat,

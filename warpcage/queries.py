@@ -50,17 +50,19 @@ def segments_hitting(target: DeviceMesh, V, segments: np.ndarray) -> np.ndarray:
     return download(out).astype(np.int64)
 
 
-def nearest_on(target: DeviceMesh, points, with_sign: bool, normals: bool = True):
+def nearest_on(target: DeviceMesh, points, with_sign: bool | str, normals: bool = True):
     """Closest points ``(k, 3)`` on ``target`` to ``points`` (numpy or device), their face normals
     ``(k, 3)`` (None unless ``normals``) and inside flags ``(k,)`` (all False unless ``with_sign``,
-    and where ``target`` is not ``signed``: an open model has no inside)."""
-    with_sign = with_sign and target.signed
+    and where ``target`` is not ``signed``: an open model has no inside). ``with_sign`` True signs
+    by the BVH winding number; ``"normal"`` by the pseudo-normal at the closest point, several
+    times cheaper and sound only for a closed ``target``."""
+    with_sign = (2 if with_sign == "normal" else int(bool(with_sign))) if target.signed else 0
     k = len(points)
     if k == 0:
         return np.zeros((0, 3)), np.zeros((0, 3)) if normals else None, np.zeros(0, dtype=bool)
     both, (nearest, normal) = empty_together([(k, wp.vec3d), (k, wp.vec3d)])  # one download for the two
     inside = wp.empty(k, dtype=wp.int32)
-    wp.launch(nearest_points, dim=k, inputs=[target.id, vec3d_array(points), 1.0e30, int(with_sign)],
+    wp.launch(nearest_points, dim=k, inputs=[target.id, vec3d_array(points), 1.0e30, with_sign],
               outputs=[nearest, normal, inside])
     if normals:
         nearest, normal = np.split(download(both).reshape(2 * k, 3), 2)

@@ -10,8 +10,9 @@ Enclosure: the exact (float64, all-faces) winding number decides. When the cage 
 the model nowhere, each connected component of the model lies wholly on one side of it, so one exact
 winding number per component (and a small fixed sample, as a guard) decides every vertex. Otherwise
 the cage is invalid anyway, and the count of outside vertices for the report is exact when that is
-cheap (``EXACT_WINDING_BUDGET`` point-triangle pairs), else the BVH fast winding number confirmed
-exactly wherever it says outside.
+cheap (``EXACT_WINDING_BUDGET`` point-triangle pairs); else, for a closed cage, the sign from the
+cage's pseudo-normals, confirmed exactly within that budget, so that checking a broken cage costs
+no more than checking a valid one; an open cage's count is -1 (it has no inside).
 """
 
 from __future__ import annotations
@@ -52,11 +53,14 @@ class ModelFacts:
         return int(len(np.unique(self.labels)))
 
 
-def model_facts(model_V: np.ndarray, model_F: np.ndarray, closed: bool | None = None) -> ModelFacts:
-    """:class:`ModelFacts` of the model; ``closed`` when already known (the clean-up tells it)."""
+def model_facts(model_V: np.ndarray, model_F: np.ndarray, closed: bool | None = None,
+                volume: float | None = None) -> ModelFacts:
+    """:class:`ModelFacts` of the model; ``closed`` and ``volume`` where already known (the
+    clean-up tells them)."""
     closed = is_closed(model_F) if closed is None else bool(closed)
-    return ModelFacts(closed, connected_components(model_F, len(model_V)),
-                      signed_volume(model_V, model_F) if closed else 0.0)
+    if volume is None:
+        volume = signed_volume(model_V, model_F) if closed else 0.0
+    return ModelFacts(closed, connected_components(model_F, len(model_V)), float(volume) if closed else 0.0)
 
 
 @dataclass
@@ -168,12 +172,17 @@ def verify_cage(V: np.ndarray, F: np.ndarray, model_V: np.ndarray, model_F: np.n
     if closed and counts["cage_model_intersections"] == 0:
         nearest = nearest_on(cage, model.points, with_sign=False, normals=False)[0]
         outside, method = _outside_by_component(V, F, model_V, facts.labels)
-    else:  # already invalid: count the outside vertices for the report
-        exact = len(model_V) * len(F) <= EXACT_WINDING_BUDGET
-        nearest, _, fast_inside = nearest_on(cage, model.points, with_sign=not exact, normals=False)
-        outside, method = _model_vertices_outside(V, F, model_V, None if exact else fast_inside)
-    counts["model_vertices_outside"] = int(outside.sum())
-    details["outside_vertices"] = np.flatnonzero(outside)
+    elif len(model_V) * len(F) <= EXACT_WINDING_BUDGET:  # already invalid, and small: count exactly
+        nearest = nearest_on(cage, model.points, with_sign=False, normals=False)[0]
+        outside, method = exact_winding(model_V, V, F) < 0.5, "exact"
+    elif closed:  # already invalid: a fast count for the report, confirmed within the budget
+        nearest, _, fast_inside = nearest_on(cage, model.points, with_sign="normal", normals=False)
+        outside, method = _model_vertices_outside(V, F, model_V, fast_inside)
+    else:  # an open cage has no inside to count against
+        nearest, outside, method = nearest_on(cage, model.points, with_sign=False, normals=False)[0], None, \
+            "not counted: the cage is not closed"
+    counts["model_vertices_outside"] = -1 if outside is None else int(outside.sum())
+    details["outside_vertices"] = np.zeros(0, dtype=np.int64) if outside is None else np.flatnonzero(outside)
     details["winding_method"] = method
 
     to_cage = np.linalg.norm(nearest - model_V, axis=1)
@@ -216,9 +225,9 @@ def _outside_by_component(V, F, model_V, labels) -> tuple[np.ndarray, str]:
     return outside, "exact per component"
 
 
-def _model_vertices_outside(V, F, model_V, fast_inside: np.ndarray | None) -> tuple[np.ndarray, str]:
-    """Model vertices outside a cage that is open or meets the model: exact at every vertex, or
-    (given the fast signs) the fast sign confirmed exactly on a sample and where it says outside.
+def _model_vertices_outside(V, F, model_V, fast_inside: np.ndarray) -> tuple[np.ndarray, str]:
+    """Model vertices outside a closed cage that meets the model: the fast sign (the cage's
+    pseudo-normals) confirmed exactly on a sample and where it says outside.
 
     The cage is invalid already, so the exact checks stay within ``EXACT_WINDING_BUDGET``
     point-triangle pairs: beyond that the vertices flagged outside are confirmed on an even sample
@@ -226,17 +235,15 @@ def _model_vertices_outside(V, F, model_V, fast_inside: np.ndarray | None) -> tu
     no more to check than a valid one.
     """
     n = len(model_V)
-    if fast_inside is None:
-        return exact_winding(model_V, V, F) < 0.5, "exact"
     points = max(COMPONENT_SAMPLE, EXACT_WINDING_BUDGET // max(len(F), 1))
     flagged = np.flatnonzero(~fast_inside)
     sample_size = min(SAMPLE_SIZE, n)
-    method = "fast winding number, confirmed exactly where outside"
+    method = "fast sign, confirmed exactly where outside"
     if len(flagged) + sample_size > points:
         sample_size = min(sample_size, points // 2)
         keep = min(len(flagged), points - sample_size)
         flagged = flagged[np.linspace(0, len(flagged) - 1, keep).astype(np.int64)]
-        method = "fast winding number, confirmed exactly on a sample"
+        method = "fast sign, confirmed exactly on a sample"
     sample = np.linspace(0, n - 1, sample_size).astype(np.int64)
     confirm = np.unique(np.concatenate([sample, flagged]))
     outside = ~fast_inside
