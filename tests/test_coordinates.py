@@ -170,7 +170,9 @@ def test_points_near_faces_edges_and_vertices(sphere, method, device):
     assert np.isfinite(phi).all() and (psi is None or np.isfinite(psi).all())
     moved = warpcage.deform(binding, V)
     errors = np.abs(moved - points).max(1).reshape(3, -1)  # face, edge, vertex x heights
-    assert errors.max() < 1e-9, errors  # the cage's diagonal is 3.3
+    # the cage's diagonal is 3.3; the CPU stays under 1e-9, CUDA's float64 math gives up to 4.4e-9 for
+    # Green coordinates at 1e-10 from the cage
+    assert errors.max() < 1e-8, errors
 
 
 @pytest.mark.parametrize("method", METHODS)

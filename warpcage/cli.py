@@ -428,10 +428,10 @@ def _batch_executor(args):
 
     from .mesh import InputError
 
+    if len(devices) > 1:  # a usage error first: it holds whatever is installed
+        raise InputError("on a Dask cluster --device takes one device (tasks for cuda ask the resource GPU=1)")
     if importlib.util.find_spec("distributed") is None:
         raise InputError("--scheduler needs dask.distributed: pip install 'warpcage[dask]'")
-    if len(devices) > 1:
-        raise InputError("on a Dask cluster --device takes one device (tasks for cuda ask the resource GPU=1)")
     return DaskExecutor(args.scheduler, devices[0], workers, setup=warm_up)
 
 
