@@ -7,6 +7,12 @@ memory of the process. Writes a JSON file and a Markdown table.
 Usage::
 
     python scripts/large_models.py [--device cpu] [--out docs/benchmarks/large/cpu]
+    python scripts/large_models.py --cli [--out docs/benchmarks/large/cli-cpu]
+
+``--cli`` times ``warpcage generate`` as a user runs it instead: the model written once as binary
+PLY, then one ``python -m warpcage.cli generate MODEL.ply -o cage.obj --report r.json`` per case, wall
+clock from start to exit (imports, reading, every stage, writing), peak memory from the process's
+own resource usage.
 
 On a CUDA device an untimed run of the base model first compiles every kernel (Warp caches them for
 the cases' processes), and each row also gives the peak of Warp's CUDA memory pool.
@@ -49,12 +55,44 @@ def run_case(name: str, vertices: int, device: str) -> dict:
             **({"gpu_memory": gpu_memory(device)} if wp.get_device(device).is_cuda else {})}
 
 
+def run_cli_case(name: str, vertices: int, device: str, folder: Path) -> dict:
+    """``warpcage generate`` on the model written as PLY in ``folder``, in a process of its own."""
+    import os
+
+    model = folder / f"{name}.ply"
+    if not model.exists():
+        from device_stages import load_model
+        from warpcage.mesh import save_mesh
+
+        save_mesh(model, *load_model(name))
+    report_path, cage = folder / f"{name}-{vertices}.json", folder / f"{name}-{vertices}.obj"
+    command = [sys.executable, "-m", "warpcage.cli", "generate", str(model), "-o", str(cage), "--vertices",
+               str(vertices), "--device", device, "-q", "--report", str(report_path)]
+    tic = time.perf_counter()
+    child = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    _, status, usage = os.wait4(child.pid, 0)
+    seconds = time.perf_counter() - tic
+    code = os.waitstatus_to_exitcode(status)
+    if code not in (0, 1) or not report_path.exists():
+        return {"model": name, "vertices": vertices, "error": child.stderr.read().decode().strip().splitlines()[-1:]}
+    report = json.loads(report_path.read_text())
+    return {"model": name, "faces": report["input"]["input_faces"], "vertices": vertices, "valid": code == 0,
+            "strategy": report["strategy"], "attempts": [a["strategy"] for a in report["attempts"]],
+            "cage_vertices": report["final_cage"]["vertices"], "seconds": round(seconds, 2),
+            "stages": report["seconds"], "model_to_cage_max": report["distances"]["model_to_cage_max"],
+            "min_angle": report["quality"]["min_angle"], "peak_rss_mb": round(usage.ru_maxrss / 1024.0, 1),
+            "model_file_mb": round(model.stat().st_size / 2**20, 1)}
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--out", type=Path, default=ROOT / "docs" / "benchmarks" / "large" / "cpu")
+    parser.add_argument("--cli", action="store_true", help="time `warpcage generate` on PLY files, end to end")
     parser.add_argument("--case", default=None, help=argparse.SUPPRESS)  # one case, in a child process
     args = parser.parse_args()
+    if args.cli and args.out == parser.get_default("out"):
+        args.out = args.out.with_name("cli-" + args.out.name)
     if args.case:
         name, vertices = args.case.split(":")
         print(json.dumps(run_case(name, int(vertices), args.device)))
@@ -63,7 +101,18 @@ def main() -> int:
     cases = list(CASES)
     if args.device != "cpu":
         cases.insert(0, ("igea_x4", 2_500))  # compiles the kernels (cached for the timed cases); not reported
+    folder = None
+    if args.cli:
+        import tempfile
+
+        folder = Path(tempfile.mkdtemp(prefix="warpcage-large-"))
     for name, vertices in cases:
+        if args.cli:
+            row = run_cli_case(name, vertices, args.device, folder)
+            print(json.dumps(row), flush=True)
+            if (name, vertices) in CASES:
+                rows.append(row)
+            continue
         done = subprocess.run([sys.executable, __file__, "--device", args.device, "--case", f"{name}:{vertices}"],
                               capture_output=True, text=True)
         row = json.loads(done.stdout.strip().splitlines()[-1]) if done.returncode == 0 else \
@@ -76,8 +125,14 @@ def main() -> int:
 
     info = machine_info({})
     machine = f"{info['cpu']}, {info['usable_cores']} cores, Warp device {args.device}, commit {info['git_commit'][:7]}"
+    if args.device != "cpu":
+        import warp as wp
+
+        gpu = wp.get_device(args.device)
+        machine = f"{gpu.name} (sm_{gpu.arch}, {gpu.total_memory / 2**30:.0f} GiB), {machine}"
     args.out.with_suffix(".json").write_text(json.dumps({"machine": machine, "rows": rows}, indent=1) + "\n")
-    lines = [f"# Large models end to end ({machine})", "",
+    title = "`warpcage generate` on the large models as PLY files" if args.cli else "Large models end to end"
+    lines = [f"# {title} ({machine})", "",
              "| model | faces | target | valid | strategy (attempts) | s | stages (s) | max distance | peak RSS (MB) "
              "| peak GPU pool (MB) |", "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
@@ -87,9 +142,18 @@ def main() -> int:
         stages = ", ".join(f"{k} {v:.1f}" for k, v in r["stages"].items() if k != "total")
         lines.append(f"| {r['model']} | {r['faces']} | {r['vertices']} | {r['valid']} | {r['strategy']} "
                      f"({', '.join(r['attempts'])}) | {r['seconds']:.1f} | {stages} | {r['model_to_cage_max']:.4f} | "
-                     f"{r['peak_rss_mb']:.0f} | {r.get('gpu_memory', {}).get('mempool_high_mb', float('nan')):.0f} |")
+                     f"{r['peak_rss_mb']:.0f} | {_gpu_pool(r)} |")
     args.out.with_suffix(".md").write_text("\n".join(lines) + "\n")
+    if folder is not None:
+        import shutil
+
+        shutil.rmtree(folder)
     return 0
+
+
+def _gpu_pool(row: dict) -> str:
+    high = row.get("gpu_memory", {}).get("mempool_high_mb")
+    return "-" if high is None else f"{high:.0f}"
 
 
 if __name__ == "__main__":

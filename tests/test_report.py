@@ -119,3 +119,11 @@ def test_units_say_what_lengths_are_relative_to(result):
     d = result.report.to_dict()
     assert 0 < d["initial_cage"]["mean_offset"] < 1
     assert 0 < d["distances"]["model_to_cage_max"] < 1
+
+
+def test_report_gives_peak_memory(result, device):
+    memory = result.report.to_dict()["memory"]
+    assert set(memory) == {"peak_host_mb", "peak_device_mb"}
+    assert memory["peak_host_mb"] > 50  # Warp and numpy alone take more
+    assert (memory["peak_device_mb"] is None) == (not device.startswith("cuda"))
+    assert "peak_host_mb" in result.report.units["memory"]

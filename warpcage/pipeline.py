@@ -20,7 +20,7 @@ from .mesh import bbox_diagonal, clean_mesh, closed_cage, mesh_arrays
 from .offset import offset_cage, shorten_offsets, untangle
 from .options import check_options
 from .queries import faces_hitting
-from .report import Report
+from .report import Report, peak_memory
 from .resolve import ResolveOptions, resolve_intersections
 from .shrinkwrap import shrinkwrap_cage
 from .starts import envelope_start, paper_start, plan
@@ -358,6 +358,7 @@ def _fill_report(report: Report, kept: Attempt, model_V, watch: Stopwatch) -> No
     report.distances = check.distances
     report.final_cage = {"vertices": len(kept.V), "faces": len(kept.F)}
     report.seconds = {k: round(v, 4) for k, v in watch.seconds.items()}
+    report.memory = peak_memory(report.device)
     report.seconds["total"] = round(watch.total(), 4)
     if check.valid:
         report.status = "valid"

@@ -33,6 +33,8 @@ UNITS = {
                  "point of the cage, cage_to_model_* from each cage vertex to the nearest point of the model",
     "cage_volume_ratio": "cage volume / model volume (null when the model has no positive volume)",
     "seconds": "wall-clock seconds per stage",
+    "memory": "peak_host_mb: the process's peak resident memory up to the report (MB, where the system tells "
+              "it); peak_device_mb: the peak of Warp's CUDA memory pool in this process (MB, CUDA only)",
 }
 
 
@@ -60,6 +62,7 @@ class Report:
     distances: dict = field(default_factory=dict)
     remaining: dict = field(default_factory=dict)  # where the problems are, if any
     seconds: dict = field(default_factory=dict)  # per stage
+    memory: dict = field(default_factory=dict)  # peak host and device memory of the process, MB
     device: str = ""
     warp_version: str = ""
     output: str = ""  # where the CLI wrote the cage, if it did
@@ -133,9 +136,33 @@ class Report:
             q = self.quality
             lines.append(f"triangles: smallest angle {q['min_angle']:.1f} deg, largest edge ratio {q['max_edge_ratio']:.1f}")
         lines.append("time " + ", ".join(f"{k} {v:.2f}s" for k, v in self.seconds.items()) + f" on {self.device}")
+        peaks = [f"{where} {self.memory[key]:.0f} MB" for key, where in (("peak_host_mb", "host"),
+                 ("peak_device_mb", "device pool")) if self.memory.get(key) is not None]
+        if peaks:
+            lines.append("peak memory: " + ", ".join(peaks))
         if not self.valid:
             lines.append(f"failed: {self.status}")
         return "\n".join(lines)
+
+
+def peak_memory(device: str) -> dict:
+    """The process's peak resident memory so far and, on a CUDA device with Warp's memory pool, the
+    pool's peak, in MB (``None`` where not known)."""
+    import warp as wp
+
+    host = None
+    try:
+        import resource
+        import sys
+
+        # ru_maxrss is in kilobytes on Linux, in bytes on macOS
+        host = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / (2.0 ** 20 if sys.platform == "darwin" else 1024.0)
+    except ImportError:  # Windows
+        pass
+    gpu = wp.get_device(device)
+    pool = wp.get_mempool_used_mem_high(gpu) / 2.0 ** 20 if gpu.is_cuda and wp.is_mempool_enabled(gpu) else None
+    return {"peak_host_mb": None if host is None else round(host, 1),
+            "peak_device_mb": None if pool is None else round(pool, 1)}
 
 
 def file_sha256(path: str | os.PathLike) -> str:
