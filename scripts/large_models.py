@@ -132,7 +132,10 @@ def main() -> int:
         machine = f"{gpu.name} (sm_{gpu.arch}, {gpu.total_memory / 2**30:.0f} GiB), {machine}"
     args.out.with_suffix(".json").write_text(json.dumps({"machine": machine, "rows": rows}, indent=1) + "\n")
     title = "`warpcage generate` on the large models as PLY files" if args.cli else "Large models end to end"
-    lines = [f"# {title} ({machine})", "",
+    note = ("s: wall clock of the `warpcage generate` process, start to exit (imports, reading the PLY, every "
+            "stage, writing the cage and the report); stages: the report's." if args.cli else
+            "s: `generate_cage` from the arrays in memory; stages: the report's.")
+    lines = [f"# {title} ({machine})", "", note, "",
              "| model | faces | target | valid | strategy (attempts) | s | stages (s) | max distance | peak RSS (MB) "
              "| peak GPU pool (MB) |", "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
