@@ -27,6 +27,7 @@ import warp.geometry
 
 from .device import DeviceMesh
 from .kernels.envelope import unsigned_distance
+from .launch import launch_rows
 from .mesh import is_closed, signed_volume
 from .verify import connected_components, exact_winding
 
@@ -70,8 +71,8 @@ def level_set(model: DeviceMesh, lower: np.ndarray, upper: np.ndarray, scale: En
 
     def distance(points: wp.array) -> wp.array:
         out = wp.empty(points.shape[0], dtype=float, device=points.device)
-        wp.launch(unsigned_distance, dim=points.shape[0], inputs=[model.id, points, max_distance], outputs=[out],
-                  device=points.device)
+        launch_rows(unsigned_distance, points.shape[0], [model.id, points, max_distance], [out],
+                    rows=("points", "out_distance"), device=points.device)
         return out
 
     n = np.maximum(np.ceil((upper - lower) / scale.cell).astype(int), 1) + 1

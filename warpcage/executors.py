@@ -20,6 +20,8 @@ from collections import deque
 from dataclasses import dataclass
 from multiprocessing.connection import wait as wait_ready
 
+from .launch import cpu_threads
+
 POLL_SECONDS = 0.5
 STOP_GRACE_SECONDS = 2.0
 STARTED_TOPIC = "warpcage-started"
@@ -62,11 +64,14 @@ class ProcessExecutor:
     def run(self, fn, jobs: list, timeout: float | None = None):
         context = multiprocessing.get_context("spawn")  # CUDA does not survive fork
         pending = deque(jobs)
-        workers = [_LocalWorker(context, fn, self.setup, d) for d in self.devices[: len(jobs)]]
+        devices = self.devices[: len(jobs)]
+        threads = max(1, cpu_threads() // max(len(devices), 1))  # CPU launches share the cores among workers
+        workers = [_LocalWorker(context, fn, self.setup, d, threads) for d in devices]
         try:
             while pending or any(w.job is not None for w in workers):
                 if pending:  # replace the workers that crashed or were stopped
-                    workers = [w if w.alive else _LocalWorker(context, fn, self.setup, w.device) for w in workers]
+                    workers = [w if w.alive else _LocalWorker(context, fn, self.setup, w.device, threads)
+                               for w in workers]
                 for worker in workers:
                     if worker.ready and worker.job is None and pending:
                         worker.start(pending.popleft())
@@ -94,10 +99,10 @@ def _next_wait(workers, timeout: float | None) -> float:
 class _LocalWorker:
     """A worker process, its end of the pipe and the job it runs."""
 
-    def __init__(self, context, fn, setup, device):
+    def __init__(self, context, fn, setup, device, threads: int):
         self.device = device
         self.conn, child = context.Pipe()
-        self.process = context.Process(target=_worker_main, args=(child, fn, setup, device), daemon=True)
+        self.process = context.Process(target=_worker_main, args=(child, fn, setup, device, threads), daemon=True)
         self.process.start()
         child.close()
         self.alive, self.ready = True, False
@@ -142,7 +147,8 @@ class _LocalWorker:
         self.alive = self.ready = False
 
 
-def _worker_main(conn, fn, setup, device) -> None:
+def _worker_main(conn, fn, setup, device, threads: int) -> None:
+    os.environ.setdefault("WARPCAGE_CPU_THREADS", str(threads))  # unless the user chose
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides what an interrupt stops
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(1))  # SystemExit: atomic writes clean up
     try:

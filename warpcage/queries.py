@@ -14,6 +14,7 @@ import warp as wp
 from .device import DeviceMesh, all_indices, device_mesh, int_array, vec3d_array, vec3i_array
 from .kernels.intersect import faces_vs_mesh, segments_vs_mesh
 from .kernels.winding import nearest_points
+from .launch import launch_rows
 from .transfers import download, empty_together, upload
 
 
@@ -62,8 +63,8 @@ def nearest_on(target: DeviceMesh, points, with_sign: bool | str, normals: bool 
         return np.zeros((0, 3)), np.zeros((0, 3)) if normals else None, np.zeros(0, dtype=bool)
     both, (nearest, normal) = empty_together([(k, wp.vec3d), (k, wp.vec3d)])  # one download for the two
     inside = wp.empty(k, dtype=wp.int32)
-    wp.launch(nearest_points, dim=k, inputs=[target.id, vec3d_array(points), 1.0e30, with_sign],
-              outputs=[nearest, normal, inside])
+    launch_rows(nearest_points, k, [target.id, vec3d_array(points), 1.0e30, with_sign], [nearest, normal, inside],
+                rows=("points", "out_nearest", "out_normal", "out_inside"))
     if normals:
         nearest, normal = np.split(download(both).reshape(2 * k, 3), 2)
     else:

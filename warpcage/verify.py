@@ -24,8 +24,9 @@ import warp as wp
 
 from .device import DeviceMesh, device_mesh, vec3d_array
 from .kernels.components import hook_faces, jump_pointers
-from .kernels.winding import winding_numbers
 from .kernels.quality import MIN_ANGLE_DEGREES
+from .kernels.winding import winding_numbers
+from .launch import launch_rows
 from .mesh import bbox_diagonal, is_closed, signed_volume
 from .quality import cage_quality
 from .queries import cage_self_hits, faces_hitting, nearest_on
@@ -96,8 +97,9 @@ def exact_winding(points: np.ndarray, V: np.ndarray, F: np.ndarray) -> np.ndarra
     """Exact generalized winding numbers ``(k,)`` of ``points`` (k, 3) for the mesh ``(V, F)``."""
     out = wp.empty(len(points), dtype=wp.float64)
     if len(points):
-        wp.launch(winding_numbers, dim=len(points), inputs=[vec3d_array(points), vec3d_array(V),
-                  wp.array(np.ascontiguousarray(F, dtype=np.int32), dtype=wp.vec3i)], outputs=[out])
+        launch_rows(winding_numbers, len(points), [vec3d_array(points), vec3d_array(V),
+                    wp.array(np.ascontiguousarray(F, dtype=np.int32), dtype=wp.vec3i)], [out],
+                    rows=("points", "out_winding"))
     return out.numpy()
 
 

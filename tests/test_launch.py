@@ -1,0 +1,60 @@
+"""Row-split launches give the plain launch's result, bit for bit, on any number of threads."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import warp as wp
+
+import warpcage.launch as launch
+from warpcage.device import device_mesh
+from warpcage.kernels.winding import nearest_points, winding_numbers
+
+from synthetic import icosphere
+
+
+def _nearest(points, mesh, split: bool):
+    k = len(points)
+    outs = [wp.empty(k, dtype=wp.vec3d), wp.empty(k, dtype=wp.vec3d), wp.empty(k, dtype=wp.int32)]
+    inputs = [mesh.id, wp.array(points, dtype=wp.vec3d), 1.0e30, 1]
+    if split:
+        launch.launch_rows(nearest_points, k, inputs, outs, rows=("points", "out_nearest", "out_normal", "out_inside"))
+    else:
+        wp.launch(nearest_points, dim=k, inputs=inputs, outputs=outs)
+    return [o.numpy() for o in outs]
+
+
+@pytest.mark.parametrize("threads", ["1", "2", "3", "7"])
+def test_split_launch_is_the_plain_launch(monkeypatch, threads):
+    monkeypatch.setenv("WARPCAGE_CPU_THREADS", threads)
+    monkeypatch.setattr(launch, "MIN_ROWS_PER_CHUNK", 100)  # split even this small launch
+    V, F = icosphere(2)
+    mesh = device_mesh(V, F, winding=True)
+    points = np.random.default_rng(int(threads)).normal(size=(1001, 3))
+    for plain, split in zip(_nearest(points, mesh, False), _nearest(points, mesh, True)):
+        np.testing.assert_array_equal(plain, split)
+
+
+def test_split_launch_of_exact_winding_numbers(monkeypatch):
+    monkeypatch.setenv("WARPCAGE_CPU_THREADS", "4")
+    monkeypatch.setattr(launch, "MIN_ROWS_PER_CHUNK", 10)
+    V, F = icosphere(1)
+    points = np.random.default_rng(1).uniform(-1.5, 1.5, size=(333, 3))
+    args = [wp.array(points, dtype=wp.vec3d), wp.array(V, dtype=wp.vec3d), wp.array(F.astype(np.int32), dtype=wp.vec3i)]
+    plain, split = wp.empty(len(points), dtype=wp.float64), wp.empty(len(points), dtype=wp.float64)
+    wp.launch(winding_numbers, dim=len(points), inputs=args, outputs=[plain])
+    launch.launch_rows(winding_numbers, len(points), args, [split], rows=("points", "out_winding"))
+    np.testing.assert_array_equal(plain.numpy(), split.numpy())
+    assert 0 < (split.numpy() > 0.5).sum() < len(points)  # both inside and outside points
+
+
+def test_unknown_row_names_are_refused():
+    with pytest.raises(ValueError, match="no arguments"):
+        launch.launch_rows(winding_numbers, 1, [], [], rows=("queries",))
+
+
+def test_cpu_threads_follows_the_environment(monkeypatch):
+    monkeypatch.setenv("WARPCAGE_CPU_THREADS", "3")
+    assert launch.cpu_threads() == 3
+    monkeypatch.delenv("WARPCAGE_CPU_THREADS")
+    assert launch.cpu_threads() >= 1

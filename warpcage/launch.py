@@ -1,0 +1,65 @@
+"""Kernel launches over rows, spread across the CPU's cores.
+
+Warp runs a CPU launch on one thread. For a kernel whose threads are independent (each reads
+shared inputs and writes only its own row of the outputs) the rows can be cut into chunks with the
+same result, bit for bit; Warp releases the GIL while a chunk runs, so the chunks run at once, one
+per core. On CUDA, and for launches too small to gain, it is one plain ``wp.launch``.
+
+Used for the large queries: the envelope's distance samples, the nearest point of every model
+vertex on the cage, exact winding numbers.
+"""
+
+from __future__ import annotations
+
+import os
+from concurrent.futures import ThreadPoolExecutor
+
+import warp as wp
+
+MIN_ROWS_PER_CHUNK = 32_768  # below this a second thread costs more than it saves
+
+
+def cpu_threads() -> int:
+    """Threads for CPU launches: ``WARPCAGE_CPU_THREADS`` if set, else the cores this process may use."""
+    given = os.environ.get("WARPCAGE_CPU_THREADS")
+    if given:
+        return max(1, int(given))
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # macOS, Windows
+        return os.cpu_count() or 1
+
+
+def launch_rows(kernel, dim: int, inputs: list, outputs: list, rows: tuple[str, ...], device=None) -> None:
+    """``wp.launch(kernel, dim, inputs, outputs, device)``, split by rows on the CPU.
+
+    Parameters
+    ----------
+    kernel : wp.Kernel
+        Its thread ``i`` reads row ``i`` of the arguments named in ``rows`` (and anything else only
+        as shared input) and writes only row ``i`` of its outputs.
+    rows : tuple of str
+        The argument names whose arrays have one row per thread (outputs among them).
+    device : the Warp device, default the current one.
+    """
+    device = wp.get_device(device)
+    names = [arg.label for arg in kernel.adj.args]
+    unknown = set(rows) - set(names)
+    if unknown:
+        raise ValueError(f"{kernel.key} has no arguments {sorted(unknown)}")
+    chunks = min(cpu_threads(), dim // MIN_ROWS_PER_CHUNK) if device.is_cpu else 1
+    if chunks <= 1:
+        wp.launch(kernel, dim=dim, inputs=inputs, outputs=outputs, device=device)
+        return
+    wp.load_module(kernel.module, device=device)  # compiled or loaded once, before the threads
+    args = list(inputs) + list(outputs)
+    split = [i for i, name in enumerate(names) if name in rows]
+    bounds = [dim * k // chunks for k in range(chunks + 1)]
+
+    def run(start: int, end: int) -> None:
+        part = [a[start:end] if i in split else a for i, a in enumerate(args)]
+        wp.launch(kernel, dim=end - start, inputs=part[:len(inputs)], outputs=part[len(inputs):], device=device)
+
+    with ThreadPoolExecutor(chunks) as pool:
+        for future in [pool.submit(run, a, b) for a, b in zip(bounds[:-1], bounds[1:])]:
+            future.result()
