@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import os
 import tempfile
+from concurrent.futures import ThreadPoolExecutor
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -217,13 +219,15 @@ def clean_mesh(V, F) -> tuple[np.ndarray, np.ndarray, CleanupRecord]:
     topo_degenerate = (F[:, 0] == F[:, 1]) | (F[:, 1] == F[:, 2]) | (F[:, 2] == F[:, 0])
     F = F[~topo_degenerate]
 
-    # Duplicate faces: same vertex set, whatever the orientation. Keep the first.
-    first, _ = distinct_rows(np.sort(F, axis=1))
+    # Duplicate faces: same vertex set, whatever the orientation. Keep the first. The closedness
+    # test runs beside it, on a second core (numpy's sorts release the GIL), and is redone only
+    # where duplicates went.
+    with _beside(is_closed, F, len(F) >= PARALLEL_FACES) as closed_as_given:
+        first, _ = distinct_rows(np.sort(F, axis=1))
     record.duplicate_faces = len(F) - len(first)
     if len(first) < len(F):
         F = F[first]
-
-    closed = bool(len(F)) and is_closed(F)
+    closed = bool(len(F)) and (closed_as_given() if record.duplicate_faces == 0 else is_closed(F))
     corner = V[F[:, 0]]
     normal = np.cross(V[F[:, 1]] - corner, V[F[:, 2]] - corner)  # twice the area, for volume and area both
     volume = float(np.einsum("ij,ij->", corner, normal)) / 6.0 if closed else 0.0  # a . (b - a) x (c - a) = a . b x c
@@ -244,6 +248,23 @@ def clean_mesh(V, F) -> tuple[np.ndarray, np.ndarray, CleanupRecord]:
     record.volume = volume if record.closed and not zero_area.any() else signed_volume(V, F) if record.closed else 0.0
     record.flat = is_planar(V)  # flat sheets get a thin shell from the envelope start
     return V, F, record
+
+
+PARALLEL_FACES = 200_000  # from this many faces the clean-up runs its closedness test on a second thread
+
+
+@contextmanager
+def _beside(fn, arg, parallel: bool):
+    """Run ``fn(arg)`` on another thread while the block runs (when ``parallel`` and there are two
+    cores), else when its result is asked for; yields the function that gives the result."""
+    from .launch import cpu_threads
+
+    if not (parallel and cpu_threads() > 1):
+        yield lambda: fn(arg)
+        return
+    with ThreadPoolExecutor(1) as pool:
+        future = pool.submit(fn, arg)
+        yield future.result
 
 
 def closed_cage(V, F) -> tuple[np.ndarray, np.ndarray]:
