@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import resource
 import subprocess
 import sys
 import time
@@ -39,7 +38,7 @@ def run_case(name: str, vertices: int, device: str) -> dict:
 
     wp.config.log_level = wp.LOG_WARNING
     import warpcage
-    from device_stages import gpu_memory, load_model
+    from device_stages import load_model
 
     V, F = load_model(name)
     tic = time.perf_counter()
@@ -51,8 +50,7 @@ def run_case(name: str, vertices: int, device: str) -> dict:
             "cage_vertices": report.final_cage["vertices"], "seconds": round(seconds, 2),
             "stages": report.seconds, "model_to_cage_max": report.distances.get("model_to_cage_max"),
             "min_angle": report.quality.get("min_angle"),
-            "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, 1),
-            **({"gpu_memory": gpu_memory(device)} if wp.get_device(device).is_cuda else {})}
+            "peak_rss_mb": report.memory["peak_host_mb"], "peak_device_mb": report.memory["peak_device_mb"]}
 
 
 def run_cli_case(name: str, vertices: int, device: str, folder: Path) -> dict:
@@ -155,7 +153,7 @@ def main() -> int:
 
 
 def _gpu_pool(row: dict) -> str:
-    high = row.get("gpu_memory", {}).get("mempool_high_mb")
+    high = row.get("peak_device_mb")
     return "-" if high is None else f"{high:.0f}"
 
 
