@@ -10,8 +10,11 @@ reads positions back to the host.
 
 Usage::
 
-    python examples/cage_simulation.py                       # writes docs/images/deform.png
-    python examples/cage_simulation.py --out-dir frames/ --frames 12 --device cuda:0
+    python examples/cage_simulation.py                       # writes deform.png here
+    python examples/cage_simulation.py --out-dir frames/ --frames 12 --device cuda:0   # frames/deform.png too
+    python examples/cage_simulation.py --sheet docs/images/deform.png   # the README's picture
+
+It prints where it wrote each file.
 """
 
 from __future__ import annotations
@@ -24,10 +27,9 @@ import warp as wp
 
 import warpcage
 from warpcage import render
-from warpcage.cli import bundled_model
-from warpcage.png import write_png
+from warpcage.data import bundled_model
+from warpcage.render import write_png
 
-REPO = Path(__file__).resolve().parents[1]
 GRAVITY = 9.81
 DT = 1.0 / 1200.0
 
@@ -188,8 +190,8 @@ def main(argv: list[str] | None = None) -> list[str]:
     parser.add_argument("--cage-vertices", type=int, default=100, help="target size of Spot's cage (default 100)")
     parser.add_argument("--method", choices=("mvc", "green"), default="mvc", help="coordinates (default mvc)")
     parser.add_argument("--out-dir", default=None, help="also write each frame there as frame_XX.png")
-    parser.add_argument("--sheet", default=str(REPO / "docs" / "images" / "deform.png"),
-                        help="the frames side by side (default docs/images/deform.png)")
+    parser.add_argument("--sheet", default=None,
+                        help="the frames side by side (default deform.png in --out-dir, else in the current folder)")
     parser.add_argument("--device", default=None, help="Warp device (default: CUDA when present, else cpu)")
     args = parser.parse_args(argv)
 
@@ -207,13 +209,17 @@ def main(argv: list[str] | None = None) -> list[str]:
     floor_row = int(camera.project(np.array([[centre[0], ground, centre[2]]]))[0, 1])
     images, written = [], []
     for k, (model_V, moved_cage) in enumerate(frames):
-        image = render.render((model_V, F), (moved_cage, cage_F), camera, supersample=2, up="y")
+        image = render.render((model_V, F), (moved_cage, cage_F), camera, supersample=2)
         images.append(with_floor(image, floor_row))
         if args.out_dir:
             Path(args.out_dir).mkdir(parents=True, exist_ok=True)
             written.append(str(Path(args.out_dir) / f"frame_{k:02d}.png"))
             write_png(written[-1], image)
-    write_png(args.sheet, contact_sheet(images, columns=4))
+    sheet = args.sheet or str(Path(args.out_dir or ".") / "deform.png")
+    write_png(sheet, contact_sheet(images, columns=4))
+    if written:
+        print(f"wrote {len(written)} frames to {args.out_dir}")
+    print(f"wrote {sheet}")
     return written
 
 

@@ -16,15 +16,16 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-MODELS = Path(os.environ.get("WARPCAGE_MODELS", ROOT / ".." / "shared" / "models")).resolve()
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import REPO_ROOT as ROOT, machine_info, manifest, models_folder  # noqa: E402
+
+MODELS = models_folder()
 WARPCAGE = [sys.executable, "-m", "warpcage.cli"]
 
 
@@ -62,12 +63,9 @@ def same_cages(a: Path, b: Path, names: list[str]) -> bool:
 
 
 def machine() -> dict:
-    cpu = next((line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo") if line.startswith("model name")), "")
-    import warp as wp
-
-    return {"cpu": cpu, "cores": len(os.sched_getaffinity(0)), "python": platform.python_version(),
-            "warp": wp.config.version, "device": "Warp CPU device",
-            "load_average_at_end": [round(x, 2) for x in os.getloadavg()]}
+    info = machine_info()
+    return {"cpu": info["cpu"], "cores": info["usable_cores"], "python": info["python"], "warp": info["warp"],
+            "device": "Warp CPU device", "load_average_at_end": [round(x, 2) for x in os.getloadavg()]}
 
 
 def main() -> None:
@@ -77,8 +75,8 @@ def main() -> None:
     parser.add_argument("--vertices", type=int, default=300)
     args = parser.parse_args()
 
-    manifest = sorted(json.loads((MODELS / "manifest.json").read_text()), key=lambda m: m["faces"])[: args.count]
-    models = [MODELS / m["file"] for m in manifest]
+    chosen = sorted(manifest(MODELS), key=lambda m: m["faces"])[: args.count]
+    models = [MODELS / m["file"] for m in chosen]
     names = [m.stem for m in models]
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
@@ -97,7 +95,7 @@ def main() -> None:
     single_wall = sum(r["wall"] for r in singles.values())
     pipeline = sum(r["pipeline"] for r in singles.values())
     result = {"machine": machine(), "vertices": args.vertices,
-              "models": [{"name": m["name"], "faces": m["faces"]} for m in manifest],
+              "models": [{"name": m["name"], "faces": m["faces"]} for m in chosen],
               "single_runs": singles, "sum_single_wall": round(single_wall, 3), "sum_pipeline": round(pipeline, 3),
               "single_models_per_minute": round(60 * len(models) / single_wall, 2), "batches": batches}
     args.out.mkdir(parents=True, exist_ok=True)

@@ -57,11 +57,9 @@ scale). ``--render DIR`` rebuilds the last two from ``DIR/results.json``.
 from __future__ import annotations
 
 import argparse
-import datetime
 import hashlib
 import json
 import os
-import platform
 import re
 import shutil
 import signal
@@ -72,23 +70,19 @@ import tempfile
 import time
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import git_output, machine_info, models_folder  # noqa: E402
+
 REPO_ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_CASES = REPO_ROOT / "scripts" / "bench_cases.json"
-DEFAULT_MODELS = REPO_ROOT.parent / "shared" / "models"
 METHODS = ("warpcage-cpu", "warpcage-cuda", "nested_cages", "lazy_cage")
 REFERENCE_METHODS = ("warpcage-cpu", "warpcage-cuda")  # the ratio columns divide by these
 STAGES = ("load", "decimate", "bvh", "offset", "resolve", "tighten", "verify", "fallback", "verify_fallback", "total")
-PACKAGES = ("warpcage", "warp-lang", "numpy", "trimesh", "pymeshlab", "nested-cages", "gpytoolbox", "matplotlib")
 ERROR_TAIL_CHARS = 3000
 
 
 # --------------------------------------------------------------------------------------------------
 # cases and methods
-
-
-def models_dir() -> Path:
-    """The models folder: ``$WARPCAGE_MODELS``, else ``../shared/models`` from the repository root."""
-    return Path(os.environ.get("WARPCAGE_MODELS", DEFAULT_MODELS)).expanduser().resolve()
 
 
 def load_cases(path: Path, only: str | None = None) -> list[dict]:
@@ -166,68 +160,6 @@ def available_methods(env: dict) -> dict[str, bool]:
         "nested_cages": bool(env["nested_cages"]),
         "lazy_cage": bool(env["lazy_cage"]),
     }
-
-
-def machine_info(env: dict) -> dict:
-    """CPU, cores, memory, OS, Python, package versions, GPU and the repository's commit."""
-    from importlib import metadata
-
-    cpu = platform.processor() or platform.machine()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    ram = None
-    try:
-        for line in Path("/proc/meminfo").read_text().splitlines():
-            if line.startswith("MemTotal:"):
-                ram = round(int(line.split()[1]) / 1024**2, 1)
-    except OSError:
-        pass
-    os_name = platform.platform()
-    try:
-        release = dict(
-            line.split("=", 1) for line in Path("/etc/os-release").read_text().splitlines() if "=" in line
-        )
-        os_name = f"{release.get('PRETTY_NAME', '').strip(chr(34))} ({platform.platform()})"
-    except OSError:
-        pass
-    versions = {}
-    for name in PACKAGES:
-        try:
-            versions[name] = metadata.version(name)
-        except metadata.PackageNotFoundError:
-            versions[name] = None
-
-    status = git_output("status", "--porcelain", "--untracked-files=no")
-    return {
-        "date": datetime.datetime.now().astimezone().isoformat(timespec="seconds"),
-        "cpu": cpu,
-        "logical_cores": os.cpu_count(),
-        "usable_cores": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count(),
-        "ram_gib": ram,
-        "os": os_name,
-        "python": platform.python_version(),
-        "python_executable": sys.executable,
-        "warp": env.get("warp"),
-        "gpus": env.get("cuda", []),
-        "packages": versions,
-        "git_commit": git_output("rev-parse", "HEAD"),
-        "git_dirty": bool(status) if status is not None else None,
-        "git_modified": [line[3:] for line in status.splitlines()] if status else [],
-    }
-
-
-def git_output(*args: str) -> str | None:
-    """Output of a read-only git command in the repository, or None when it fails."""
-    try:
-        done = subprocess.run(["git", "-C", str(REPO_ROOT), *args], capture_output=True, text=True, timeout=30)
-        return done.stdout.rstrip() if done.returncode == 0 else None
-    except (OSError, subprocess.TimeoutExpired):
-        return None
 
 
 def source_fingerprint(frozen: Path | None = None) -> str:
@@ -537,7 +469,7 @@ def run_worker(method: str, mode: str, case: dict, args, evaluate: bool, env_ext
     with tempfile.TemporaryFile("w+") as errors:
         spawned = time.time()
         command = [sys.executable, str(Path(__file__).resolve()), "--worker", method, "--mode", mode,
-                   "--case", json.dumps(case), "--models", str(models_dir()), "--spawned", repr(spawned),
+                   "--case", json.dumps(case), "--models", str(models_folder()), "--spawned", repr(spawned),
                    "--repeats", str(args.repeats)] + (["--evaluate"] if evaluate else [])
         process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=errors, text=True, env=env,
                                    start_new_session=True)
@@ -925,7 +857,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{time.strftime('%H:%M:%S')} {message}", file=sys.stderr, flush=True)
 
     cases = load_cases(args.cases, args.cases_only)
-    folder = models_dir()
+    folder = models_folder()
     missing = [c["model"] for c in cases if not (folder / c["model"]).is_file()]
     if missing:
         raise SystemExit(f"benchmark: not in the models folder {folder}: {', '.join(missing)} "

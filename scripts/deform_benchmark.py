@@ -18,7 +18,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
+import sys
 import time
 from pathlib import Path
 
@@ -26,12 +26,14 @@ import numpy as np
 import warp as wp
 
 import warpcage
-from warpcage.cli import bundled_model
+from warpcage.data import bundled_model
 from warpcage.deform import METHODS
 from warpcage.device import resolve_device
 
-REPO = Path(__file__).resolve().parent.parent
-MODELS = Path(os.environ.get("WARPCAGE_MODELS", REPO / ".." / "shared" / "models")).resolve()
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import REPO_ROOT as REPO, machine_info, models_folder  # noqa: E402
+
+MODELS = models_folder()
 
 
 def timed(function, repeats: int = 1):
@@ -72,20 +74,9 @@ def run_model(name: str, path: str, cage_vertices: int, device: str, repeats: in
     return rows
 
 
-def processor() -> str:
-    """The CPU's model name, where /proc/cpuinfo tells it."""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
-
-
 def write_results(rows: list[dict], device: str, out: Path) -> None:
     out.mkdir(parents=True, exist_ok=True)
-    machine = f"{processor()} ({os.cpu_count()} cores, shared), Warp {wp.config.version}, device {device}"
+    machine = f"{machine_info()['cpu']} ({os.cpu_count()} cores, shared), Warp {wp.config.version}, device {device}"
     (out / "results.json").write_text(json.dumps({"machine": machine, "rows": rows}, indent=1) + "\n")
     lines = [
         "# Deformation benchmark",

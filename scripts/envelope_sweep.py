@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import time
 from pathlib import Path
@@ -26,11 +25,12 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from benchmark import evaluate_cage, machine_info, make_runner  # noqa: E402
+from benchmark import evaluate_cage, make_runner  # noqa: E402
+from common import machine_info, models_folder  # noqa: E402
 from variants import VARIANTS  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-MODELS = Path(os.environ.get("WARPCAGE_MODELS", ROOT / ".." / "shared" / "models")).resolve()
+MODELS = models_folder()
 TARGETS = [150, 300, 1500, 3000]
 
 

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from device_stages import load_model  # noqa: E402
+from common import load_model  # noqa: E402
 
 CASES = [("igea", 10_000), ("igea_x4", 10_000), ("igea_x16", 20_000)]
 

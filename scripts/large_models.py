@@ -38,7 +38,7 @@ def run_case(name: str, vertices: int, device: str) -> dict:
 
     wp.config.log_level = wp.LOG_WARNING
     import warpcage
-    from device_stages import load_model
+    from common import load_model
 
     V, F = load_model(name)
     tic = time.perf_counter()
@@ -59,7 +59,7 @@ def run_cli_case(name: str, vertices: int, device: str, folder: Path) -> dict:
 
     model = folder / f"{name}.ply"
     if not model.exists():
-        from device_stages import load_model
+        from common import load_model
         from warpcage.mesh import save_mesh
 
         save_mesh(model, *load_model(name))
@@ -119,7 +119,7 @@ def main() -> int:
         if (name, vertices) in CASES:
             rows.append(row)
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    from benchmark import machine_info
+    from common import machine_info
 
     info = machine_info({})
     machine = f"{info['cpu']}, {info['usable_cores']} cores, Warp device {args.device}, commit {info['git_commit'][:7]}"

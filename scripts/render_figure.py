@@ -43,7 +43,6 @@ white are stored as RGB PNG, or with a 256-colour palette when that would exceed
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import time
 from dataclasses import dataclass
@@ -56,11 +55,13 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from warpcage.render import Camera, axis_vector, crop_box, fit_camera, render  # noqa: E402
+from warpcage.data import bundled_model  # noqa: E402
+from warpcage.render import Camera, axis_vector, fit_camera, render  # noqa: E402
 
-REPO = Path(__file__).resolve().parent.parent
-BUNDLED = REPO / "warpcage" / "data" / "spot.ply"
-IMAGES = REPO / "docs" / "images"
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import REPO_ROOT, models_folder  # noqa: E402
+
+IMAGES = REPO_ROOT / "docs" / "images"
 
 TEXT_COLOR = "#1f2328"
 MUTED_TEXT_COLOR = "#59636e"
@@ -85,11 +86,6 @@ NAMES = {"spot": "Spot", "hand_smpl": "SMPL hand", "hook": "Hook"}
 # --------------------------------------------------------------------------------------------
 
 
-def models_folder() -> Path:
-    """The models folder: ``$WARPCAGE_MODELS``, else ``../shared/models`` from the repository root."""
-    return Path(os.environ.get("WARPCAGE_MODELS", REPO.parent / "shared" / "models"))
-
-
 def resolve_model(model: str | None) -> tuple[Path, str]:
     """The file of a model argument, and its short name.
 
@@ -111,7 +107,7 @@ def resolve_model(model: str | None) -> tuple[Path, str]:
         When no such file exists.
     """
     if model in (None, "spot"):
-        return BUNDLED, "spot"
+        return Path(bundled_model()), "spot"
     path = Path(model)
     if path.is_file():
         return path, path.stem
@@ -274,8 +270,96 @@ def _camera_for(scenes: list[Scene], view: dict, width: int, height: int, fov: f
 def _render_scene(scene: Scene, camera: Camera, view: dict, supersample: int, smooth: bool,
                   background) -> np.ndarray:
     """:func:`render` of a scene with the view's shadow."""
-    return render(scene.model, scene.cage, camera, supersample=supersample, smooth=smooth, background=background,
-                  shadow=view.get("shadow", 0.0), up=view["up"])
+    if view.get("shadow", 0.0) > 0:
+        dark = view["shadow"] * ground_shadow(*scene.model, scene.cage[0], camera, view["up"])
+        background = shadowed_background(background, dark)
+    return render(scene.model, scene.cage, camera, supersample=supersample, smooth=smooth, background=background)
+
+
+def _blur(image: np.ndarray, radius: int, passes: int = 3) -> np.ndarray:
+    """Repeated box blur of a 2-D array (close to a Gaussian of ``radius * sqrt(passes / 3)``)."""
+    if radius < 1:
+        return image
+    for axis in (0, 1):
+        for _ in range(passes):
+            pad = [(0, 0), (0, 0)]
+            pad[axis] = (radius + 1, radius)
+            c = np.cumsum(np.pad(image, pad, mode="edge"), axis=axis)
+            image = (np.take(c, np.arange(2 * radius + 1, c.shape[axis]), axis=axis)
+                     - np.take(c, np.arange(0, c.shape[axis] - 2 * radius - 1), axis=axis)) / (2 * radius + 1)
+    return image
+
+
+def ground_shadow(V: np.ndarray, F: np.ndarray, ground: np.ndarray, camera: Camera, up: str) -> np.ndarray:
+    """Soft shadow of ``(V, F)`` flattened onto the plane below the points ``ground`` along ``up``.
+
+    Parameters
+    ----------
+    V : (n, 3) array
+    F : (m, 3) int array
+        The mesh that casts the shadow.
+    ground : (k, 3) array
+        Points above the ground: the plane passes through the lowest of them along ``up``.
+    camera : Camera
+        The view; the shadow is given on its canvas.
+    up : str
+        The up axis, normal to the ground.
+
+    Returns
+    -------
+    (height, width) array
+        Shadow strength, 0..1.
+    """
+    u = axis_vector(up)
+    level = float((ground @ u).min())
+    flat = V - ((V @ u) - level)[:, None] * u[None]
+    mask = render((flat, F), None, camera, supersample=1, smooth=False, background=(0.0, 0.0, 0.0, 0.0))[..., 3]
+    radius = max(1, int(0.012 * min(camera.width, camera.height)))
+    return np.clip(_blur(mask, radius), 0, 1)
+
+
+def shadowed_background(background, dark: np.ndarray) -> np.ndarray:
+    """A background colour darkened by a shadow, as the picture :func:`render` takes for ``background``.
+
+    Parameters
+    ----------
+    background : RGBA tuple
+    dark : (height, width) array
+        Shadow strength, 0..1: black of that opacity over the background.
+
+    Returns
+    -------
+    (height, width, 4) array
+        RGBA, not premultiplied.
+    """
+    rgb, a = np.asarray(background[:3], dtype=np.float64), float(background[3])
+    alpha = dark + (1 - dark) * a
+    colour = (rgb * a)[None, None] * (1 - dark)[..., None] / np.maximum(alpha, 1e-300)[..., None]
+    return np.concatenate([colour, alpha[..., None]], axis=-1)
+
+
+def crop_box(image: np.ndarray, background, pad: int) -> tuple[int, int, int, int]:
+    """Rows and columns ``(r0, r1, c0, c1)`` holding everything that is not background, plus ``pad``.
+
+    Parameters
+    ----------
+    image : (h, w, 4) array
+        RGBA picture, as from :func:`render`.
+    background : RGBA tuple
+        The background it was rendered on; when transparent, only alpha is looked at.
+    pad : int
+        Border kept around the content, in pixels.
+    """
+    background = np.asarray(background, dtype=np.float64)
+    if background[3] == 0:
+        diff = image[..., 3] > 1e-3
+    else:
+        diff = np.abs(image - background[None, None]).max(-1) > 1e-3
+    rows, cols = np.flatnonzero(diff.any(1)), np.flatnonzero(diff.any(0))
+    if len(rows) == 0:
+        return 0, image.shape[0], 0, image.shape[1]
+    return (max(rows[0] - pad, 0), min(rows[-1] + 1 + pad, image.shape[0]),
+            max(cols[0] - pad, 0), min(cols[-1] + 1 + pad, image.shape[1]))
 
 
 def figure_single(scene: Scene, view: dict, out: Path, *, size=(1600, 1000), supersample: int = 3,
@@ -288,7 +372,7 @@ def figure_single(scene: Scene, view: dict, out: Path, *, size=(1600, 1000), sup
     scene : Scene
     view : dict
         ``up``, ``elev``, ``azim``, ``roll`` (see :func:`look_rotation`) and ``shadow``
-        (opacity of the ground shadow, see :func:`render`).
+        (opacity of the ground shadow, see :func:`ground_shadow`).
     out : Path
         PNG to write.
     size : (int, int)

@@ -13,11 +13,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
+import sys
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-MODELS = Path(os.environ.get("WARPCAGE_MODELS", ROOT / ".." / "shared" / "models")).resolve()
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import REPO_ROOT as ROOT, manifest, models_folder  # noqa: E402
+
+MODELS = models_folder()
 LADDER = [300, 150, 70, 35, 16, 8]
 
 
@@ -33,8 +35,7 @@ def main() -> None:
     wp.config.log_level = wp.LOG_WARNING
     import warpcage
 
-    manifest = json.loads((MODELS / "manifest.json").read_text())
-    names = args.models.split(",") if args.models else [m["name"] for m in manifest]
+    names = args.models.split(",") if args.models else [m["name"] for m in manifest()]
     rows = []
     for name in names:
         V, F = warpcage.load_mesh(MODELS / f"{name}.ply")

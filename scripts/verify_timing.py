@@ -59,8 +59,7 @@ def main() -> int:
 
     wp.config.log_level = wp.LOG_WARNING
     import warpcage
-    from benchmark import machine_info
-    from device_stages import load_model
+    from common import load_model, machine_info
     from warpcage.device import device_mesh
     from warpcage.mesh import clean_mesh
     from warpcage.verify import model_facts, verify_cage

@@ -21,6 +21,7 @@ from commands import run_command
 import warpcage
 from synthetic import icosphere, perturbed_sphere, torus
 from warpcage import cli
+from warpcage.data import bundled_model
 from warpcage.audit import audit_cage
 from warpcage.batch import Job, resumed_row
 from warpcage.executors import Failure, ProcessExecutor
@@ -49,7 +50,7 @@ def sha256(path) -> str:
 @pytest.fixture(scope="module")
 def models(tmp_path_factory):
     folder = tmp_path_factory.mktemp("models")
-    shutil.copy(cli.bundled_model(), folder / "spot.ply")
+    shutil.copy(bundled_model(), folder / "spot.ply")
     save_mesh(folder / "sphere.ply", *perturbed_sphere(1, subdivisions=3))
     save_mesh(folder / "torus.obj", *torus())
     save_mesh(folder / "big.ply", *icosphere(7))

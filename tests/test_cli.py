@@ -19,6 +19,7 @@ import warpcage.pipeline
 from snapshots import folder_snapshot
 from synthetic import perturbed_sphere
 from warpcage import cli
+from warpcage.data import bundled_model
 from warpcage.audit import audit_cage
 from warpcage.mesh import load_mesh
 from conftest import TEST_DEVICE
@@ -151,7 +152,7 @@ def test_bundled_model_is_the_default(capsys, tmp_path):
     cage = tmp_path / "spot.obj"
     code, _, err = run_cli(capsys, "-o", str(cage), "--vertices", "100", "--device", TEST_DEVICE, "-q")
     assert code == cli.EXIT_VALID, err
-    assert_valid_cage(cage, cli.bundled_model())
+    assert_valid_cage(cage, bundled_model())
 
 
 def test_target_larger_than_the_model_uses_the_model(capsys, tmp_path, model):

@@ -10,7 +10,8 @@ import pytest
 import warp as wp
 
 import warpcage
-from warpcage.cli import bundled_model, main
+from warpcage.cli import main
+from warpcage.data import bundled_model
 from warpcage.kernels.coordinates import deform_point_mvc
 from conftest import TEST_DEVICE
 

@@ -1,4 +1,4 @@
-"""Tests of the PNG writer (:mod:`warpcage.png`) and of ``warpcage render MODEL CAGE -o PICTURE.png``."""
+"""Tests of the PNG writer (:mod:`warpcage.render.png`) and of ``warpcage render MODEL CAGE -o PICTURE.png``."""
 
 from __future__ import annotations
 
@@ -11,11 +11,11 @@ import pytest
 import trimesh
 
 from commands import run_command
-import warpcage.png
+import warpcage.render.png
 from snapshots import folder_snapshot
 from synthetic import box, icosphere, perturbed_sphere
 from warpcage import cli
-from warpcage.png import png_bytes, write_png
+from warpcage.render import png_bytes, write_png
 
 WHITE = (255, 255, 255)
 
@@ -89,7 +89,7 @@ def test_write_png_is_atomic(tmp_path, monkeypatch, existing):
     def broken(image):
         raise RuntimeError("encoder failed")
 
-    monkeypatch.setattr(warpcage.png, "png_bytes", broken)
+    monkeypatch.setattr(warpcage.render.png, "png_bytes", broken)
     with pytest.raises(RuntimeError):
         write_png(path, np.zeros((2, 2, 3)))
     assert folder_snapshot(tmp_path) == before

@@ -12,6 +12,7 @@ import pytest
 from commands import run_command
 import warpcage
 from warpcage import cli
+from warpcage.data import bundled_model
 from warpcage.mesh import load_mesh, save_mesh
 from warpcage.pipeline import generate_cage
 from conftest import TEST_DEVICE
@@ -31,11 +32,11 @@ def verify_json(capsys, model, cage) -> tuple[int, dict]:
 def spot_cage(tmp_path_factory) -> tuple[str, str]:
     """The bundled model and a valid 100-vertex cage of it, as files."""
     folder = tmp_path_factory.mktemp("verify")
-    V, F = load_mesh(cli.bundled_model())
+    V, F = load_mesh(bundled_model())
     result = generate_cage(V, F, vertices=100, device=TEST_DEVICE)
     assert result.valid
     save_mesh(folder / "cage.ply", *result.numpy())
-    return cli.bundled_model(), str(folder / "cage.ply")
+    return bundled_model(), str(folder / "cage.ply")
 
 
 def test_valid_cage_exits_0(capsys, spot_cage):
@@ -120,7 +121,7 @@ def test_version(capsys):
 
 
 def test_generate_report_records_the_input(capsys, tmp_path):
-    model = cli.bundled_model()
+    model = bundled_model()
     code, _, err = run(capsys, "generate", model, "-o", str(tmp_path / "c.ply"), "--vertices", "60",
                        "--device", TEST_DEVICE, "-q", "--report", str(tmp_path / "r.json"))
     assert code == cli.EXIT_VALID, err

@@ -16,18 +16,12 @@ import argparse
 import math
 import os
 import sys
-from importlib import resources
-
 from . import __version__
+from .data import bundled_model
 
 EXIT_VALID, EXIT_INVALID, EXIT_USAGE = 0, 1, 2
 UP_AXES = ("x", "y", "z", "-x", "-y", "-z")
 MAX_PICTURE_SIDE = 4096
-
-
-def bundled_model() -> str:
-    """Path of the model shipped with the package (Spot, by Keenan Crane, CC0 1.0)."""
-    return str(resources.files("warpcage") / "data" / "spot.ply")
 
 
 def _positive_int(text: str) -> int:
@@ -217,13 +211,12 @@ def _render(args) -> int:
     try:
         import numpy as np
 
-        from .png import write_png
-        from .render import fit_camera, render
+        from .render import fit_camera, render, write_png
 
         width, height = args.size
         camera = fit_camera(np.concatenate([model[0], cage[0]]), width, height, up=args.up, elev=args.elev,
                             azim=args.azim)
-        write_png(args.output, render(model, cage, camera, up=args.up))
+        write_png(args.output, render(model, cage, camera))
     except KeyboardInterrupt:
         return _fail("interrupted; nothing written", EXIT_INVALID)
     except OSError as exc:

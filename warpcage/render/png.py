@@ -8,7 +8,7 @@ import zlib
 
 import numpy as np
 
-from .mesh import atomic_write
+from ..mesh import atomic_write
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 _COLOR_TYPES = {3: 2, 4: 6}  # channels -> PNG colour type (truecolour, truecolour with alpha)

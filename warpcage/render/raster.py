@@ -363,43 +363,10 @@ def _composite(pixel, inv_depth, rgb, alpha, npix):
     return colour, transmit
 
 
-def _blur(image: np.ndarray, radius: int, passes: int = 3) -> np.ndarray:
-    """Repeated box blur of a 2-D array (close to a Gaussian of ``radius * sqrt(passes / 3)``)."""
-    if radius < 1:
-        return image
-    for axis in (0, 1):
-        for _ in range(passes):
-            pad = [(0, 0), (0, 0)]
-            pad[axis] = (radius + 1, radius)
-            c = np.cumsum(np.pad(image, pad, mode="edge"), axis=axis)
-            image = (np.take(c, np.arange(2 * radius + 1, c.shape[axis]), axis=axis)
-                     - np.take(c, np.arange(0, c.shape[axis] - 2 * radius - 1), axis=axis)) / (2 * radius + 1)
-    return image
-
-
-def _ground_shadow(V: np.ndarray, F: np.ndarray, ground: np.ndarray, camera: Camera, up: str) -> np.ndarray:
-    """Soft shadow of ``(V, F)`` flattened onto the plane below ``ground`` along ``up``, on the canvas.
-
-    Returns
-    -------
-    (height, width) array
-        Shadow strength, 0..1.
-    """
-    u = axis_vector(up)
-    level = float((ground @ u).min())
-    flat = V - ((V @ u) - level)[:, None] * u[None]
-    mask = np.zeros(camera.width * camera.height)
-    for pixel, *_ in _Triangles(camera.project(flat), F, camera.width).fragments(0, camera.height):
-        mask[pixel] = 1.0
-    radius = max(1, int(0.012 * min(camera.width, camera.height)))
-    return np.clip(_blur(mask.reshape(camera.height, camera.width), radius), 0, 1)
-
-
 def render(model: tuple[np.ndarray, np.ndarray], cage: tuple[np.ndarray, np.ndarray] | None, camera: Camera, *,
            supersample: int = 3, smooth: bool = True, cage_alpha: float = 0.12, cage_back_alpha: float = 0.07,
            edge_width: float = 1.5, back_edge_width: float = 1.0, edge_alpha: float = 0.9,
-           back_edge_alpha: float = 0.35, background=(1.0, 1.0, 1.0, 1.0), shadow: float = 0.0, up: str = "y",
-           strip_pixels: int = 1 << 20) -> np.ndarray:
+           back_edge_alpha: float = 0.35, background=(1.0, 1.0, 1.0, 1.0), strip_pixels: int = 1 << 20) -> np.ndarray:
     """Render a model and the cage around it.
 
     Parameters
@@ -420,12 +387,9 @@ def render(model: tuple[np.ndarray, np.ndarray], cage: tuple[np.ndarray, np.ndar
         Line width in pixels of cage edges on the near side and on the far side of the cage.
     edge_alpha, back_edge_alpha : float
         Their opacity.
-    background : RGBA tuple
-        Colour behind everything; alpha 0 gives a transparent picture.
-    shadow : float
-        Opacity of a soft shadow of the model on the ground below the cage; 0 draws none.
-    up : str
-        The up axis (see :func:`look_rotation`), normal to that ground.
+    background : RGBA tuple, or (height, width, 4) array
+        Colour behind everything (alpha 0 gives a transparent picture), or a picture of the
+        canvas's size to draw over (RGBA, not premultiplied, values in 0..1).
     strip_pixels : int
         About how many samples to render at once: the canvas is drawn in strips of rows.
 
@@ -438,7 +402,12 @@ def render(model: tuple[np.ndarray, np.ndarray], cage: tuple[np.ndarray, np.ndar
     cam = camera.scaled(ss)
     W, H = cam.width, cam.height
     back = np.asarray(background, dtype=np.float64)
-    back_premult = np.append(back[:3] * back[3], back[3])
+    if back.ndim == 1:
+        back_premult = np.append(back[:3] * back[3], back[3])
+    elif back.shape != (camera.height, camera.width, 4):
+        raise ValueError(f"a background picture must be ({camera.height}, {camera.width}, 4), got {back.shape}")
+    else:
+        back_premult = np.concatenate([back[..., :3] * back[..., 3:], back[..., 3:]], axis=-1)
 
     MV, MF = np.asarray(model[0], np.float64), np.asarray(model[1], np.int64)
     S = cam.project(MV)
@@ -472,9 +441,6 @@ def render(model: tuple[np.ndarray, np.ndarray], cage: tuple[np.ndarray, np.ndar
         edge_depth = edge_depth * (1 + 1e-5)  # drawn over the triangles they border
         edge_alpha_all = np.where(near, edge_alpha, back_edge_alpha)[seg] * coverage
 
-    if shadow > 0:
-        shadow_map = shadow * _ground_shadow(MV, MF, CV if cage is not None else MV, camera, up)
-
     out = np.empty((camera.height, camera.width, 4))
     rows = max(ss, (strip_pixels // W) // ss * ss)
     for row0 in range(0, H, rows):
@@ -491,11 +457,10 @@ def render(model: tuple[np.ndarray, np.ndarray], cage: tuple[np.ndarray, np.ndar
             won = inv_depth == depth[pixel]  # nearest so far; a later chunk may still win
             best_face[pixel[won]] = face[won]
             best_bary[pixel[won]] = bary[won]
-        under = np.tile(back_premult, (npix, 1))
-        if shadow > 0:
-            dark = np.repeat(np.repeat(shadow_map[row0 // ss: row1 // ss], ss, 0), ss, 1).reshape(-1)
-            under[:, :3] *= (1 - dark)[:, None]
-            under[:, 3] = dark + (1 - dark) * under[:, 3]
+        if back_premult.ndim == 1:
+            under = np.tile(back_premult, (npix, 1))
+        else:  # the picture's rows of this strip, each pixel repeated over its samples
+            under = np.repeat(np.repeat(back_premult[row0 // ss: row1 // ss], ss, 0), ss, 1).reshape(-1, 4)
         hit = np.flatnonzero(best_face >= 0)
         face = best_face[hit]
         if smooth:
@@ -533,32 +498,3 @@ def render(model: tuple[np.ndarray, np.ndarray], cage: tuple[np.ndarray, np.ndar
         out[row0 // ss: row1 // ss] = block
     rgb = out[..., :3] / np.maximum(out[..., 3:], 1e-12)
     return np.clip(np.concatenate([rgb, out[..., 3:]], axis=-1), 0, 1)
-
-
-def crop_box(image: np.ndarray, background, pad: int) -> tuple[int, int, int, int]:
-    """Rows and columns ``(r0, r1, c0, c1)`` holding everything that is not background, plus ``pad``.
-
-    Parameters
-    ----------
-    image : (h, w, 4) array
-        RGBA picture, as from :func:`render`.
-    background : RGBA tuple
-        The background it was rendered on; when transparent, only alpha is looked at.
-    pad : int
-        Border kept around the content, in pixels.
-    """
-    background = np.asarray(background, dtype=np.float64)
-    if background[3] == 0:
-        diff = image[..., 3] > 1e-3
-    else:
-        diff = np.abs(image - background[None, None]).max(-1) > 1e-3
-    rows, cols = np.flatnonzero(diff.any(1)), np.flatnonzero(diff.any(0))
-    if len(rows) == 0:
-        return 0, image.shape[0], 0, image.shape[1]
-    return (max(rows[0] - pad, 0), min(rows[-1] + 1 + pad, image.shape[0]),
-            max(cols[0] - pad, 0), min(cols[-1] + 1 + pad, image.shape[1]))
-
-
-# --------------------------------------------------------------------------------------------
-# Models, cages and figures
-# --------------------------------------------------------------------------------------------
