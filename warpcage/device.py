@@ -33,7 +33,13 @@ _initialized = False
 
 
 def init_warp() -> None:
-    """Initialise Warp once, without its note that no CUDA driver was found.
+    """Initialise Warp once, quietly, without its note that no CUDA driver was found.
+
+    A library says nothing unless asked: where warpcage is the first to start Warp and Warp's log
+    level is still its default (``LOG_INFO``), the level becomes ``LOG_WARNING``, which silences
+    Warp's start-up banner and its ``Module ... load ...`` line per kernel module; warnings stay.
+    Whoever wants those messages starts Warp first (``wp.init()``), or sets
+    ``wp.config.log_level = wp.LOG_INFO`` after warpcage has started it.
 
     Warp 1.20 has no setting to skip CUDA at start-up: ``wp.init()`` always probes the driver and,
     where there is none, its native code writes :data:`NO_CUDA_DRIVER_NOTE` straight to file
@@ -45,6 +51,8 @@ def init_warp() -> None:
     with _init_lock:
         if _initialized:
             return
+        if not _warp_started():
+            _quiet_by_default()
         try:
             saved = os.dup(2)
         except OSError:  # no stderr to guard
@@ -62,6 +70,24 @@ def init_warp() -> None:
                 os.close(saved)
                 captured.seek(0)
                 _echo_all_but_the_note(captured.read())
+
+
+def _warp_started() -> bool:
+    """Whether Warp's runtime exists already (someone called ``wp.init()`` or used Warp)."""
+    try:
+        from warp._src import context
+    except ImportError:  # older Warp
+        from warp import context
+    return getattr(context, "runtime", None) is not None
+
+
+def _quiet_by_default() -> None:
+    """Warp's informational messages off, unless its log level was changed from the default."""
+    if hasattr(wp.config, "log_level"):
+        if wp.config.log_level == wp.LOG_INFO:
+            wp.config.log_level = wp.LOG_WARNING
+    elif hasattr(wp.config, "quiet"):  # Warp before the log levels
+        wp.config.quiet = True
 
 
 def _echo_all_but_the_note(output: bytes) -> None:
