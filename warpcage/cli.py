@@ -34,6 +34,19 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _cage_size(text: str) -> int:
+    """A target size of the cage: a whole number, at least the API's smallest (4), worded as the API words it."""
+    from .options import MIN_CAGE_SIZE
+
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got '{text}'") from None
+    if value < MIN_CAGE_SIZE:
+        raise argparse.ArgumentTypeError(f"must be at least {MIN_CAGE_SIZE}; got {value}")
+    return value
+
+
 def _positive_float(text: str) -> float:
     try:
         value = float(text)
@@ -261,12 +274,13 @@ def _deform(args) -> int:
 
     try:
         _quiet_warp()
-        from .deform import deform_files
+        from .deform import OUTSIDE_HINT, deform_files
 
         summary = deform_files(args.model, args.cage, args.deformed, args.output, method=args.method,
                                device=args.device, outside="allow" if args.allow_outside else "raise")
     except InputError as exc:  # bad input, or an unknown device
-        return _fail(str(exc).splitlines()[0], EXIT_USAGE)
+        message = str(exc).splitlines()[0].replace(OUTSIDE_HINT, "pass --allow-outside to bind them anyway")
+        return _fail(message, EXIT_USAGE)
     except OSError as exc:
         return _fail(f"could not write the output: {exc.strerror or exc}", EXIT_INVALID)
     except Exception as exc:  # a bug: still one line, and nothing written
@@ -286,9 +300,9 @@ def _check_report_path(path: str, source: str, output: str) -> None:
 def _add_cage_options(parser: argparse.ArgumentParser) -> None:
     """The options of the cage itself, shared by ``generate`` and ``batch``."""
     size = parser.add_mutually_exclusive_group()
-    size.add_argument("--vertices", type=_positive_int, metavar="N",
-                      help="target vertex count of the initial cage (default 500)")
-    size.add_argument("--faces", type=_positive_int, metavar="N", help="target face count of the initial cage")
+    size.add_argument("--vertices", type=_cage_size, metavar="N",
+                      help="target vertex count of the initial cage (default 500, at least 4)")
+    size.add_argument("--faces", type=_cage_size, metavar="N", help="target face count of the initial cage (at least 4)")
     parser.add_argument("--weights", default="tight", metavar="W",
                         help="face-point weights: 'tight' (1/4 each), 'loose' (0.02,0.02,0.95,0.01) or a,b,c,d summing to 1")
     parser.add_argument("--strategy", default="auto", choices=["auto", "paper", "envelope", "hull"],

@@ -33,6 +33,8 @@ METHODS = ("mvc", "green")
 #: to lie on it and get the linear interpolation of its closest face.
 ON_CAGE_TOLERANCE = 1e-10
 DEFAULT_CHUNK = 16384
+#: The end of the message of model points outside the cage; the command line names its own option instead.
+OUTSIDE_HINT = "pass outside='allow' to bind them anyway"
 
 
 @dataclass
@@ -131,7 +133,7 @@ def bind(model_V, cage_V, cage_F, method: str = "mvc", *, device: str | None = N
     outside_points = np.flatnonzero(status == int(kc.OUTSIDE))
     if len(outside_points) and outside == "raise":
         raise InputError(f"{len(outside_points)} of {len(points)} model points lie outside the cage (generalized "
-                         "winding number below 1/2); pass outside='allow' to bind them anyway")
+                         f"winding number below 1/2); {OUTSIDE_HINT}")
     return Binding(method, device, weights, face_weights, tris, face_rest, outside_points,
                    int(np.count_nonzero(status == int(kc.ON_CAGE))))
 
@@ -224,6 +226,17 @@ def green_rest_frames(V: np.ndarray, F: np.ndarray) -> np.ndarray:
     return np.column_stack([(u * u).sum(1), (v * v).sum(1), (u * v).sum(1), np.sqrt(8.0) * area])
 
 
+def _cage_mismatch(cage_V, cage_F, new_V, new_F) -> str:
+    """How a deformed cage ``(new_V, new_F)`` differs from the cage ``(cage_V, cage_F)``, in words."""
+    if len(new_V) != len(cage_V):
+        return f"the deformed cage has {len(new_V)} vertices, the cage {len(cage_V)}"
+    if new_F.shape != cage_F.shape:
+        return f"the deformed cage has {len(new_F)} faces, the cage {len(cage_F)}"
+    first = int(np.flatnonzero(np.any(new_F != cage_F, axis=1))[0])
+    return (f"face {first} of the deformed cage is {new_F[first].tolist()}, of the cage {cage_F[first].tolist()} "
+            f"(both have {len(cage_V)} vertices and {len(cage_F)} faces)")
+
+
 def deform_files(model_path, cage_path, deformed_cage_path, output_path, method: str = "mvc",
                  device: str | None = None, outside: str = "raise") -> str:
     """Read a model, its cage and the cage moved, write the model moved by the cage (atomically).
@@ -236,8 +249,8 @@ def deform_files(model_path, cage_path, deformed_cage_path, output_path, method:
     cage_V, cage_F = load_mesh(cage_path)
     new_V, new_F = load_mesh(deformed_cage_path)
     if len(new_V) != len(cage_V) or new_F.shape != cage_F.shape or np.any(new_F != cage_F):
-        raise InputError(f"the deformed cage ({len(new_V)} vertices, {len(new_F)} faces) must have the vertices "
-                         f"and faces of the cage ({len(cage_V)} vertices, {len(cage_F)} faces), in the same order")
+        raise InputError(f"{_cage_mismatch(cage_V, cage_F, new_V, new_F)}: the deformed cage must have the vertices "
+                         "and faces of the cage, in the same order")
     binding = bind(V, cage_V, cage_F, method=method, device=device, outside=outside)
     save_mesh(output_path, deform(binding, new_V), F)
     return (f"moved {len(V)} vertices of {os.path.basename(os.fspath(model_path))} by {method} coordinates "

@@ -94,7 +94,8 @@ def load_mesh(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
     V = np.asarray(loaded.vertices, dtype=np.float64)
     F = np.asarray(loaded.faces, dtype=np.int64)
     if F.size == 0:
-        raise InputError(f"{path} has no faces (a point cloud is not a mesh)")
+        found = f"{len(V)} vertices and no faces" if len(V) else "no vertices and no faces"
+        raise InputError(f"{path} holds no triangle mesh: {found} were read from it")
     return V, F.reshape(-1, 3)
 
 

@@ -88,8 +88,9 @@ class Verification:
             "duplicate_vertices": "vertices at a duplicate position",
         }
         out = [f"{c[key]} {label}" for key, label in names.items() if c.get(key, 0) > 0]
-        if not c.get("outward", True):
-            out.append("inward-facing orientation")
+        closed = not any(c.get(key, 0) for key in ("boundary_edges", "non_manifold_edges", "inconsistent_edges"))
+        if closed and not c.get("outward", True):  # an open or inconsistent cage has no orientation to judge
+            out.append("faces oriented inward (the cage encloses a negative volume)")
         return out
 
 
