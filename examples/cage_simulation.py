@@ -126,8 +126,8 @@ class SoftCage:
         wp.launch(_moments, dim=n, inputs=[self.x, self.q, self.total, self.covariance])
         wp.launch(_shape_matching, dim=n,
                   inputs=[self.x, self.q, self.total, self.covariance, self.SHAPE_STIFFNESS, self.forces])
-        wp.launch(_springs, dim=self.pairs.shape[0], inputs=[self.x, self.v, self.pairs, self.rest, self.SPRING_STIFFNESS,
-                                                            self.SPRING_DAMPING, self.forces])
+        wp.launch(_springs, dim=self.pairs.shape[0], inputs=[self.x, self.v, self.pairs, self.rest,
+                                                            self.SPRING_STIFFNESS, self.SPRING_DAMPING, self.forces])
         wp.launch(_integrate, dim=n,
                   inputs=[self.x, self.v, self.forces, self.mass, self.ground, self.contact, self.FRICTION, dt])
 

@@ -220,7 +220,8 @@ def _gc_tri_int(p: wp.vec3d, v1: wp.vec3d, v2: wp.vec3d, eta: wp.vec3d) -> wp.fl
         half_c = wp.cos(theta * wp.float64(0.5))
         # the paper's S² / (1 - C)² is cot²(θ/2); its 1 - 2cC / D is (c(1 - C) + λ + r) / D
         root = wp.sqrt(lam * lam + lam * c * s * s)
-        ratio = (wp.float64(2.0) * c * half_s * half_s + lam + root) / (wp.float64(2.0) * c * half_c * half_c + lam + root)
+        ratio = ((wp.float64(2.0) * c * half_s * half_s + lam + root)
+                 / (wp.float64(2.0) * c * half_c * half_c + lam + root))
         log_term = wp.log(wp.float64(2.0) * sqrt_lam * (half_c * half_c) / (half_s * half_s) * ratio)
         atan_term = wp.float64(2.0) * sqrt_c * wp.atan2(sqrt_c * wp.cos(theta), wp.sqrt(lam + s * s * c))
         integral[k] = -wp.sign(s) * wp.float64(0.5) * (atan_term + sqrt_lam * log_term)
@@ -254,9 +255,9 @@ def _green_face(v0: wp.vec3d, v1: wp.vec3d, v2: wp.vec3d, n: wp.vec3d, omega: wp
     double_area = wp.dot(wp.cross(v1 - v0, v2 - v0), n)
     signed = wp.float64(0.0)
     edges = wp.vec3d()
-    for l in range(3):
-        a = v[l]
-        b = v[(l + 1) % 3]
+    for k in range(3):
+        a = v[k]
+        b = v[(k + 1) % 3]
         signed += wp.sign(wp.dot(wp.cross(a - p, b - p), n)) * _gc_tri_int(p, a, b, origin)
         edges += wp.cross(b - a, n) / wp.length(b - a) * _edge_integral(a, b)
     phi = wp.vec3d()

@@ -145,7 +145,8 @@ def machine_info(env: dict | None = None) -> dict:
         "warp": env.get("warp", versions["warp-lang"]),
         "gpus": env.get("cuda", []),
         "packages": versions,
-        "git_commit": git_output("rev-parse", "HEAD") or os.environ.get("WARPCAGE_GIT_COMMIT"),  # a copied tree without .git
+        # a copied tree without .git names its commit in WARPCAGE_GIT_COMMIT
+        "git_commit": git_output("rev-parse", "HEAD") or os.environ.get("WARPCAGE_GIT_COMMIT"),
         "git_dirty": bool(status) if status is not None else None,
         "git_modified": [line[3:] for line in status.splitlines()] if status else [],
     }

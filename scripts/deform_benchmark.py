@@ -20,6 +20,7 @@ import json
 import os
 import sys
 import time
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -57,14 +58,14 @@ def run_model(name: str, path: str, cage_vertices: int, device: str, repeats: in
     moved_cage = cage_V + 0.05 * diagonal * np.sin(3.0 * cage_V / diagonal)
     rows = []
     for method in METHODS:
-        bind_s, binding = timed(lambda: warpcage.bind(V, cage_V, cage_F, method=method, device=device))
+        bind_s, binding = timed(partial(warpcage.bind, V, cage_V, cage_F, method=method, device=device))
         error = np.abs(warpcage.deform(binding, cage_V) - V).max() / diagonal
         with wp.ScopedDevice(device):
             cage_array = wp.array(moved_cage, dtype=wp.vec3)
             out = wp.empty(len(V), dtype=wp.vec3)
         warpcage.deform(binding, cage_array, out=out)  # loads the module
-        device_s, _ = timed(lambda: warpcage.deform(binding, cage_array, out=out), repeats)
-        numpy_s, _ = timed(lambda: warpcage.deform(binding, moved_cage), repeats)
+        device_s, _ = timed(partial(warpcage.deform, binding, cage_array, out=out), repeats)
+        numpy_s, _ = timed(partial(warpcage.deform, binding, moved_cage), repeats)
         rows.append(dict(model=name, faces=len(F), vertices=len(V), cage_vertices=len(cage_V),
                          cage_faces=len(cage_F), method=method, bind_s=bind_s, deform_device_s=device_s,
                          deform_numpy_s=numpy_s, binding_mib=binding.nbytes / 2**20, reproduction_error=float(error)))
@@ -86,7 +87,8 @@ def write_results(rows: list[dict], device: str, out: Path) -> None:
         "launch, synchronized) and as numpy (upload, launch, download). Error: largest distance between",
         "the model and its reproduction by the rest cage, relative to the model's bounding-box diagonal.",
         "",
-        "| model | faces | vertices | cage V / F | method | bind (s) | deform, wp.array (ms) | deform, numpy (ms) | binding (MiB) | error |",
+        "| model | faces | vertices | cage V / F | method | bind (s) | deform, wp.array (ms) | deform, numpy (ms) "
+        "| binding (MiB) | error |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:

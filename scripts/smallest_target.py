@@ -55,8 +55,10 @@ def main() -> None:
         rows.append(row)
 
     args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "results.json").write_text(json.dumps({"weights": args.weights, "ladder": LADDER, "models": rows}, indent=1))
-    lines = ["| model | faces | smallest target, paper's method (cage vertices) | smallest target, with fallback (cage vertices, strategy) |",
+    record = {"weights": args.weights, "ladder": LADDER, "models": rows}
+    (args.out / "results.json").write_text(json.dumps(record, indent=1))
+    lines = ["| model | faces | smallest target, paper's method (cage vertices) "
+             "| smallest target, with fallback (cage vertices, strategy) |",
              "|---|---|---|---|"]
     for row in rows:
         p, a = row["smallest_paper"], row["smallest_any"]

@@ -89,9 +89,9 @@ def main() -> int:
     info = machine_info({})
     machine = f"{info['cpu']}, {info['usable_cores']} cores, Warp device {args.device}, commit {info['git_commit'][:7]}"
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.with_suffix(".json").write_text(json.dumps({"machine": machine, "model": args.model,
-                                                         "model_faces": int(len(model_F)),
-                                                         "model_facts_seconds": round(facts_seconds, 2), "rows": rows}, indent=1) + "\n")
+    record = {"machine": machine, "model": args.model, "model_faces": int(len(model_F)),
+              "model_facts_seconds": round(facts_seconds, 2), "rows": rows}
+    args.out.with_suffix(".json").write_text(json.dumps(record, indent=1) + "\n")
     base = rows[0]["seconds"]
     lines = [f"# Verifying valid and broken cages ({machine})", "",
              f"{args.model}, {len(model_F)} faces, cage of {len(result.V)} vertices; the model's facts, computed "

@@ -50,7 +50,8 @@ def icosphere(subdivisions: int = 2, radius: float = 1.0) -> tuple[np.ndarray, n
     return V * radius, F
 
 
-def torus(major: float = 1.0, minor: float = 0.35, n_major: int = 32, n_minor: int = 16) -> tuple[np.ndarray, np.ndarray]:
+def torus(major: float = 1.0, minor: float = 0.35, n_major: int = 32,
+          n_minor: int = 16) -> tuple[np.ndarray, np.ndarray]:
     """Torus around z: n_major * n_minor vertices, twice as many faces, genus 1."""
     u = np.linspace(0, 2 * np.pi, n_major, endpoint=False)
     v = np.linspace(0, 2 * np.pi, n_minor, endpoint=False)

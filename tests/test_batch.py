@@ -187,7 +187,8 @@ def test_resume_redoes_only_what_changed(capsys, first_run, models, tmp_path):
     assert report["input"]["sha256"] == sha256(inputs / "sphere.ply")
 
     spot = inputs / "spot.ply"  # a changed option: redone
-    code, _, err = run_batch_cli(capsys, str(spot), "-o", str(outdir), "--resume", "-q", "--vertices", "90", "--device", TEST_DEVICE)
+    code, _, err = run_batch_cli(capsys, str(spot), "-o", str(outdir), "--resume", "-q", "--vertices", "90",
+                                 "--device", TEST_DEVICE)
     assert code == cli.EXIT_VALID, err
     assert summary(outdir)["spot"]["resumed"] == "False"
     assert json.loads((outdir / "spot.report.json").read_text())["request"]["vertices"] == 90

@@ -501,7 +501,8 @@ CUDA_AVAILABLE = wp.is_cuda_available()
 
 
 @pytest.mark.skipif(TEST_DEVICE != "cpu", reason="about runs on the CPU")
-@pytest.mark.parametrize("device", [["--device", "cpu"], [], ["--device", "cpu", "-q"]], ids=["cpu", "default", "quiet"])
+@pytest.mark.parametrize("device", [["--device", "cpu"], [], ["--device", "cpu", "-q"]],
+                         ids=["cpu", "default", "quiet"])
 def test_process_says_nothing_about_cuda_unless_asked(tmp_path, model, device):
     if not device and CUDA_AVAILABLE:
         pytest.skip("the default device is a GPU here")

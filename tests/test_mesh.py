@@ -476,7 +476,8 @@ def test_save_mesh_rejects_bad_paths(tmp_path, blob, name, fragment):
     assert os.listdir(tmp_path) == []
 
 
-@pytest.mark.parametrize("error", [RuntimeError("disk full"), KeyboardInterrupt()], ids=["RuntimeError", "KeyboardInterrupt"])
+@pytest.mark.parametrize("error", [RuntimeError("disk full"), KeyboardInterrupt()],
+                         ids=["RuntimeError", "KeyboardInterrupt"])
 @pytest.mark.parametrize("existing", [False, True], ids=["new", "existing"])
 def test_save_mesh_is_atomic_when_export_fails(tmp_path, monkeypatch, blob, error, existing):
     path = tmp_path / "cage.obj"

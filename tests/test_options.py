@@ -148,7 +148,8 @@ def test_warp_start_up_drops_only_the_no_driver_note(tmp_path):
     script = (
         "import os, warp as wp\n"
         "from warpcage.device import NO_CUDA_DRIVER_NOTE, init_warp\n"
-        "wp.init = lambda: os.write(2, b'first\\nWarp CUDA warning: ' + NO_CUDA_DRIVER_NOTE.encode() + b'.\\nlast\\n')\n"
+        "wp.init = lambda: os.write(2, b'first\\nWarp CUDA warning: ' + NO_CUDA_DRIVER_NOTE.encode()"
+        " + b'.\\nlast\\n')\n"
         "init_warp()\n"
         "init_warp()\n"  # once only
     )

@@ -88,7 +88,8 @@ def test_report_fields(device):
     V, F = icosphere(3)
     result = warpcage.generate_cage(V, F, vertices=60, device=device)
     d = result.report.as_dict()
-    for key in ("valid", "status", "strategy", "input", "initial_cage", "final_cage", "resolve", "checks", "distances", "seconds"):
+    for key in ("valid", "status", "strategy", "input", "initial_cage", "final_cage", "resolve", "checks", "distances",
+                "seconds"):
         assert key in d
     assert d["final_cage"]["vertices"] == len(result.V) and d["final_cage"]["faces"] == len(result.F)
     assert set(d["seconds"]) >= {"load", "decimate", "offset", "resolve", "verify", "total"}

@@ -52,7 +52,10 @@ def read_png(data: bytes) -> np.ndarray:
             a = out[r, i - channels] if i >= channels else 0
             b, c = prior[i], (prior[i - channels] if i >= channels else 0)
             p = a + b - c
-            paeth = a if abs(p - a) <= abs(p - b) and abs(p - a) <= abs(p - c) else (b if abs(p - b) <= abs(p - c) else c)
+            if abs(p - a) <= abs(p - b) and abs(p - a) <= abs(p - c):
+                paeth = a
+            else:
+                paeth = b if abs(p - b) <= abs(p - c) else c
             out[r, i] = (row[i] + (0, a, b, (a + b) // 2, paeth)[kind]) % 256
     return out.astype(np.uint8).reshape(height, width, channels)
 

@@ -152,7 +152,10 @@ def run_batch(jobs: list[Job], executor, *, timeout: float | None = None, resume
             todo.append(job)
     progress = Progress(len(todo), len(rows), quiet)
     for job, outcome in executor.run(run_model, todo, timeout):
-        row = outcome if isinstance(outcome, dict) else write_failure(job, outcome.kind, outcome.message, outcome.seconds)
+        if isinstance(outcome, dict):
+            row = outcome
+        else:
+            row = write_failure(job, outcome.kind, outcome.message, outcome.seconds)
         rows[job.name] = row
         progress.update(row)
     return [rows[job.name] for job in jobs]
@@ -175,7 +178,10 @@ class Progress:
             return
         elapsed = time.monotonic() - self.tic
         left = elapsed / self.finished * (self.total - self.finished)
-        what = f"valid ({row['strategy']}, {row['cage_vertices']} vertices)" if row["status"] == "valid" else row["error"]
+        if row["status"] == "valid":
+            what = f"valid ({row['strategy']}, {row['cage_vertices']} vertices)"
+        else:
+            what = row["error"]
         print(f"[{self.finished}/{self.total}] {row['model']}: {what} in {row['seconds']:.1f} s | "
               f"done {self.finished - self.failed}, failed {self.failed}, {_clock(left)} left",
               file=sys.stderr, flush=True)

@@ -302,9 +302,11 @@ def _add_cage_options(parser: argparse.ArgumentParser) -> None:
     size = parser.add_mutually_exclusive_group()
     size.add_argument("--vertices", type=_cage_size, metavar="N",
                       help="target vertex count of the initial cage (default 500, at least 4)")
-    size.add_argument("--faces", type=_cage_size, metavar="N", help="target face count of the initial cage (at least 4)")
+    size.add_argument("--faces", type=_cage_size, metavar="N",
+                      help="target face count of the initial cage (at least 4)")
     parser.add_argument("--weights", default="tight", metavar="W",
-                        help="face-point weights: 'tight' (1/4 each), 'loose' (0.02,0.02,0.95,0.01) or a,b,c,d summing to 1")
+                        help="face-point weights: 'tight' (1/4 each), 'loose' (0.02,0.02,0.95,0.01) "
+                             "or a,b,c,d summing to 1")
     parser.add_argument("--strategy", default="auto", choices=["auto", "paper", "envelope", "hull"],
                         help="start of the cage: the decimated model (paper), the decimated envelope of the model, "
                              "or the shrink-wrapped convex hull; auto (default) tries paper where it can work, "
@@ -342,8 +344,10 @@ def _add_batch_parser(sub) -> None:
     )
     batch.add_argument("inputs", nargs="+", metavar="INPUTS",
                        help="mesh files, folders (searched recursively), glob patterns, or .txt files listing paths")
-    batch.add_argument("-o", "--output", required=True, metavar="OUTDIR", help="folder for the cages and reports (made if missing)")
-    batch.add_argument("--format", default="ply", choices=("ply", "obj", "stl", "off"), help="cage file format (default ply)")
+    batch.add_argument("-o", "--output", required=True, metavar="OUTDIR",
+                       help="folder for the cages and reports (made if missing)")
+    batch.add_argument("--format", default="ply", choices=("ply", "obj", "stl", "off"),
+                       help="cage file format (default ply)")
     _add_cage_options(batch)
     batch.add_argument("--workers", type=_positive_int, default=None, metavar="N",
                        help="worker processes (default: one per listed device, else one per core)")
@@ -378,7 +382,8 @@ def _batch(args) -> int:
     try:
         rows = run_batch(jobs, executor, timeout=args.timeout_per_model, resume=args.resume, quiet=args.quiet)
     except KeyboardInterrupt:
-        return _fail("interrupted; the models finished so far are in the output folder (--resume goes on)", EXIT_INVALID)
+        return _fail("interrupted; the models finished so far are in the output folder (--resume goes on)",
+                     EXIT_INVALID)
     except RuntimeError as exc:
         return _fail(str(exc).splitlines()[0], EXIT_INVALID)
     _, md_path = write_summary(rows, outdir)
@@ -454,7 +459,8 @@ def _add_verify_parser(sub) -> None:
     )
     verify.add_argument("model", metavar="MODEL", help="the model's mesh file")
     verify.add_argument("cage", metavar="CAGE", help="the cage's mesh file (made by any tool)")
-    verify.add_argument("--device", default=None, metavar="DEVICE", help="Warp device (default: CUDA when present, else cpu)")
+    verify.add_argument("--device", default=None, metavar="DEVICE",
+                        help="Warp device (default: CUDA when present, else cpu)")
     verify.add_argument("--json", action="store_true", help="print the verdict, counts and distances as JSON")
     verify.set_defaults(run=_verify)
 
@@ -471,7 +477,8 @@ def _verify(args) -> int:
     except (InputError, ValueError) as exc:
         return _fail(str(exc).splitlines()[0], EXIT_USAGE)
     if args.json:
-        print(json.dumps({"model": os.path.abspath(args.model), "cage": os.path.abspath(args.cage), "valid": check.valid,
+        print(json.dumps({"model": os.path.abspath(args.model), "cage": os.path.abspath(args.cage),
+                          "valid": check.valid,
                           "problems": check.problems(), "counts": check.counts, "distances": check.distances,
                           "winding_method": check.details.get("winding_method")}, indent=2))
     else:

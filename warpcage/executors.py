@@ -80,7 +80,8 @@ class ProcessExecutor:
                     if worker.alive and worker.conn in ready:
                         yield from worker.receive()
                     elif worker.job is not None and timeout is not None and time.monotonic() - worker.started > timeout:
-                        yield worker.job, Failure("timeout", f"timed out after {timeout:g} s", time.monotonic() - worker.started)
+                        seconds = time.monotonic() - worker.started
+                        yield worker.job, Failure("timeout", f"timed out after {timeout:g} s", seconds)
                         worker.job = None
                         worker.stop()
         finally:
@@ -220,7 +221,8 @@ class DaskExecutor:
         resources = {"GPU": 1} if is_gpu(self.device) else None
         workers = client.scheduler_info().get("workers", {}).values()
         if resources and workers and not any(w.get("resources", {}).get("GPU") for w in workers):
-            raise RuntimeError("no worker of the Dask cluster offers the resource GPU (start them with --resources GPU=1)")
+            raise RuntimeError("no worker of the Dask cluster offers the resource GPU "
+                               "(start them with --resources GPU=1)")
         futures = {}
         for job in jobs:
             key = f"warpcage-{uuid.uuid4().hex}"

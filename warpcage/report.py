@@ -121,7 +121,8 @@ class Report:
                 f"{r.get('face_splits', 0)} face splits, {r.get('vertex_moves', 0)} vertex moves"
             )
         if self.tighten.get("moved"):
-            lines.append(f"tightened: {self.tighten['moved']} of {self.tighten['outliers']} outlying vertices pulled in")
+            t = self.tighten
+            lines.append(f"tightened: {t['moved']} of {t['outliers']} outlying vertices pulled in")
         if self.distances:
             d = self.distances
             lines.append(
@@ -134,7 +135,8 @@ class Report:
             lines.append(f"start: {self.strategy}" + (f" (tried before: {'; '.join(earlier)})" if earlier else ""))
         if self.quality:
             q = self.quality
-            lines.append(f"triangles: smallest angle {q['min_angle']:.1f} deg, largest edge ratio {q['max_edge_ratio']:.1f}")
+            lines.append(f"triangles: smallest angle {q['min_angle']:.1f} deg, "
+                         f"largest edge ratio {q['max_edge_ratio']:.1f}")
         lines.append("time " + ", ".join(f"{k} {v:.2f}s" for k, v in self.seconds.items()) + f" on {self.device}")
         peaks = [f"{where} {self.memory[key]:.0f} MB" for key, where in (("peak_host_mb", "host"),
                  ("peak_device_mb", "device pool")) if self.memory.get(key) is not None]

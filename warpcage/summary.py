@@ -42,7 +42,8 @@ def _csv(rows: list[dict]) -> str:
 def _markdown(rows: list[dict]) -> str:
     c = counts(rows)
     tally = ", ".join(f"{c[s]} {s}" for s in STATUSES if c.get(s))
-    lines = [f"# Batch summary: {len(rows)} models", "", f"{tally or 'no models'}; {c['resumed']} kept from an earlier run.",
+    lines = [f"# Batch summary: {len(rows)} models", "",
+             f"{tally or 'no models'}; {c['resumed']} kept from an earlier run.",
              "", "Distances are relative to each model's bounding-box diagonal.", "",
              "| " + " | ".join(TABLE_COLUMNS) + " |", "|" + "---|" * len(TABLE_COLUMNS)]
     for row in rows:

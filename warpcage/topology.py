@@ -276,7 +276,8 @@ def is_closed_oriented(F: np.ndarray) -> bool:
     """Every edge in exactly two faces, once in each direction (true of no faces at all).
 
     Equivalently: no edge joins a vertex to itself, no directed edge appears twice, and the
-    directed edges reversed are the same set. Two sorts of ``3m`` keys, where counting undirected and directed edges takes four.
+    directed edges reversed are the same set. Two sorts of ``3m`` keys, where counting undirected and
+    directed edges takes four.
     """
     if len(F) == 0:
         return True

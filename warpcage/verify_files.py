@@ -8,7 +8,8 @@ from .mesh import check_arrays, clean_mesh, load_mesh
 from .verify import Verification
 
 
-def verify_files(model_path: str | os.PathLike, cage_path: str | os.PathLike, device: str | None = None) -> Verification:
+def verify_files(model_path: str | os.PathLike, cage_path: str | os.PathLike,
+                 device: str | None = None) -> Verification:
     """Run :func:`warpcage.verify.verify_cage` on the cage in ``cage_path`` around the model in
     ``model_path``.
 
