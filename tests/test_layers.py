@@ -1,0 +1,116 @@
+"""The import rules of docs/architecture.md, read from the sources (no module is imported)."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _module_name(path: Path) -> str:
+    """``warpcage.x.y`` of a file of ``warpcage/`` or ``kernels/`` (installed as ``warpcage.kernels``)."""
+    rel = path.relative_to(ROOT).with_suffix("")
+    parts = list(rel.parts)
+    if parts[0] == "kernels":
+        parts = ["warpcage", *parts]
+    if parts[-1] == "__init__":
+        parts = parts[:-1]
+    return ".".join(parts)
+
+
+def _imports(path: Path) -> tuple[set[str], set[str], set[str]]:
+    """The ``warpcage`` modules a file imports at module level and inside functions, and the
+    top-level names of every other package it imports."""
+    name = _module_name(path)
+    package = name.split(".") if path.name == "__init__.py" else name.split(".")[:-1]
+    tree = ast.parse(path.read_text())
+    top, inner, external = set(), set(), set()
+    for node in ast.walk(tree):
+        targets = []
+        if isinstance(node, ast.ImportFrom) and node.level:
+            base = ".".join(package[: len(package) - node.level + 1])
+            module = f"{base}.{node.module}" if node.module else base
+            targets = [module] if node.module else [f"{module}.{a.name}" for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            targets = [node.module]
+        elif isinstance(node, ast.Import):
+            targets = [a.name for a in node.names]
+        for target in targets:
+            if target.split(".")[0] == "warpcage":
+                (top if node in tree.body else inner).add(target)
+            else:
+                external.add(target.split(".")[0])
+    return top, inner, external
+
+
+FILES = sorted([*ROOT.glob("warpcage/**/*.py"), *ROOT.glob("kernels/*.py")])
+GRAPH = {_module_name(p): _imports(p) for p in FILES}
+
+
+def _known(targets: set[str]) -> set[str]:
+    """Imported names reduced to modules of the package (``warpcage.mesh.InputError`` -> ``warpcage.mesh``)."""
+    out = set()
+    for target in targets:
+        while target not in GRAPH and "." in target:
+            target = target.rsplit(".", 1)[0]
+        out.add(target)
+    return out
+
+
+def _uses(name: str, inner: bool = True) -> set[str]:
+    top, lazy, _ = GRAPH[name]
+    return _known(top | lazy if inner else top) - {name}
+
+
+def test_the_sources_are_found():
+    assert {"warpcage", "warpcage.pipeline", "warpcage.kernels.intersect", "warpcage.render.raster"} <= set(GRAPH)
+
+
+def test_no_import_cycles():
+    def visit(name, path):
+        if name in path:
+            pytest.fail("import cycle: " + " -> ".join(path[path.index(name):] + [name]))
+        for used in _uses(name):
+            if used != "warpcage" and used in GRAPH:  # the facade's __version__ is no cycle
+                visit(used, path + [name])
+
+    for name in GRAPH:
+        visit(name, [])
+
+
+def test_kernels_import_only_kernels():
+    for name in GRAPH:
+        if name.startswith("warpcage.kernels"):
+            assert all(u.startswith("warpcage.kernels") for u in _uses(name)), (name, _uses(name))
+
+
+@pytest.mark.parametrize("name", ["topology", "transfers", "launch", "audit"])
+def test_bottom_modules_import_no_other_module(name):
+    assert _uses(f"warpcage.{name}") == set()
+
+
+def test_only_tools_import_the_pipeline():
+    importers = {name for name in GRAPH if "warpcage.pipeline" in _uses(name)} - {"warpcage"}
+    assert importers <= {"warpcage.batch", "warpcage.cli"}, importers
+
+
+def test_audit_and_verify_share_no_code():
+    assert "warpcage.verify" not in _uses("warpcage.audit")
+    assert "warpcage.audit" not in _uses("warpcage.verify")
+
+
+def test_render_needs_no_warp_and_only_cli_imports_it():
+    for name in GRAPH:
+        if name.startswith("warpcage.render"):
+            assert _uses(name) <= {"warpcage.mesh", "warpcage.render.png", "warpcage.render.raster"}, name
+            assert "warp" not in GRAPH[name][2], name
+        elif name != "warpcage.cli":
+            assert not any(u.startswith("warpcage.render") for u in _uses(name)), name
+
+
+def test_the_command_line_and_the_facade_import_little_at_module_level():
+    assert _uses("warpcage.cli", inner=False) <= {"warpcage", "warpcage.data"}
+    assert _uses("warpcage", inner=False) == set()
