@@ -9,6 +9,9 @@ import trimesh
 
 import warpcage
 
+# kernel- and query-level tests: once per Warp device (tests/conftest.py)
+pytestmark = pytest.mark.every_device
+
 METHODS = ("mvc", "green")
 
 

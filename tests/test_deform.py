@@ -46,6 +46,7 @@ def rotation(axis, angle):
     return np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * K @ K
 
 
+@pytest.mark.every_device
 @pytest.mark.parametrize("method", METHODS)
 def test_rest_cage_gives_back_the_model(spot, bindings, method):
     V, _, cage_V, _ = spot
@@ -54,6 +55,7 @@ def test_rest_cage_gives_back_the_model(spot, bindings, method):
     assert np.abs(moved - V).max() < 1e-10 * diagonal(V)
 
 
+@pytest.mark.every_device
 @pytest.mark.parametrize("method", METHODS)
 def test_similarity_moves_the_model_alike(spot, bindings, method):
     V, _, cage_V, _ = spot
@@ -62,6 +64,7 @@ def test_similarity_moves_the_model_alike(spot, bindings, method):
     assert np.abs(moved - (V @ R.T + t)).max() < 1e-9 * diagonal(V)
 
 
+@pytest.mark.every_device
 def test_affine_map_exact_for_mvc_only(spot, bindings):
     V, _, cage_V, _ = spot
     A, t = np.array([[1.3, 0.4, 0.0], [-0.2, 0.7, 0.5], [0.1, 0.0, 1.6]]), np.array([1.0, 2.0, 3.0])
@@ -71,6 +74,7 @@ def test_affine_map_exact_for_mvc_only(spot, bindings):
     assert np.abs(green - (V @ A.T + t)).max() > 1e-3 * diagonal(V)
 
 
+@pytest.mark.every_device
 def test_partition_of_unity_and_memory(spot, bindings):
     V, _, cage_V, cage_F = spot
     for method, binding in bindings.items():
@@ -82,6 +86,7 @@ def test_partition_of_unity_and_memory(spot, bindings):
         assert (binding.num_points, binding.num_cage_vertices, binding.num_cage_faces) == (len(V), len(cage_V), len(cage_F))
 
 
+@pytest.mark.every_device
 @pytest.mark.parametrize("method", METHODS)
 def test_chunked_bind_equals_one_chunk(spot, bindings, method, device):
     V, _, cage_V, cage_F = spot
@@ -92,6 +97,7 @@ def test_chunked_bind_equals_one_chunk(spot, bindings, method, device):
         np.testing.assert_array_equal(chunked.face_weights.numpy(), whole.face_weights.numpy()[:700])
 
 
+@pytest.mark.every_device
 def test_numpy_and_warp_inputs_and_outputs(spot, bindings, device):
     V, _, cage_V, _ = spot
     binding = bindings["green"]
@@ -111,6 +117,7 @@ def test_numpy_and_warp_inputs_and_outputs(spot, bindings, device):
             np.testing.assert_allclose(target.numpy(), expected, atol=1e-5)
 
 
+@pytest.mark.every_device
 def test_bad_deform_inputs(spot, bindings, device):
     _, _, cage_V, _ = spot
     binding = bindings["mvc"]
@@ -122,6 +129,7 @@ def test_bad_deform_inputs(spot, bindings, device):
         warpcage.deform(binding, cage_V, out=wp.empty(3, dtype=wp.vec3, device=device))
 
 
+@pytest.mark.every_device
 def test_outside_points_raise_unless_allowed(spot, device):
     V, _, cage_V, cage_F = spot
     points = np.concatenate([V[:50], V[:3] * 1.5])  # Spot is about centred at the origin
@@ -133,6 +141,7 @@ def test_outside_points_raise_unless_allowed(spot, device):
     np.testing.assert_allclose(moved, points + 1.0, atol=1e-8 * diagonal(V))
 
 
+@pytest.mark.every_device
 def test_bad_cages_and_options(spot, device):
     V, _, cage_V, cage_F = spot
     with pytest.raises(warpcage.InputError, match="closed"):
@@ -145,6 +154,7 @@ def test_bad_cages_and_options(spot, device):
     np.testing.assert_allclose(warpcage.deform(inward, cage_V * 2), V[:100] * 2, atol=1e-9)
 
 
+@pytest.mark.every_device
 def test_wp_func_helper_in_a_user_kernel(spot, bindings, device):
     """A user's kernel calls deform_point_mvc and adds its own displacement, all on the device."""
     _, _, cage_V, _ = spot
@@ -162,6 +172,7 @@ def test_wp_func_helper_in_a_user_kernel(spot, bindings, device):
     np.testing.assert_allclose(out.numpy(), warpcage.deform(binding, cage_V + [0, 1, 0]), atol=1e-5)
 
 
+@pytest.mark.every_device
 def test_deform_in_a_cuda_graph(spot, bindings, device):
     if not wp.get_device(device).is_cuda:
         pytest.skip("CUDA graphs need a CUDA device")

@@ -19,6 +19,9 @@ from warpcage.queries import faces_hitting, segments_hitting, self_hits
 
 from synthetic import box, icosphere
 
+# kernel- and query-level tests: once per Warp device (tests/conftest.py)
+pytestmark = pytest.mark.every_device
+
 
 @wp.kernel
 def _segment_triangle_kernel(seg: wp.array(dtype=wp.vec3d), tri: wp.array(dtype=wp.vec3d), out: wp.array(dtype=wp.int32)):

@@ -32,6 +32,7 @@ def reference_offset(V, F, w):
     return out
 
 
+@pytest.mark.every_device
 @pytest.mark.parametrize("mesh", [tetrahedron, box, lambda: icosphere(1)])
 @pytest.mark.parametrize("weights", [WEIGHT_PRESETS["tight"], WEIGHT_PRESETS["loose"], (0.1, 0.2, 0.3, 0.4)])
 def test_offset_matches_hand_computation(mesh, weights):
@@ -42,6 +43,7 @@ def test_offset_matches_hand_computation(mesh, weights):
     np.testing.assert_allclose(np.linalg.norm(out - V, axis=1), distance, atol=1e-12)
 
 
+@pytest.mark.every_device
 def test_tetrahedron_apex_by_hand():
     """Apex (0,0,1) of the unit corner tetrahedron, equal weights, worked out on paper.
 
@@ -54,6 +56,7 @@ def test_tetrahedron_apex_by_hand():
     assert distance[3] == pytest.approx(np.sqrt(2 * (5 / 36) ** 2 + (5 / 12) ** 2), abs=1e-12)
 
 
+@pytest.mark.every_device
 def test_figure4_weights_push_further_than_equal_weights():
     """The paper's Figure 4: weights (2, 2, 15, 1)/20 move a vertex further than equal ones."""
     V, F = icosphere(2)
@@ -62,6 +65,7 @@ def test_figure4_weights_push_further_than_equal_weights():
     assert np.all(figure4 > equal)
 
 
+@pytest.mark.every_device
 def test_flat_symmetric_ring_still_moves():
     """A vertex in the middle of a flat, symmetric ring has the paper's distance 0; the minimum
     offset (a fraction of its mean edge length) still lifts it off the model."""
@@ -76,6 +80,7 @@ def test_flat_symmetric_ring_still_moves():
     assert out[0, 2] == pytest.approx(0.05, abs=1e-12)
 
 
+@pytest.mark.every_device
 def test_offset_moves_outward_on_convex_mesh():
     V, F = icosphere(2)
     out, _, _ = offset_cage(V, F, "tight")
@@ -97,6 +102,7 @@ def test_parse_weights_rejects(bad):
         parse_weights(bad)
 
 
+@pytest.mark.every_device
 def test_untangle_pulls_back_what_crosses():
     """A box whose offset pushes one corner through the opposite face: that corner is pulled back
     until nothing crosses, while the offset of a vertex far from it is kept."""
@@ -111,6 +117,7 @@ def test_untangle_pulls_back_what_crosses():
     assert np.count_nonzero(np.all(out == pushed, axis=1)) >= 1
 
 
+@pytest.mark.every_device
 def test_untangle_keeps_clean_offsets():
     V, F = icosphere(2)
     pushed = V * 1.1

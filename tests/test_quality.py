@@ -10,6 +10,9 @@ from warpcage.quality import cage_quality, duplicate_positions
 
 from synthetic import box, icosphere
 
+# kernel- and query-level tests: once per Warp device (tests/conftest.py)
+pytestmark = pytest.mark.every_device
+
 
 def test_equilateral_triangle():
     V = np.array([[0.0, 0, 0], [1, 0, 0], [0.5, np.sqrt(3) / 2, 0]])

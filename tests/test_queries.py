@@ -4,6 +4,7 @@ of each array (none for ``wp.array`` input); every copy and BVH build is counted
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import warp as wp
 
 from warpcage import transfers
@@ -11,6 +12,9 @@ from warpcage.device import device_cage, device_mesh, moved_cage
 from warpcage.queries import cage_self_hits, faces_hitting, nearest_on, segments_hitting, self_hits
 
 from synthetic import icosphere
+
+# kernel- and query-level tests: once per Warp device (tests/conftest.py)
+pytestmark = pytest.mark.every_device
 
 
 def _bent_sphere():

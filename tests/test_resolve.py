@@ -16,6 +16,9 @@ from warpcage.topology import HalfEdges, apply_fans, edge_split_fans, face_norma
 
 from synthetic import icosphere, perturbed_sphere
 
+# kernel- and query-level tests: once per Warp device (tests/conftest.py)
+pytestmark = pytest.mark.every_device
+
 
 @pytest.fixture
 def sphere_model():

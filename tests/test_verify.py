@@ -12,6 +12,9 @@ from warpcage.verify import connected_components, exact_winding, verify_cage
 
 from synthetic import box, icosphere, torus
 
+# kernel- and query-level tests: once per Warp device (tests/conftest.py)
+pytestmark = pytest.mark.every_device
+
 
 @pytest.fixture
 def sphere():
