@@ -376,6 +376,7 @@ def evaluate_fans(
     pad: float,
     touch: float,
     model_signed: int,
+    first_candidate: int,
     out_bad_area: wp.array(dtype=wp.float64),
     out_flags: wp.array(dtype=wp.int32),
 ):
@@ -396,8 +397,11 @@ def evaluate_fans(
     A candidate is usable when none but ``HITS_MODEL`` is set. ``FOLDS`` or ``HITS_CAGE`` ends
     its test (``HITS_MODEL`` and the area are then partial: nothing reads them for an unusable
     candidate), and ``APEX_INSIDE`` is only tested when neither is set.
+
+    Thread ``i`` tests candidate ``first_candidate + i`` (a launch split across CPU cores,
+    :func:`warpcage.launch.launch_rows`).
     """
-    c = wp.tid()
+    c = first_candidate + wp.tid()
     s = c // (num_dirs * num_steps)
     d = (c // num_steps) % num_dirs
     k = c % num_steps

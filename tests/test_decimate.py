@@ -6,7 +6,9 @@ import numpy as np
 import pytest
 import trimesh
 
-from warpcage.decimate import decimate, euler_characteristic, target_faces
+from warpcage.decimate import (PREREDUCE_ABOVE, PREREDUCE_FACTOR, decimate, euler_characteristic, prereduced,
+                               target_faces)
+from warpcage.topology import is_closed_manifold
 from warpcage.mesh import InputError
 
 from synthetic import icosphere, torus
@@ -55,3 +57,30 @@ def test_no_decimation_when_target_is_not_below_size():
     V, F = icosphere(1)
     dV, dF = decimate(V, F, len(F))
     np.testing.assert_array_equal(dF, F)
+
+
+def test_prereduction_keeps_a_closed_manifold_or_gives_the_input():
+    """fast-simplification reduces a fine closed mesh to a few times the target, closed and manifold,
+    the same on every call and at every scale; below its threshold it does nothing."""
+    pytest.importorskip("fast_simplification")
+    V, F = icosphere(5)  # 20480 faces
+    target = 500
+    assert len(F) > PREREDUCE_ABOVE * target
+    PV, PF = prereduced(V, F, target)
+    assert len(PF) == PREREDUCE_FACTOR * target and is_closed_manifold(PF, len(PV))
+    again_V, again_F = prereduced(V, F, target)
+    np.testing.assert_array_equal(again_F, PF)
+    np.testing.assert_array_equal(again_V, PV)
+    big_V, big_F = prereduced(1000.0 * V, F, target)  # its thresholds are absolute: it works on a copy of one size
+    np.testing.assert_array_equal(big_F, PF)
+    np.testing.assert_allclose(big_V, 1000.0 * PV, rtol=1e-9, atol=1e-9)
+    small_V, small_F = prereduced(V, F, len(F) // PREREDUCE_ABOVE)
+    assert small_V is V and small_F is F
+
+
+def test_decimation_with_prereduction_keeps_topology():
+    pytest.importorskip("pymeshlab", reason="decimation needs pymeshlab")
+    V, F = torus(n_major=160, n_minor=64)
+    dV, dF = decimate(V, F, 600, prereduce=True)
+    assert abs(len(dF) - 600) <= 12
+    assert is_closed_manifold(dF, len(dV)) and euler_characteristic(dF) == 0

@@ -94,7 +94,7 @@ def test_scale_follows_the_target_size():
     coarse = envelope_scale(1.0, np.ones(3), 100)
     fine = envelope_scale(1.0, np.ones(3), 400)
     assert fine.cell == pytest.approx(coarse.cell / 2) and fine.clearance == pytest.approx(coarse.clearance / 2)
-    assert coarse.clearance >= 1.5 * coarse.cell
+    assert coarse.clearance >= 0.5 * np.sqrt(3.0) * coarse.cell  # no model point lies further from a grid corner
     huge = envelope_scale(1.0, np.ones(3), 1_000_000)  # the shell stays bounded in size
     assert VERTICES_PER_CELL_AREA / huge.cell ** 2 <= 1.01 * MAX_SHELL_VERTICES
 

@@ -58,3 +58,40 @@ def test_cpu_threads_follows_the_environment(monkeypatch):
     assert launch.cpu_threads() == 3
     monkeypatch.delenv("WARPCAGE_CPU_THREADS")
     assert launch.cpu_threads() >= 1
+
+
+@wp.kernel
+def _rows_from_first(first: int, out: wp.array(dtype=wp.int32)):
+    out[first + wp.tid()] = first + wp.tid()
+
+
+@pytest.mark.parametrize("threads", ["1", "2", "5"])
+def test_split_launch_passes_each_chunk_its_first_row(monkeypatch, threads):
+    """A kernel that reads its row from ``first + wp.tid()`` covers every row once, uncut arrays."""
+    monkeypatch.setenv("WARPCAGE_CPU_THREADS", threads)
+    out = wp.full(1001, -1, dtype=wp.int32, device="cpu")
+    launch.launch_rows(_rows_from_first, 1001, [0], [out], rows=(), first="first", min_rows=10, device="cpu")
+    np.testing.assert_array_equal(out.numpy(), np.arange(1001))
+
+
+def test_split_evaluation_of_candidates_is_the_plain_one(monkeypatch):
+    """Step 3's candidate test, split across threads, flags every candidate as one launch does."""
+    from warpcage.device import device_cage
+    from warpcage.resolve import test_candidates
+    from warpcage.topology import vertex_move_fans
+
+    V, F = icosphere(3)
+    cage_V, cage_F = icosphere(2, radius=1.05)
+    model = device_mesh(V, F, winding=True)
+    cage = device_cage(cage_V, cage_F)
+    fans = vertex_move_fans(cage.V, cage.F, np.arange(0, len(cage_V), 3))
+    dirs = -cage.V[fans.apex_vertex] * 0.04  # inwards, into the model after a few steps
+    runs = []
+    for threads, rows in (("1", 10**9), ("3", 8)):
+        monkeypatch.setenv("WARPCAGE_CPU_THREADS", threads)
+        monkeypatch.setattr(launch, "MIN_COSTLY_ROWS_PER_CHUNK", rows)
+        monkeypatch.setattr("warpcage.resolve.MIN_COSTLY_ROWS_PER_CHUNK", rows)
+        runs.append(test_candidates(cage, fans, fans.start, dirs, np.ones(len(fans)), 6, model))
+    for plain, split in zip(*runs):
+        np.testing.assert_array_equal(plain, split)
+    assert runs[0][0].any() and not runs[0][0].all()  # some candidates hit the model, some do not

@@ -3,6 +3,7 @@ the errors for unknown strategies."""
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 import warpcage
@@ -29,6 +30,43 @@ pytest.importorskip("pymeshlab")
 )
 def test_auto_plan(closed, flat, components, faces, expected):
     assert plan("auto", closed, flat, components, faces) == expected
+
+
+def test_a_thin_model_starts_from_the_envelope():
+    assert plan("auto", True, False, 1, 10_000, thin=True) == ["envelope", "paper", "envelope", "envelope", "hull"]
+    assert plan("paper", True, False, 1, 10_000, thin=True) == ["paper"]  # a named strategy is what was asked
+
+
+def _plate(thickness=0.01):
+    """A closed, single, non-flat disc: an icosphere squashed to ``thickness`` along z."""
+    from synthetic import icosphere
+
+    V, F = icosphere(3)
+    return V * np.array([1.0, 1.0, 0.5 * thickness]), F
+
+
+def test_thin_fraction_tells_a_plate_from_a_ball():
+    """A disc 0.02 thick is thin against a cage edge of 0.5 on nearly all its area (not at its rim);
+    a ball of radius 1 nowhere; every ray through the ball is shorter than 2.5."""
+    from warpcage.device import device_mesh
+    from warpcage.thickness import thin_fraction
+    from synthetic import icosphere
+
+    V, F = _plate(0.02)
+    assert thin_fraction(device_mesh(V, F), V, F, 0.25 * 0.5) > 0.9
+    V, F = icosphere(3)
+    assert thin_fraction(device_mesh(V, F), V, F, 0.25 * 0.5) == 0.0
+    assert thin_fraction(device_mesh(V, F), V, F, 2.5) == 1.0
+
+
+def test_auto_skips_the_papers_start_on_a_thin_plate():
+    """The planner measures the disc thin and goes to the envelope first, which makes a valid cage;
+    the paper's start is not paid for."""
+    V, F = _plate(0.01)
+    result = warpcage.generate_cage(V, F, faces=200, device=TEST_DEVICE)
+    assert result.report.input["thin_fraction"] > 0.5
+    assert [a["strategy"] for a in result.report.attempts] == ["envelope"]
+    assert result.valid
 
 
 def test_named_strategy_is_tried_alone():

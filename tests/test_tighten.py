@@ -8,9 +8,10 @@ import pytest
 
 from warpcage.audit import audit_cage
 from warpcage.device import device_mesh
-from warpcage.tighten import OUTLIER_FACTOR, pull_in, tighten_outliers
+from warpcage.queries import cage_self_hits, faces_hitting, nearest_on
+from warpcage.tighten import ENVELOPE_SLACK, OUTLIER_FACTOR, pull_in, tighten_envelope, tighten_outliers
 
-from synthetic import icosphere
+from synthetic import icosphere, perturbed_sphere
 
 
 def _sphere_and_spiky_cage(spikes):
@@ -58,3 +59,41 @@ def test_a_move_that_would_cross_the_model_is_not_made():
     assert np.linalg.norm(out_V, axis=1).min() > 0.99
     pytest.importorskip("pymeshlab", reason="the independent audit needs pymeshlab")
     assert audit_cage(out_V, out_F, V, F)["valid"]
+
+
+def _clearance(model, V):
+    nearest, _, _ = nearest_on(model, V, with_sign=False, normals=False)
+    return np.linalg.norm(nearest - V, axis=1)
+
+
+def test_envelope_cage_is_pulled_in_to_the_papers_distance():
+    """A cage 0.3 off a bumpy sphere, pulled in to 0.05: all at once, still clear of the model and of
+    itself, every vertex nearer, most of them near 0.05; the same result on a second run."""
+    V, F = perturbed_sphere(3, subdivisions=3)
+    model = device_mesh(V, F, winding=True)
+    cage_V, cage_F = icosphere(2, radius=1.4)
+    before = _clearance(model, cage_V)
+    out_V, out_F, record = tighten_envelope(cage_V, cage_F, model, 0.05)
+    np.testing.assert_array_equal(out_F, cage_F)
+    after = _clearance(model, out_V)
+    assert record["candidates"] == int((before > ENVELOPE_SLACK * 0.05).sum()) and record["moved"] > 0
+    assert np.all(after <= before + 1e-12) and np.median(after) < 0.5 * np.median(before)
+    assert np.all(after > 0)
+    moved = device_mesh(out_V, out_F)
+    assert not np.any(cage_self_hits(moved) >= 0)
+    assert not np.any(faces_hitting(model, out_V, out_F) >= 0)
+    again, _, _ = tighten_envelope(cage_V, cage_F, model, 0.05)
+    np.testing.assert_array_equal(again, out_V)  # deterministic
+    pytest.importorskip("pymeshlab", reason="the independent audit needs pymeshlab")
+    assert audit_cage(out_V, out_F, V, F)["valid"]
+
+
+def test_envelope_pull_stops_at_the_model():
+    """Asked to end inside the model (a negative distance), no vertex crosses it."""
+    V, F = icosphere(3)
+    model = device_mesh(V, F, winding=True)
+    cage_V, cage_F = icosphere(2, radius=1.3)
+    out_V, out_F, record = tighten_envelope(cage_V, cage_F, model, -0.2)
+    assert record["moved"] > 0
+    assert np.linalg.norm(out_V, axis=1).min() > 0.99
+    assert not np.any(faces_hitting(model, out_V, out_F) >= 0)

@@ -2,6 +2,12 @@
 
 pymeshlab is imported only here, and only when decimation runs, so the rest of the package works
 without it (a caller can bring their own ``initial_cage``).
+
+A fine mesh far above the target (the envelope's marching-cubes shell) can first be reduced by
+fast-simplification's quadric collapse, an order of magnitude faster than pymeshlab's but without
+its topology guard, to ``PREREDUCE_FACTOR`` times the target; pymeshlab makes the last and
+largest-scale collapses, with every guard. A pre-reduced mesh that is not a closed manifold any
+more is thrown away and pymeshlab decimates the original.
 """
 
 from __future__ import annotations
@@ -9,7 +15,12 @@ from __future__ import annotations
 import numpy as np
 
 from .mesh import InputError
-from .topology import unique_edges
+from .topology import is_closed_manifold, unique_edges
+
+PREREDUCE_FACTOR = 4  # a pre-reduction stops at this many times the target's faces
+PREREDUCE_ABOVE = 8  # ... and runs only on meshes with more than this many times the target's faces
+PREREDUCE_SIZE = 100.0  # bounding-box diagonal of the copy that is pre-reduced
+PREREDUCE_AGGRESSIVENESS = 7.0  # fast-simplification's ``agg`` (its default): lower keeps more but may stop short of the goal
 
 
 def euler_characteristic(F: np.ndarray) -> int:
@@ -34,7 +45,8 @@ def target_faces(F: np.ndarray, vertices: int | None = None, faces: int | None =
     return max(4, 2 * (int(vertices) - euler_characteristic(F)))
 
 
-def decimate(V: np.ndarray, F: np.ndarray, target_face_count: int, shapely: bool = False) -> tuple[np.ndarray, np.ndarray]:
+def decimate(V: np.ndarray, F: np.ndarray, target_face_count: int, shapely: bool = False,
+             prereduce: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Quadric edge collapse of ``(V, F)`` to about ``target_face_count`` faces.
 
     Every filter parameter is passed on every call: pymeshlab otherwise reuses the value last passed
@@ -44,6 +56,10 @@ def decimate(V: np.ndarray, F: np.ndarray, target_face_count: int, shapely: bool
     ``shapely`` favours well-shaped triangles over fidelity (a higher quality threshold, and
     pymeshlab's planar quadrics, which keep flat regions from collapsing into slivers): for the
     envelope start, whose shell is only an approximation anyway.
+
+    ``prereduce`` first reduces a closed mesh of more than ``PREREDUCE_ABOVE`` times the target to
+    ``PREREDUCE_FACTOR`` times it with fast-simplification (when installed), keeping the result
+    only if it is still a closed manifold (:func:`prereduced`).
 
     Returns
     -------
@@ -59,6 +75,8 @@ def decimate(V: np.ndarray, F: np.ndarray, target_face_count: int, shapely: bool
     # pymeshlab has absolute tolerances inside: decimate a copy of unit size so that a model and
     # its scaled copy give the same cage up to that scale
     V = np.asarray(V, dtype=np.float64)
+    if prereduce:
+        V, F = prereduced(V, F, target_face_count)
     centre, scale = V.min(axis=0), float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
     ms = pymeshlab.MeshSet()
     ms.add_mesh(pymeshlab.Mesh(vertex_matrix=(V - centre) / scale, face_matrix=np.asarray(F, dtype=np.int32)))
@@ -79,3 +97,28 @@ def decimate(V: np.ndarray, F: np.ndarray, target_face_count: int, shapely: bool
     )
     out = ms.current_mesh()
     return np.asarray(out.vertex_matrix(), dtype=np.float64) * scale + centre, np.asarray(out.face_matrix(), dtype=np.int64)
+
+
+def prereduced(V: np.ndarray, F: np.ndarray, target_face_count: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(V, F)`` reduced to ``PREREDUCE_FACTOR * target_face_count`` faces by fast-simplification,
+    or ``(V, F)`` itself: when it is not above ``PREREDUCE_ABOVE`` times the target, when
+    fast-simplification is not installed, or when its result is not a closed manifold.
+
+    Deterministic: the same input gives the same output.
+    """
+    goal = PREREDUCE_FACTOR * int(target_face_count)
+    if len(F) <= PREREDUCE_ABOVE * int(target_face_count):
+        return V, F
+    try:
+        import fast_simplification
+    except ImportError:
+        return V, F
+    # its error thresholds are absolute: a copy of diagonal PREREDUCE_SIZE decimates the same at
+    # every scale (at this size and aggressiveness the shells of the sweep stay closed manifolds)
+    centre, scale = V.min(axis=0), float(np.linalg.norm(V.max(axis=0) - V.min(axis=0))) / PREREDUCE_SIZE
+    out_V, out_F = fast_simplification.simplify((V - centre) / scale, np.asarray(F, dtype=np.int32),
+                                                target_count=goal, agg=PREREDUCE_AGGRESSIVENESS)
+    out_F = np.asarray(out_F, dtype=np.int64)
+    if not is_closed_manifold(out_F, len(out_V)):
+        return V, F
+    return np.asarray(out_V, dtype=np.float64) * scale + centre, out_F

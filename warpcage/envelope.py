@@ -13,8 +13,11 @@ envelope works on all of them, because it uses the model only as a set of triang
    model is in the paper's start (``warpcage.decimate``).
 
 The clearance and the grid follow the target cage size (:func:`envelope_scale`): the grid
-resolves the cage's edge length several times over, and the clearance keeps the decimated shell
-out of the model except in a few places that step 3 then repairs.
+resolves the cage's edge length a few times over (the shell has about ten times the cage's
+vertices, so decimating it costs little), and the clearance keeps the decimated shell out of the
+model except in a few places that step 3 then repairs. The clearance is not kept: once step 3 is
+done, the tighten step pulls the cage in to the paper's distance
+(:func:`warpcage.tighten.tighten_envelope`).
 """
 
 from __future__ import annotations
@@ -31,11 +34,13 @@ from .launch import launch_rows
 from .mesh import is_closed, signed_volume
 from .verify import connected_components, exact_winding
 
-CELLS_PER_EDGE = 8.0  # grid cells per target cage edge length
-MIN_CLEARANCE_CELLS = 1.5  # clearance in grid cells: the marching cubes surface stays off the model
+CELLS_PER_EDGE = 2.5  # grid cells per target cage edge length
+MIN_CLEARANCE_CELLS = 1.0  # clearance in grid cells: every model point is within sqrt(3)/2 cell of a grid
+# corner, whose distance is then below the clearance, so no part of the model, however thin, is missed
 MAX_SHELL_VERTICES = 80_000  # about this many shell vertices at most: coarser cells for large cages
 VERTICES_PER_CELL_AREA = 1.5  # marching cubes vertices per cell^2 of surface (measured on igea)
 MAX_CELLS = 1024  # grid cells along the longest side, at most
+GRID_SHIFT = np.array([0.382, 0.276, 0.171])  # of a cell: the grid's corner against the model's, per axis
 
 
 @dataclass
@@ -44,6 +49,12 @@ class EnvelopeScale:
 
     cell: float
     clearance: float
+
+
+def cage_edge_length(area: float, target_vertices: int) -> float:
+    """The edge length of a cage of ``target_vertices`` near-equilateral triangles over ``area``: a
+    closed mesh of n vertices has about 2n faces, which cover ``2n L^2 sqrt(3) / 4``."""
+    return float(np.sqrt(2.0 * area / (max(target_vertices, 4) * np.sqrt(3.0))))
 
 
 def envelope_scale(area: float, extent: np.ndarray, target_vertices: int, widen: float = 1.0) -> EnvelopeScale:
@@ -56,7 +67,7 @@ def envelope_scale(area: float, extent: np.ndarray, target_vertices: int, widen:
     the envelope start's largest cost) nor than
     ``MAX_CELLS`` cells across; the clearance is ``MIN_CLEARANCE_CELLS`` cells, times ``widen``.
     """
-    edge = np.sqrt(2.0 * area / (max(target_vertices, 4) * np.sqrt(3.0)))
+    edge = cage_edge_length(area, target_vertices)
     cell = max(edge / CELLS_PER_EDGE, np.sqrt(VERTICES_PER_CELL_AREA * area / MAX_SHELL_VERTICES),
                float(np.max(extent)) / MAX_CELLS)
     return EnvelopeScale(float(cell), float(MIN_CLEARANCE_CELLS * cell * widen))
@@ -154,7 +165,10 @@ def envelope(model: DeviceMesh, model_V: np.ndarray, model_F: np.ndarray, target
     # a flat sheet is enclosed by a shell of twice its area; a solid by about its own
     scale = envelope_scale(max(area, 1e-12 * diag * diag), high - low, target_vertices, widen)
     margin = scale.clearance + 2.0 * scale.cell
-    V, F = level_set(model, low - margin, high + margin, scale)
+    # grid planes off the model's bounding planes: an axis-aligned face there would put samples
+    # exactly at the clearance, where the level set touches a corner and the sheet pinches
+    lower = low - margin - GRID_SHIFT * scale.cell
+    V, F = level_set(model, lower, high + margin, scale)
     V, F = weld_coincident(V, F)
     V, F, dropped = outer_sheets(V, F)
     if signed_volume(V, F) < 0:

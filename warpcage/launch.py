@@ -5,8 +5,9 @@ shared inputs and writes only its own row of the outputs) the rows can be cut in
 same result, bit for bit; Warp releases the GIL while a chunk runs, so the chunks run at once, one
 per core. On CUDA, and for launches too small to gain, it is one plain ``wp.launch``.
 
-Used for the large queries: the envelope's distance samples, the nearest point of every model
-vertex on the cage, exact winding numbers.
+Used for the large queries (the envelope's distance samples, the nearest point of every model
+vertex on the cage, exact winding numbers) and for the costly ones: step 3's candidate tests and the
+triangle-against-model tests, whose every row is a BVH traversal with exact triangle tests.
 """
 
 from __future__ import annotations
@@ -16,7 +17,8 @@ from concurrent.futures import ThreadPoolExecutor
 
 import warp as wp
 
-MIN_ROWS_PER_CHUNK = 32_768  # below this a second thread costs more than it saves
+MIN_ROWS_PER_CHUNK = 32_768  # rows of a cheap kernel (one point query) below which a second thread costs more than it saves
+MIN_COSTLY_ROWS_PER_CHUNK = 64  # the same for a kernel whose rows each test triangles against a BVH
 
 
 def cpu_threads() -> int:
@@ -30,7 +32,8 @@ def cpu_threads() -> int:
         return os.cpu_count() or 1
 
 
-def launch_rows(kernel, dim: int, inputs: list, outputs: list, rows: tuple[str, ...], device=None) -> None:
+def launch_rows(kernel, dim: int, inputs: list, outputs: list, rows: tuple[str, ...], device=None,
+                first: str | None = None, min_rows: int = MIN_ROWS_PER_CHUNK) -> None:
     """``wp.launch(kernel, dim, inputs, outputs, device)``, split by rows on the CPU.
 
     Parameters
@@ -41,23 +44,34 @@ def launch_rows(kernel, dim: int, inputs: list, outputs: list, rows: tuple[str, 
     rows : tuple of str
         The argument names whose arrays have one row per thread (outputs among them).
     device : the Warp device, default the current one.
+    first : str, optional
+        The name of an ``int`` argument that receives the first row of the chunk (0 for a single
+        launch): a kernel that decodes its row from ``first + wp.tid()`` and indexes whole arrays
+        with it needs no array cut (``rows`` may then be empty).
+    min_rows : int
+        Rows per chunk below which the launch is not split.
     """
     device = wp.get_device(device)
     names = [arg.label for arg in kernel.adj.args]
-    unknown = set(rows) - set(names)
+    unknown = (set(rows) | ({first} if first else set())) - set(names)
     if unknown:
         raise ValueError(f"{kernel.key} has no arguments {sorted(unknown)}")
-    chunks = min(cpu_threads(), dim // MIN_ROWS_PER_CHUNK) if device.is_cpu else 1
+    args = list(inputs) + list(outputs)
+    at = names.index(first) if first else -1
+    chunks = min(cpu_threads(), dim // max(min_rows, 1)) if device.is_cpu else 1
     if chunks <= 1:
-        wp.launch(kernel, dim=dim, inputs=inputs, outputs=outputs, device=device)
+        if at >= 0:
+            args[at] = 0
+        wp.launch(kernel, dim=dim, inputs=args[:len(inputs)], outputs=args[len(inputs):], device=device)
         return
     wp.load_module(kernel.module, device=device)  # compiled or loaded once, before the threads
-    args = list(inputs) + list(outputs)
     split = [i for i, name in enumerate(names) if name in rows]
     bounds = [dim * k // chunks for k in range(chunks + 1)]
 
     def run(start: int, end: int) -> None:
         part = [a[start:end] if i in split else a for i, a in enumerate(args)]
+        if at >= 0:
+            part[at] = start
         wp.launch(kernel, dim=end - start, inputs=part[:len(inputs)], outputs=part[len(inputs):], device=device)
 
     with ThreadPoolExecutor(chunks) as pool:

@@ -37,6 +37,7 @@ class CleanupRecord:
     closed: bool = False  # every edge in two faces, consistently oriented
     flat: bool = False  # all vertices on one plane
     volume: float = 0.0  # enclosed volume of a closed result (0 when open); not part of the report
+    area: float = 0.0  # surface area of the result; not part of the report
     extra: dict = field(default_factory=dict)
 
     def as_dict(self) -> dict:
@@ -247,6 +248,7 @@ def clean_mesh(V, F) -> tuple[np.ndarray, np.ndarray, CleanupRecord]:
     V, F, record.unreferenced_vertices = _drop_unreferenced(V, F)
     record.closed = is_closed(F) if zero_area.any() else closed  # renumbering keeps closedness
     record.volume = volume if record.closed and not zero_area.any() else signed_volume(V, F) if record.closed else 0.0
+    record.area = 0.5 * float(area2[~zero_area].sum())
     record.flat = is_planar(V)  # flat sheets get a thin shell from the envelope start
     return V, F, record
 

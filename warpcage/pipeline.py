@@ -23,13 +23,16 @@ from .queries import faces_hitting
 from .report import Report, peak_memory
 from .resolve import ResolveOptions, resolve_intersections
 from .shrinkwrap import shrinkwrap_cage
-from .starts import envelope_start, paper_start, plan
-from .tighten import tighten_outliers
+from .envelope import cage_edge_length
+from .starts import THIN_AREA, THIN_EDGE_FRACTION, envelope_start, paper_start, plan
+from .thickness import thin_fraction
+from .tighten import tighten_envelope, tighten_outliers
 from .verify import model_facts, verify_cage
 
 MAX_REPORTED_LOCATIONS = 200
 HOPELESS_CROSSING = 0.25  # an offset cage crossing the model on more of its faces is given up (if a start is left)
 HOPELESS_MIN_FACES = 1000
+SHORT_PATIENCE = 5  # step 3 of a start with another after it stops after this many iterations without progress
 HULL_SECONDS = 60.0  # the hull's shrinking stops after this long unless the user's time limit says otherwise  # ... when it has at least this many faces (small cages cross a lot and still finish)
 
 
@@ -176,8 +179,8 @@ def generate_cage(
             facts = model_facts(model_V, model_F, closed=cleanup.closed, volume=cleanup.volume)
             report.input["components"] = facts.components
             wp.synchronize_device(o.device)  # CUDA builds the BVH asynchronously: charge it to this stage
-        starts = ["given"] if given is not None else plan(o.strategy, cleanup.closed, cleanup.flat,
-                                                          report.input["components"], len(model_F))
+        starts = ["given"] if given is not None else _plan(o.strategy, cleanup, facts, model, model_V, model_F,
+                                                           settings, report)
         kept = _try_starts(starts if o.fallback else starts[:1], model_V, model_F, model, facts, given, settings,
                            watch, say, report)
         out_V, out_F = (vec3d_array(kept.V), vec3i_array(kept.F)) if device_input else (kept.V, kept.F)
@@ -195,6 +198,20 @@ def _settings_and_report(o) -> tuple[Settings, Report]:
                "max_steps": o.max_steps, "max_iterations": o.max_iterations, "max_growth": o.max_growth,
                "time_limit": o.time_limit, "offset": o.offset, "fallback": o.fallback, "tighten": o.tighten}
     return settings, Report(options=options, device=o.device, warp_version=wp.config.version)
+
+
+def _plan(strategy, cleanup, facts, model, model_V, model_F, settings: Settings, report) -> list[str]:
+    """:func:`warpcage.starts.plan` for this model; where ``auto`` would try the paper's start
+    first, the model's thinness against the cage's edge length is measured first (recorded in
+    ``report.input["thin_fraction"]``)."""
+    args = (strategy, cleanup.closed, cleanup.flat, facts.components, len(model_F))
+    if plan(*args)[0] != "paper" or strategy != "auto":
+        return plan(*args)
+    size = settings.vertices if settings.vertices is not None else max(int(settings.faces) // 2, 4)
+    edge = cage_edge_length(cleanup.area, size)
+    thin = thin_fraction(model, model_V, model_F, THIN_EDGE_FRACTION * edge)
+    report.input["thin_fraction"] = round(thin, 4)
+    return plan(*args, thin=thin > THIN_AREA)
 
 
 def _try_starts(starts, model_V, model_F, model, facts, given, settings: Settings, watch: Stopwatch, say, report):
@@ -286,6 +303,8 @@ def _steps(V, F, initial, model, diag: float, settings: Settings, watch: Stopwat
         say(f"resolving intersections of a {len(V)}-vertex cage")
         left = None if settings.time_limit is None else max(0.0, settings.time_limit - watch.total() - mine.total())
         options = ResolveOptions(**{**settings.resolve.__dict__, "time_limit": left})
+        if not last:  # a stalled step 3 is given up early when another start can still be tried
+            options.patience = min(options.patience, SHORT_PATIENCE)
         V, F, resolved = resolve_intersections(V, F, model, options, progress=say)
     tightened = {}
     if settings.tighten and resolved.stopped == "done":
@@ -294,6 +313,11 @@ def _steps(V, F, initial, model, diag: float, settings: Settings, watch: Stopwat
         tightened["median_clearance"] /= diag
         if tightened["moved"]:
             say(f"pulled in {tightened['moved']} of {tightened['outliers']} outlying vertices")
+        if "clearance" in initial and settings.offset:  # an envelope cage: its clearance is not paid twice
+            with mine.stage("tighten"):
+                V, F, tightened["envelope"] = tighten_envelope(V, F, model, initial["paper_distance"] * diag)
+            tightened["envelope"]["distance"] /= diag
+            say(f"pulled {tightened['envelope']['moved']} envelope cage vertices in to the paper's distance")
     if settings.offset and resolved.stopped == "done" and (min_angles(V, F) < MIN_ANGLE_DEGREES).any():
         with mine.stage("resolve"):  # slivers the first repair could not remove: repair, then step 3 again
             V, F, initial["sliver_repair_again"] = _repair_again(V, F, model, settings)
@@ -342,7 +366,8 @@ def _offset(V, F, initial: dict, settings: Settings, diag: float):
         offset_V = shorten_offsets(V, normals, distance, initial["clearance"] * diag)
     V_out, pulled_back = untangle(V, offset_V, F)
     moved = np.linalg.norm(V_out - V, axis=1)
-    return V_out, {**initial, "mean_offset": float(moved.mean() / diag), "offsets_pulled_back": pulled_back}
+    return V_out, {**initial, "mean_offset": float(moved.mean() / diag), "offsets_pulled_back": pulled_back,
+                   "paper_distance": float(np.median(distance) / diag)}
 
 
 def _fill_report(report: Report, kept: Attempt, model_V, watch: Stopwatch) -> None:

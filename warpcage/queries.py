@@ -14,7 +14,7 @@ import warp as wp
 from .device import DeviceMesh, all_indices, device_mesh, int_array, vec3d_array, vec3i_array
 from .kernels.intersect import faces_vs_mesh, segments_vs_mesh
 from .kernels.winding import nearest_points
-from .launch import launch_rows
+from .launch import MIN_COSTLY_ROWS_PER_CHUNK, launch_rows
 from .transfers import download, empty_together, upload
 
 
@@ -33,9 +33,9 @@ def faces_hitting(target: DeviceMesh, V, F, which=None, skip_shared: bool = Fals
     which = all_indices(tris.shape[0]) if which is None else int_array(which)
     out = wp.empty(which.shape[0], dtype=wp.int32)
     if which.shape[0]:
-        wp.launch(faces_vs_mesh, dim=which.shape[0],
-                  inputs=[target.id, target.points, target.tris, points, tris, which, int(skip_shared), target.pad],
-                  outputs=[out])
+        launch_rows(faces_vs_mesh, which.shape[0],
+                    [target.id, target.points, target.tris, points, tris, which, int(skip_shared), target.pad], [out],
+                    rows=("which", "out_face"), min_rows=MIN_COSTLY_ROWS_PER_CHUNK)
     return download(out).astype(np.int64)
 
 

@@ -28,6 +28,7 @@ import warp as wp
 
 from .device import DeviceCage, DeviceMesh, device_cage
 from .kernels.intersect import APEX_INSIDE, FOLDS, HITS_CAGE, HITS_MODEL, evaluate_fans
+from .launch import MIN_COSTLY_ROWS_PER_CHUNK, launch_rows
 from .queries import cage_self_hits, faces_hitting, nearest_on, segments_hitting
 from .topology import Fans, apply_fans, concat_fans, edge_split_fans, face_split_fans, unique_edges, vertex_move_fans
 from .transfers import TransferLog, download, upload_together
@@ -48,12 +49,14 @@ class ResolveOptions:
     max_iterations : iterations of detect / choose / apply.
     max_growth : stop when the cage has this many times its initial faces.
     time_limit : seconds, or None.
+    patience : stop when the problem count has not reached a new low for this many iterations.
     """
 
     max_steps: int = 16
     max_iterations: int = 200
     max_growth: float = 8.0
     time_limit: float | None = None
+    patience: int = NO_PROGRESS_ITERATIONS
 
 
 @dataclass
@@ -147,8 +150,8 @@ def resolve_intersections(V, F, model: DeviceMesh, options: ResolveOptions | Non
         problems = int((face_hit >= 0).sum() + (self_hit >= 0).sum() + inside.sum())
         if problems < fewest:
             fewest, fewest_at = problems, record.iterations
-        if record.iterations - fewest_at > NO_PROGRESS_ITERATIONS:
-            record.stopped = f"no progress in {NO_PROGRESS_ITERATIONS} iterations"
+        if record.iterations - fewest_at > options.patience:
+            record.stopped = f"no progress in {options.patience} iterations"
             break
 
         tic = time.perf_counter()
@@ -407,15 +410,16 @@ def test_candidates(cage: DeviceCage, fans: Fans, starts, dirs, step, num_steps:
     touch = TOUCH_TOLERANCE * float(np.linalg.norm(cage.V.max(axis=0) - cage.V.min(axis=0)))
     bad_area = wp.empty(count, dtype=wp.float64)
     flags = wp.empty(count, dtype=wp.int32)
-    wp.launch(
+    launch_rows(
         evaluate_fans,
-        dim=count,
-        inputs=[
+        count,
+        [
             model.id, model.points, model.tris, cage.id, cage.points, cage.tris, owner,
             starts, dirs, step, apex_id, offsets, pairs, outer_normal, fold_cos,
-            num_dirs, int(num_steps), cage.pad, touch, int(model.signed),
+            num_dirs, int(num_steps), cage.pad, touch, int(model.signed), 0,
         ],
-        outputs=[bad_area, flags],
+        [bad_area, flags],
+        rows=(), first="first_candidate", min_rows=MIN_COSTLY_ROWS_PER_CHUNK,
     )
     flags = download(flags).reshape(shape)
     usable = (flags & (HITS_CAGE | FOLDS | APEX_INSIDE)) == 0

@@ -28,15 +28,18 @@ from .topology import is_closed_manifold
 
 STRATEGIES = ("auto", "paper", "envelope", "hull")
 MAX_TANGLED = 0.05  # a decimated model with more of its faces crossing others is not a usable start
-ENVELOPE_FIRST_FACES = 400_000  # above this many model faces decimating the model costs more than the envelope
+ENVELOPE_FIRST_FACES = 100_000  # above this many model faces decimating the model costs more than the envelope
+THIN_EDGE_FRACTION = 0.25  # a model is thin where it is thinner than this part of the cage's edge length ...
+THIN_AREA = 0.05  # ... and thin overall where more of its area is
 
 
-def plan(strategy: str, closed: bool, flat: bool, components: int, faces: int) -> list[str]:
+def plan(strategy: str, closed: bool, flat: bool, components: int, faces: int, thin: bool = False) -> list[str]:
     """The starts to try, in order, for a model with these properties.
 
     ``auto`` tries the paper's start only where it can work (one closed, non-flat component) and
-    where it is not the costlier one (large models go to the envelope first), then the envelope,
-    then the hull. A named strategy is tried alone (the envelope in each of its tries).
+    where it is not the costlier or the likely failing one (large models, and models thin against
+    the cage's edges, :func:`warpcage.thickness.thin_fraction`, go to the envelope first), then the
+    envelope, then the hull. A named strategy is tried alone (the envelope in each of its tries).
     """
     if strategy not in STRATEGIES:
         raise InputError(f"unknown strategy '{strategy}': use one of {', '.join(STRATEGIES)}")
@@ -45,7 +48,7 @@ def plan(strategy: str, closed: bool, flat: bool, components: int, faces: int) -
         return envelopes if strategy == "envelope" else [strategy]
     if not closed or flat or components > 1:
         return envelopes + ["hull"]
-    if faces > ENVELOPE_FIRST_FACES:
+    if faces > ENVELOPE_FIRST_FACES or thin:
         return envelopes[:1] + ["paper"] + envelopes[1:] + ["hull"]
     return ["paper"] + envelopes + ["hull"]
 
@@ -95,11 +98,11 @@ def envelope_start(model, model_V, model_F, vertices, faces, attempt: int = 0) -
     target = target_faces(F, vertices, faces)
     record["target_faces"] = target
     shell_V, shell_F = V, F
-    V, F = decimate(shell_V, shell_F, target, shapely=bool(for_shape))
+    V, F = decimate(shell_V, shell_F, target, shapely=bool(for_shape), prereduce=True)
     record["decimated_for_shape"] = bool(for_shape)
     slivers = _slivers(V, F) if for_shape is None else 0
     if slivers:  # thin CAD plates: decimate again for shape, keep the one with fewer slivers left
-        shaped_V, shaped_F = decimate(shell_V, shell_F, target, shapely=True)
+        shaped_V, shaped_F = decimate(shell_V, shell_F, target, shapely=True, prereduce=True)
         if _slivers(shaped_V, shaped_F) < slivers and is_closed_manifold(shaped_F, len(shaped_V)):
             V, F = shaped_V, shaped_F
             record["decimated_for_shape"] = True
@@ -110,5 +113,7 @@ def envelope_start(model, model_V, model_F, vertices, faces, attempt: int = 0) -
 def _slivers(V: np.ndarray, F: np.ndarray) -> int:
     """Faces with an angle under twice the minimum a valid cage allows, once the sliver repair
     before step 3 (:func:`warpcage.flips.remove_slivers`) has done what it can."""
+    if not (min_angles(V, F) < 2.0 * MIN_ANGLE_DEGREES).any():  # nothing to repair: the common case, cheaply
+        return 0
     V, F, _ = remove_slivers(V, F)
     return int((min_angles(V, F) < 2.0 * MIN_ANGLE_DEGREES).sum())

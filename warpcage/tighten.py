@@ -1,8 +1,9 @@
 """Pulling cage vertices in towards the model, each move checked before it is made.
 
-Two users: the shrink-wrap fallback shrinks a whole inflated hull onto the model, and the main
+Three users: the shrink-wrap fallback shrinks a whole inflated hull onto the model; the main
 pipeline pulls in the few vertices of a finished cage that stand much further out than the rest
-(``tighten_outliers``). The paper's offset grows with the local edge length, so a decimated CAD
+(``tighten_outliers``); and an envelope cage, which stands at the envelope's clearance plus what
+step 3 added, is pulled in to the paper's distance (``tighten_envelope``). The paper's offset grows with the local edge length, so a decimated CAD
 part with large flat triangles gets bulges several times the cage's typical clearance; pulling those
 vertices in to the typical clearance keeps the cage's character (tight or loose) and removes the
 bulges.
@@ -10,6 +11,11 @@ bulges.
 Each move goes along the straight path from the vertex to ``clearance`` above its nearest model
 point; the furthest of ``steps`` evenly spaced positions whose star is clear of the model and of the
 rest of the cage (the same test as step 3) is taken. Moves of one batch share no face.
+
+The envelope's pull moves most of the cage's vertices, so it moves them all at once
+(:func:`pull_together`): each vertex's candidates are tested with its neighbours where they are,
+every vertex goes to its furthest clear one, and the faces whose corners moved together are tested
+again, exactly; the vertices of a face that fails go back, until none fails.
 """
 
 from __future__ import annotations
@@ -20,15 +26,23 @@ import numpy as np
 import warp as wp
 
 from .device import DeviceCage, DeviceMesh, device_cage, moved_cage
+from .flips import min_angles
+from .kernels.quality import MIN_ANGLE_DEGREES
+from .kernels.tighten import furthest_clear
+from .launch import MIN_COSTLY_ROWS_PER_CHUNK, launch_rows
 from .quality import DUPLICATE_TOLERANCE, coincident
-from .queries import cage_self_hits, nearest_on
-from .resolve import independent_fans, test_candidates
-from .topology import Fans, vertex_move_fans
-from .transfers import TransferLog
+from .queries import cage_self_hits, faces_hitting, nearest_on
+from .resolve import TOUCH_TOLERANCE, independent_fans, test_candidates
+from .topology import Fans, vertex_face_csr, vertex_move_fans
+from .transfers import TransferLog, download, upload_together
 
 OUTLIER_FACTOR = 3.0  # a vertex this many times the median clearance away from the model is pulled in
 OUTLIER_ROUNDS = 1
 OUTLIER_STEPS = 8
+ENVELOPE_SLACK = 1.25  # an envelope cage's vertex further than this times the paper's distance is pulled in
+ENVELOPE_ROUNDS = 2
+ENVELOPE_STEPS = 6
+MAX_RETESTS = 6  # re-tests of the faces moved together before a round's moves are all undone
 
 
 def pull_in(V: np.ndarray, F: np.ndarray, model: DeviceMesh, clearance: float, movable: np.ndarray, *,
@@ -157,3 +171,140 @@ def tighten_outliers(V, F, model: DeviceMesh, rng=None):
     if isinstance(V, wp.array):
         return cage.points, cage.tris, record
     return cage.V, cage.F, record
+
+
+def tighten_envelope(V, F, model: DeviceMesh, distance: float):
+    """Pull a valid envelope cage in to the paper's distance from the model.
+
+    The envelope stands ``clearance`` off the model and step 2 adds only what the paper's offset
+    asks beyond it, so where the paper's distance is smaller than the clearance the cage is looser
+    than the paper's. Every vertex further than ``ENVELOPE_SLACK * distance`` from the model is
+    pulled towards ``distance`` above its nearest model point, as far as the checks allow (the
+    weights keep their meaning: loose weights give a larger ``distance``).
+
+    Parameters
+    ----------
+    V : (n, 3) float array, or ``wp.array`` of ``wp.vec3d`` on the current device
+    F : (m, 3) int array, or ``wp.array`` of ``wp.vec3i``
+    distance : float, the paper's offset distance (the median of step 2's ``|v - v_a|``)
+
+    Returns
+    -------
+    V, F : as :func:`tighten_outliers`
+    record : dict, ``candidates`` (vertices tried), ``moved``, ``distance`` and ``transfers``
+    """
+    log = TransferLog()
+    cage = device_cage(V, F)
+    nearest, _, _ = nearest_on(model, cage.points, with_sign=False, normals=False)
+    clearance = np.linalg.norm(nearest - cage.V, axis=1)
+    far = np.flatnonzero(clearance > ENVELOPE_SLACK * distance)
+    log.start()
+    moved = 0
+    if len(far):
+        cage, moved = pull_together(cage, model, distance, far, rounds=ENVELOPE_ROUNDS, steps=ENVELOPE_STEPS,
+                                    slack=ENVELOPE_SLACK, log=log)
+    record = {"candidates": int(len(far)), "moved": int(moved), "distance": float(distance),
+              "transfers": log.as_dict()}
+    if isinstance(V, wp.array):
+        return cage.points, cage.tris, record
+    return cage.V, cage.F, record
+
+
+def pull_together(cage: DeviceCage, model: DeviceMesh, clearance: float, movable: np.ndarray, *, rounds: int,
+                  steps: int, slack: float = 1.0, log: TransferLog | None = None) -> tuple[DeviceCage, int]:
+    """Move the ``movable`` vertices of a valid cage towards ``clearance`` above their nearest model
+    points, all at once; the cage stays valid (its BVH is refitted, the faces are the same).
+
+    Per round: the vertices further than ``slack * clearance`` from the model are tried; one kernel
+    launch finds the furthest of ``steps`` positions along each one's path that is clear with its
+    star (:func:`warpcage.kernels.tighten.furthest_clear`); every vertex goes to its furthest clear
+    position (none on top of another vertex); the faces around the moved vertices are tested
+    against the model and the cage and for slivers, and the moved vertices of the faces that fail
+    go back, up to ``MAX_RETESTS`` times (then the round's moves are undone). Deterministic.
+
+    Returns the moved cage and the number of moves made (``cage`` must not be queried afterwards).
+    """
+    moves = 0
+    extent = float(np.linalg.norm(cage.V.max(axis=0) - cage.V.min(axis=0)))
+    movable = np.asarray(movable, dtype=np.int64)
+    for _ in range(rounds):
+        nearest, normal, _ = nearest_on(model, cage.V[movable], with_sign=True)
+        far = np.linalg.norm(cage.V[movable] - nearest, axis=1) > slack * clearance
+        movable, nearest, normal = movable[far], nearest[far], normal[far]
+        if len(movable) == 0:
+            break
+        offsets, incident = vertex_face_csr(cage.F, len(cage.V))
+        counts = offsets[movable + 1] - offsets[movable]
+        star_offsets = np.concatenate([[0], np.cumsum(counts)])  # the star of each movable vertex, in a row
+        star = incident[np.repeat(offsets[movable] - star_offsets[:-1], counts) + np.arange(star_offsets[-1])]
+        targets = nearest + clearance * normal
+        furthest = _furthest_clear(cage, model, movable, star_offsets, star, targets, steps, extent)
+        go = furthest > 0
+        start = cage.V[movable]
+        position = start + (targets - start) * (furthest / steps)[:, None]
+        still = np.setdiff1d(np.arange(len(cage.V)), movable[go])
+        go[go] = ~coincident(position[go], cage.V[still], DUPLICATE_TOLERANCE * extent)
+        made, cage = _move_together(cage, model, movable[go], position[go])
+        moves += made
+        if log is not None:
+            log.iteration()
+        if made == 0:
+            break
+    return cage, moves
+
+
+def _furthest_clear(cage: DeviceCage, model: DeviceMesh, vertices, star_offsets, star, targets, steps: int,
+                    extent: float) -> np.ndarray:
+    """``(k,)`` int: per vertex of :func:`pull_together`, the furthest clear step (0: none)."""
+    vertices_d, offsets_d, star_d = upload_together(
+        [(vertices, wp.int32), (star_offsets, wp.int32), (star, wp.int32)])
+    (targets_d,) = upload_together([(targets, wp.vec3d)])
+    out = wp.empty(len(vertices), dtype=wp.int32)
+    launch_rows(furthest_clear, len(vertices),
+                [model.id, model.points, model.tris, int(model.signed), model.pad, TOUCH_TOLERANCE * extent,
+                 cage.points, cage.tris, vertices_d, offsets_d, star_d, targets_d, int(steps), 0], [out],
+                rows=(), first="first_vertex", min_rows=MIN_COSTLY_ROWS_PER_CHUNK // 8)
+    return download(out).astype(np.int64)
+
+
+def _move_together(cage: DeviceCage, model: DeviceMesh, vertices: np.ndarray, positions: np.ndarray):
+    """Move ``vertices`` to ``positions`` at once. The moved corners of every face that then meets
+    the model or the cage or is a sliver go back half their way, and the faces around them are
+    tested again; after ``MAX_RETESTS`` halvings they go back to where they were. (A face that
+    passed and kept its corners needs no new test: one it would now meet has a moved corner, and
+    is tested against the whole cage.)
+
+    Returns ``(moves made, cage)``.
+    """
+    V = cage.V
+    offsets, incident = vertex_face_csr(cage.F, len(V))
+    vertices = np.asarray(vertices, dtype=np.int64)
+    way = np.ones(len(vertices))  # the part of its move each vertex makes
+    changed = np.ones(len(vertices), dtype=bool)
+    trial = cage
+    for retest in range(MAX_RETESTS + 1):
+        V_new = V.copy()
+        V_new[vertices] = V[vertices] + way[:, None] * (positions - V[vertices])
+        trial = moved_cage(trial, V_new)
+        touched = _star_faces(offsets, incident, vertices[changed])
+        if len(touched) == 0:
+            break
+        bad = cage_self_hits(trial, touched) >= 0
+        bad |= faces_hitting(model, None, None, touched, points=trial.points, tris=trial.tris) >= 0
+        bad |= min_angles(V_new, cage.F[touched]) < MIN_ANGLE_DEGREES
+        if not bad.any():
+            break
+        changed = np.isin(vertices, cage.F[touched[bad]].reshape(-1)) & (way > 0)
+        way[changed] = 0.0 if retest >= MAX_RETESTS - 1 else 0.5 * way[changed]
+    else:
+        return 0, moved_cage(trial, V)
+    return int((way > 0).sum()), trial
+
+
+def _star_faces(offsets: np.ndarray, incident: np.ndarray, vertices: np.ndarray) -> np.ndarray:
+    """The faces around ``vertices``, each once, from the CSR of :func:`vertex_face_csr`."""
+    if len(vertices) == 0:
+        return np.zeros(0, dtype=np.int64)
+    counts = offsets[vertices + 1] - offsets[vertices]
+    first = np.repeat(offsets[vertices] - np.concatenate([[0], np.cumsum(counts)[:-1]]), counts)
+    return np.unique(incident[first + np.arange(counts.sum())])
