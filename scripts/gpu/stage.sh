@@ -13,7 +13,8 @@
 # The payload is xz streams one after another: Warp (without its CPU compiler, tests and examples;
 # the GPU run is CUDA only), pymeshlab reduced to what quadric edge collapse and the audit's
 # self-intersection selection load (two of its ~60 plugins, 22 of its ~120 libraries, and the system
-# libraries they need that a bare machine may lack), the test models, and trimesh's wheel.
+# libraries they need that a bare machine may lack), the test models, and the wheels of trimesh
+# and fast-simplification.
 # Then, on the GPU machine, two copies back to back (see docs/performance.md, "Running on a GPU"):
 #   1. carry .device/gpu-a:   bash scripts/gpu/run.sh stash
 #   2. carry .device/gpu-b:   bash scripts/gpu/run.sh
@@ -113,13 +114,16 @@ PY
     xz_tar $tmp/out "$pml_stream.tmp" && mv "$pml_stream.tmp" "$pml_stream" && rm -rf $tmp
 fi
 
-# 3. the test models and trimesh (pure Python)
+# 3. the test models, trimesh and fast-simplification
 [ -f "$MODELS/manifest.json" ] || { echo "no models at $MODELS (set WARPCAGE_MODELS)" >&2; exit 2; }
-trimesh_version=$($PYTHON -c 'from importlib.metadata import version; print(version("trimesh"))')
-ls $D/stage/whl/trimesh-$trimesh_version-*.whl >/dev/null 2>&1 || download "trimesh==$trimesh_version"
 rm -rf $D/stage/extra && mkdir -p $D/stage/extra/models $D/stage/extra/wheels
 cp "$MODELS"/* $D/stage/extra/models/ 2>/dev/null || true
-cp $D/stage/whl/trimesh-$trimesh_version-*.whl $D/stage/extra/wheels/
+for name in trimesh fast-simplification; do  # the versions installed here (fast-simplification: optional)
+    version=$($PYTHON -c "from importlib.metadata import version; print(version('$name'))" 2>/dev/null) || continue
+    file=${name//-/_}
+    ls $D/stage/whl/$file-$version-*.whl >/dev/null 2>&1 || download "$name==$version"
+    cp $D/stage/whl/$file-$version-*.whl $D/stage/extra/wheels/
+done
 extra_stream=$D/stage/extra.tar.xz
 xz_tar $D/stage/extra "$extra_stream" && rm -rf $D/stage/extra
 
