@@ -12,6 +12,10 @@ Usage::
 
     python scripts/envelope_sweep.py models [--out docs/benchmarks/envelope] [--models a,b]
     python scripts/envelope_sweep.py sweep [--out docs/benchmarks/envelope] [--no-peer]
+    python scripts/envelope_sweep.py large [--out docs/benchmarks/envelope] [--no-peer]
+
+``large``: models of 24k-80k faces with thin parts and overlaps at 10000 cage faces, warpcage's
+best of three warm runs beside one lazy_cage run.
 """
 
 from __future__ import annotations
@@ -106,10 +110,52 @@ def run_sweep(args) -> dict:
                 evaluation = evaluate_cage(cage_V, cage_F, V, F)
                 row[method] = {"seconds": round(seconds, 3), "valid": evaluation["audit"]["valid"],
                                "max": evaluation.get("model_to_cage_max"), "mean": evaluation.get("model_to_cage_mean"),
-                               **({"strategy": extra["strategy"], "self_valid": extra["self_valid"]} if extra else {})}
+                               **({"strategy": extra["strategy"], "self_valid": extra["self_valid"],
+                                   "stages": {k: round(v, 3) for k, v in extra["stages"].items()}} if extra else {})}
             except Exception as exc:  # a peer that fails is a result too
                 row[method] = {"seconds": round(time.perf_counter() - tic, 3), "valid": False,
                                "error": f"{type(exc).__name__}: {str(exc)[:120]}"}
+        rows.append(row)
+        print(json.dumps(row), flush=True)
+    return {"rows": rows, "summary": summarize_sweep(rows)}
+
+
+LARGE_CASES = [("hook", "overlap"), ("beetle", None), ("hand_smpl", "overlap"), ("camelhead", "overlap"),
+               ("bunny_raw_zipper", "overlap"), ("hook", None)]
+
+
+def run_large(args) -> dict:
+    """Models of 24k-80k faces (thin parts, overlaps) at 10000 cage faces: warpcage's best of three
+    warm runs, lazy_cage once, in the same process."""
+    warp_run = make_runner("warpcage-cpu")
+    peer = None if args.no_peer else make_runner("lazy_cage")
+    rows = []
+    for name, variant in LARGE_CASES:
+        (_, V, F), = _cases_of_models([name])
+        if variant:
+            V, F = VARIANTS[variant](V, F)
+        row = {"model": f"{name}/{variant}" if variant else name, "faces": len(F), "cage_faces": 10_000}
+        times = []
+        for _ in range(3):
+            tic = time.perf_counter()
+            cage_V, cage_F, extra = warp_run(V, F, 10_000)
+            times.append(time.perf_counter() - tic)
+        evaluation = evaluate_cage(cage_V, cage_F, V, F)
+        row["warpcage"] = {"seconds": round(min(times), 3), "valid": evaluation["audit"]["valid"],
+                           "max": evaluation.get("model_to_cage_max"), "mean": evaluation.get("model_to_cage_mean"),
+                           "strategy": extra["strategy"], "self_valid": extra["self_valid"],
+                           "stages": {k: round(v, 3) for k, v in extra["stages"].items()}}
+        if peer is not None:
+            tic = time.perf_counter()
+            try:
+                cage_V, cage_F, _ = peer(V, F, 10_000)
+                seconds = time.perf_counter() - tic
+                evaluation = evaluate_cage(cage_V, cage_F, V, F)
+                row["lazy_cage"] = {"seconds": round(seconds, 3), "valid": evaluation["audit"]["valid"],
+                                    "max": evaluation.get("model_to_cage_max"), "mean": evaluation.get("model_to_cage_mean")}
+            except Exception as exc:  # a peer that fails is a result too
+                row["lazy_cage"] = {"seconds": round(time.perf_counter() - tic, 3), "valid": False,
+                                    "error": f"{type(exc).__name__}: {str(exc)[:120]}"}
         rows.append(row)
         print(json.dumps(row), flush=True)
     return {"rows": rows, "summary": summarize_sweep(rows)}
@@ -126,6 +172,23 @@ def summarize_sweep(rows) -> dict:
         "strategies": {s: sum(o.get("strategy") == s for o in valid) for s in ("paper", "envelope", "hull")},
         "median_max": float(np.median([o["max"] for o in valid])) if valid else None,
     }
+    for start in ("paper", "envelope", "hull"):  # lazy_cage's time over ours, per start of our cage
+        ratios = [r["lazy_cage"]["seconds"] / r["warpcage"]["seconds"] for r in rows
+                  if r["warpcage"]["valid"] and r["warpcage"].get("strategy") == start and "lazy_cage" in r]
+        if ratios:
+            out[f"{start}_time_ratio"] = {"cases": len(ratios), "median": float(np.median(ratios)),
+                                          "min": float(np.min(ratios)), "at_least_2x": int(sum(x >= 2 for x in ratios))}
+        maxima = [o["max"] for o in valid if o.get("strategy") == start]
+        if maxima:
+            out[f"{start}_max_distance"] = {"median": float(np.median(maxima)), "above_8_percent": int(sum(m > 0.08 for m in maxima))}
+    ratios = [r["lazy_cage"]["seconds"] / r["warpcage"]["seconds"] for r in rows if r["warpcage"]["valid"] and "lazy_cage" in r]
+    if ratios:
+        out["time_ratio_all_valid"] = {"cases": len(ratios), "median": float(np.median(ratios))}
+    stages = {}
+    for o in valid:
+        for k, v in o.get("stages", {}).items():
+            stages.setdefault(k, []).append(v)
+    out["median_stage_seconds"] = {k: round(float(np.median(v)), 4) for k, v in stages.items()}
     if both:
         out["both_valid"] = len(both)
         out["peer_valid"] = sum(bool(r.get("lazy_cage", {}).get("valid")) for r in rows)
@@ -145,7 +208,9 @@ def write(out: Path, kind: str, payload: dict) -> None:
     out.mkdir(parents=True, exist_ok=True)
     payload = {"machine": _machine(), "date": time.strftime("%Y-%m-%d"), **payload}
     (out / f"{kind}.json").write_text(json.dumps(payload, indent=1) + "\n")
-    lines = [f"# {'Shared models at every size' if kind == 'models' else 'Sweep against lazy_cage'}", "",
+    title = {"models": "Shared models at every size", "sweep": "Sweep against lazy_cage",
+             "large": "Models of 24k-80k faces at 10000 cage faces, against lazy_cage"}[kind]
+    lines = [f"# {title}", "",
              f"Machine: {payload['machine']}. Date: {payload['date']}. Distances: max/mean from the model's vertices "
              "to the cage, of the bounding-box diagonal; `audit`: the independent check (`warpcage.audit`).", ""]
     if kind == "models":
@@ -170,7 +235,7 @@ def write(out: Path, kind: str, payload: dict) -> None:
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("kind", choices=["models", "sweep"])
+    parser.add_argument("kind", choices=["models", "sweep", "large"])
     parser.add_argument("--out", type=Path, default=ROOT / "docs" / "benchmarks" / "envelope")
     parser.add_argument("--models", default=None, help="comma-separated names (models run)")
     parser.add_argument("--no-peer", action="store_true", help="skip lazy_cage (sweep run)")
@@ -179,7 +244,7 @@ def main() -> int:
     import warp as wp
 
     wp.config.log_level = wp.LOG_WARNING
-    payload = run_models(args) if args.kind == "models" else run_sweep(args)
+    payload = {"models": run_models, "sweep": run_sweep, "large": run_large}[args.kind](args)
     write(args.out, args.kind, payload)
     return 0
 

@@ -30,7 +30,7 @@ STRATEGIES = ("auto", "paper", "envelope", "hull")
 MAX_TANGLED = 0.05  # a decimated model with more of its faces crossing others is not a usable start
 ENVELOPE_FIRST_FACES = 100_000  # above this many model faces decimating the model costs more than the envelope
 THIN_EDGE_FRACTION = 0.25  # a model is thin where it is thinner than this part of the cage's edge length ...
-THIN_AREA = 0.05  # ... and thin overall where more of its area is
+THIN_AREA = 0.01  # ... and thin overall where more of its area is
 
 
 def plan(strategy: str, closed: bool, flat: bool, components: int, faces: int, thin: bool = False) -> list[str]:
