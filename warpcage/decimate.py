@@ -7,7 +7,7 @@ A fine mesh far above the target (the envelope's marching-cubes shell) can first
 fast-simplification's quadric collapse, an order of magnitude faster than pymeshlab's but without
 its topology guard, to ``PREREDUCE_FACTOR`` times the target; pymeshlab makes the last and
 largest-scale collapses, with every guard. A pre-reduced mesh that is not a closed manifold any
-more is thrown away and pymeshlab decimates the original.
+more is thrown away (a less reduced one is tried, then pymeshlab decimates the original).
 """
 
 from __future__ import annotations
@@ -100,14 +100,15 @@ def decimate(V: np.ndarray, F: np.ndarray, target_face_count: int, shapely: bool
 
 
 def prereduced(V: np.ndarray, F: np.ndarray, target_face_count: int) -> tuple[np.ndarray, np.ndarray]:
-    """``(V, F)`` reduced to ``PREREDUCE_FACTOR * target_face_count`` faces by fast-simplification,
-    or ``(V, F)`` itself: when it is not above ``PREREDUCE_ABOVE`` times the target, when
-    fast-simplification is not installed, or when its result is not a closed manifold.
+    """``(V, F)`` reduced by fast-simplification to ``PREREDUCE_FACTOR * target_face_count`` faces, or,
+    where that breaks its topology (two sheets of a shell pinched together in a narrow gap), to
+    twice or four times as many; ``(V, F)`` itself when it is not above ``PREREDUCE_ABOVE`` times the
+    target, when fast-simplification is not installed, or when no reduction stays a closed manifold.
 
     Deterministic: the same input gives the same output.
     """
-    goal = PREREDUCE_FACTOR * int(target_face_count)
-    if len(F) <= PREREDUCE_ABOVE * int(target_face_count):
+    target = int(target_face_count)
+    if len(F) <= PREREDUCE_ABOVE * target:
         return V, F
     try:
         import fast_simplification
@@ -116,9 +117,12 @@ def prereduced(V: np.ndarray, F: np.ndarray, target_face_count: int) -> tuple[np
     # its error thresholds are absolute: a copy of diagonal PREREDUCE_SIZE decimates the same at
     # every scale (at this size and aggressiveness the shells of the sweep stay closed manifolds)
     centre, scale = V.min(axis=0), float(np.linalg.norm(V.max(axis=0) - V.min(axis=0))) / PREREDUCE_SIZE
-    out_V, out_F = fast_simplification.simplify((V - centre) / scale, np.asarray(F, dtype=np.int32),
-                                                target_count=goal, agg=PREREDUCE_AGGRESSIVENESS)
-    out_F = np.asarray(out_F, dtype=np.int64)
-    if not is_closed_manifold(out_F, len(out_V)):
-        return V, F
-    return np.asarray(out_V, dtype=np.float64) * scale + centre, out_F
+    unit_V, F32 = (V - centre) / scale, np.asarray(F, dtype=np.int32)
+    for goal in (PREREDUCE_FACTOR * target, 2 * PREREDUCE_FACTOR * target, 4 * PREREDUCE_FACTOR * target):
+        if 2 * goal > len(F):  # too little left to gain over pymeshlab alone
+            break
+        out_V, out_F = fast_simplification.simplify(unit_V, F32, target_count=goal, agg=PREREDUCE_AGGRESSIVENESS)
+        out_F = np.asarray(out_F, dtype=np.int64)
+        if is_closed_manifold(out_F, len(out_V)):
+            return np.asarray(out_V, dtype=np.float64) * scale + centre, out_F
+    return V, F
