@@ -29,7 +29,7 @@ from warpcage.inputs import gather_inputs, output_names
 from warpcage.mesh import InputError, load_mesh, save_mesh
 from conftest import TEST_DEVICE
 
-TIMEOUT = "3"  # seconds: the small models take under 1 s in a warm worker, the big one about 11 s
+TIMEOUT = "3"  # seconds: the small models take under 1 s in a warm worker, the big one (1.3M faces) about 8 s
 OPTIONS = ["--vertices", "100", "--device", TEST_DEVICE, "--timeout-per-model", TIMEOUT]
 EXPECTED = {"big": "timeout", "corrupt": "error", "sphere": "valid", "spot": "valid", "torus": "valid"}
 
@@ -53,7 +53,7 @@ def models(tmp_path_factory):
     shutil.copy(bundled_model(), folder / "spot.ply")
     save_mesh(folder / "sphere.ply", *perturbed_sphere(1, subdivisions=3))
     save_mesh(folder / "torus.obj", *torus())
-    save_mesh(folder / "big.ply", *icosphere(7))
+    save_mesh(folder / "big.ply", *icosphere(8))
     (folder / "corrupt.ply").write_bytes(b"ply\nformat binary_little_endian 1.0\nelement vertex 9\n\x00\x01garbage")
     return folder
 

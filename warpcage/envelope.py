@@ -13,7 +13,7 @@ envelope works on all of them, because it uses the model only as a set of triang
    model is in the paper's start (``warpcage.decimate``).
 
 The clearance and the grid follow the target cage size (:func:`envelope_scale`): the grid
-resolves the cage's edge length a few times over (the shell has about ten times the cage's
+resolves the cage's edge length three times over (the shell has about twelve times the cage's
 vertices, so decimating it costs little), and the clearance keeps the decimated shell out of the
 model except in a few places that step 3 then repairs. The clearance is not kept: once step 3 is
 done, the tighten step pulls the cage in to the paper's distance
@@ -34,7 +34,7 @@ from .launch import launch_rows
 from .mesh import is_closed, signed_volume
 from .verify import connected_components, exact_winding
 
-CELLS_PER_EDGE = 2.5  # grid cells per target cage edge length
+CELLS_PER_EDGE = 3.0  # grid cells per target cage edge length
 MIN_CLEARANCE_CELLS = 1.0  # clearance in grid cells: every model point is within sqrt(3)/2 cell of a grid
 # corner, whose distance is then below the clearance, so no part of the model, however thin, is missed
 MAX_SHELL_VERTICES = 80_000  # about this many shell vertices at most: coarser cells for large cages

@@ -40,7 +40,7 @@ OUTLIER_FACTOR = 3.0  # a vertex this many times the median clearance away from 
 OUTLIER_ROUNDS = 1
 OUTLIER_STEPS = 8
 ENVELOPE_SLACK = 1.25  # an envelope cage's vertex further than this times the paper's distance is pulled in
-ENVELOPE_ROUNDS = 2
+ENVELOPE_ROUNDS = 1
 ENVELOPE_STEPS = 6
 MAX_RETESTS = 6  # re-tests of the faces moved together before a round's moves are all undone
 
