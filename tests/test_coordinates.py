@@ -130,7 +130,7 @@ def test_partition_of_unity_and_reproduction(sphere, step_cage, method, device):
         assert np.abs(phi.sum(1) - 1).max() < 1e-12
         moved = phi @ V
         if method == "green":  # x = Σ φ_i v_i + Σ ψ_j n_j, with ψ > 0
-            moved += psi @ warpcage.topology.face_normals(V, F)[0]
+            moved += psi @ warpcage.geometry.face_normals(V, F)[0]
             assert psi.min() > 0
         np.testing.assert_allclose(moved, points, atol=1e-12)
 

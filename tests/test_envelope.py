@@ -102,14 +102,15 @@ def test_scale_follows_the_target_size():
 def test_sliver_repair_keeps_a_closed_manifold():
     """Flips, collapses and relaxation on a closed mesh with caps (a vertex pulled almost onto the
     opposite edge of a face): still closed and manifold, with fewer slivers than before."""
-    from warpcage.flips import min_angles, remove_slivers
+    from warpcage.flips import remove_slivers
+    from warpcage.geometry import smallest_angles
 
     V, F = icosphere(2)
     V = V.copy()
     for f in range(0, len(F), 37):
         a, b, c = F[f]
         V[a] = 0.97 * 0.5 * (V[b] + V[c]) + 0.03 * V[a]
-    before = int((min_angles(V, F) < 5).sum())
+    before = int((smallest_angles(V, F) < 5).sum())
     V2, F2, record = remove_slivers(V, F)
     assert before > 0 and record["flips"] > 0
     assert is_closed_manifold(F2, len(V2)) and signed_volume(V2, F2) > 0

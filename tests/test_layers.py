@@ -87,7 +87,7 @@ def test_kernels_import_only_kernels():
             assert all(u.startswith("warpcage.kernels") for u in _uses(name)), (name, _uses(name))
 
 
-@pytest.mark.parametrize("name", ["topology", "transfers", "launch", "audit"])
+@pytest.mark.parametrize("name", ["geometry", "topology", "transfers", "launch", "audit"])
 def test_bottom_modules_import_no_other_module(name):
     assert _uses(f"warpcage.{name}") == set()
 

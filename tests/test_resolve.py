@@ -12,7 +12,8 @@ from warpcage.device import device_cage, device_mesh
 from warpcage.queries import faces_hitting, nearest_on
 from warpcage import resolve
 from warpcage.resolve import ResolveOptions, independent_fans, resolve_intersections
-from warpcage.topology import HalfEdges, apply_fans, edge_split_fans, face_normals, face_split_fans, unique_edges, vertex_move_fans
+from warpcage.geometry import face_normals
+from warpcage.topology import HalfEdges, apply_fans, edge_split_fans, face_split_fans, unique_edges, vertex_move_fans
 
 from synthetic import icosphere, perturbed_sphere
 

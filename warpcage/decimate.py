@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .geometry import unit_frame
 from .mesh import InputError
 from .topology import is_closed_manifold, unique_edges
 
@@ -77,7 +78,7 @@ def decimate(V: np.ndarray, F: np.ndarray, target_face_count: int, shapely: bool
     V = np.asarray(V, dtype=np.float64)
     if prereduce:
         V, F = prereduced(V, F, target_face_count)
-    centre, scale = V.min(axis=0), float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
+    centre, scale = unit_frame(V)
     ms = pymeshlab.MeshSet()
     ms.add_mesh(pymeshlab.Mesh(vertex_matrix=(V - centre) / scale, face_matrix=np.asarray(F, dtype=np.int32)))
     ms.meshing_decimation_quadric_edge_collapse(
@@ -116,7 +117,7 @@ def prereduced(V: np.ndarray, F: np.ndarray, target_face_count: int) -> tuple[np
         return V, F
     # its error thresholds are absolute: a copy of diagonal PREREDUCE_SIZE decimates the same at
     # every scale (at this size and aggressiveness the shells of the sweep stay closed manifolds)
-    centre, scale = V.min(axis=0), float(np.linalg.norm(V.max(axis=0) - V.min(axis=0))) / PREREDUCE_SIZE
+    centre, scale = unit_frame(V, PREREDUCE_SIZE)
     unit_V, F32 = (V - centre) / scale, np.asarray(F, dtype=np.int32)
     for goal in (PREREDUCE_FACTOR * target, 2 * PREREDUCE_FACTOR * target, 4 * PREREDUCE_FACTOR * target):
         if 2 * goal > len(F):  # too little left to gain over pymeshlab alone

@@ -25,8 +25,9 @@ import warp as wp
 
 from .device import as_numpy_F, as_numpy_V, resolve_device, vec3d_array, vec3i_array
 from .kernels import coordinates as kc
-from .mesh import InputError, bbox_diagonal, check_arrays, check_output_path, load_mesh, save_mesh, signed_volume
-from .topology import edge_counts, face_normals
+from .geometry import bbox_diagonal, face_areas, signed_volume
+from .mesh import InputError, check_arrays, check_output_path, load_mesh, save_mesh
+from .topology import edge_counts
 
 METHODS = ("mvc", "green")
 #: Points closer to the cage than this (relative to the cage's bounding-box diagonal) are taken
@@ -210,7 +211,7 @@ def check_cage(V, F) -> tuple[np.ndarray, np.ndarray]:
     if np.any(counts != 2) or np.any(directed != 1):
         raise InputError(f"the cage must be closed and consistently oriented: {int(np.sum(counts != 2))} "
                          f"open or non-manifold edges, {int(np.sum(directed != 1))} repeated directed edges")
-    _, area = face_normals(V, F)
+    area = face_areas(V, F)
     degenerate = area <= 1e-14 * bbox_diagonal(V) ** 2
     if degenerate.any():
         raise InputError(f"the cage has {int(degenerate.sum())} zero-area faces")
@@ -222,7 +223,7 @@ def green_rest_frames(V: np.ndarray, F: np.ndarray) -> np.ndarray:
     0: what Green's stretch factor ``s_j`` needs of the rest cage."""
     u = V[F[:, 1]] - V[F[:, 0]]
     v = V[F[:, 2]] - V[F[:, 0]]
-    area = 0.5 * np.linalg.norm(np.cross(u, v), axis=1)
+    area = face_areas(V, F)
     return np.column_stack([(u * u).sum(1), (v * v).sum(1), (u * v).sum(1), np.sqrt(8.0) * area])
 
 

@@ -21,7 +21,8 @@ import warp as wp
 
 from .kernels.arrays import bounds, index_range, to_float32, to_float64
 from .mesh import InputError, numeric_array
-from .topology import HalfEdges, face_normals
+from .geometry import face_normals
+from .topology import HalfEdges
 from .transfers import build_mesh, download, refit_mesh, upload
 
 

@@ -31,7 +31,8 @@ import warp.geometry
 from .device import DeviceMesh
 from .kernels.envelope import unsigned_distance
 from .launch import launch_rows
-from .mesh import is_closed, signed_volume
+from .geometry import signed_volume, total_area
+from .mesh import is_closed
 from .verify import connected_components, exact_winding
 
 CELLS_PER_EDGE = 3.0  # grid cells per target cage edge length
@@ -160,8 +161,7 @@ def envelope(model: DeviceMesh, model_V: np.ndarray, model_F: np.ndarray, target
     """
     low, high = model_V.min(axis=0), model_V.max(axis=0)
     diag = float(np.linalg.norm(high - low))
-    A, B, C = model_V[model_F[:, 0]], model_V[model_F[:, 1]], model_V[model_F[:, 2]]
-    area = 0.5 * float(np.linalg.norm(np.cross(B - A, C - A), axis=1).sum())
+    area = total_area(model_V, model_F)
     # a flat sheet is enclosed by a shell of twice its area; a solid by about its own
     scale = envelope_scale(max(area, 1e-12 * diag * diag), high - low, target_vertices, widen)
     margin = scale.clearance + 2.0 * scale.cell

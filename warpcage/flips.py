@@ -19,28 +19,16 @@ from __future__ import annotations
 
 import numpy as np
 
+from .geometry import face_cross, smallest_angles, unit_normals
 from .topology import HalfEdges, unique_edges
+
+min_angles = smallest_angles  # the former name, which pipeline.py imports
 
 FLIP_BELOW_DEGREES = 5.0  # faces with a smaller angle get their longest edge flipped, where it helps
 MAX_BEND_DEGREES = 30.0  # ... and where the two faces' normals differ by less than this
 FLIP_ROUNDS = 8
 RELAX_AFTER = 1  # rounds of flips and collapses before vertices are moved too
 NEEDLE_RATIO = 0.2  # a sliver whose shortest edge is below this fraction of its middle one is a needle
-
-
-def min_angles(V: np.ndarray, F: np.ndarray) -> np.ndarray:
-    """Smallest angle (degrees) of each face of ``F`` (m, 3)."""
-    a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
-    lengths = np.sort(np.stack([np.linalg.norm(b - a, axis=1), np.linalg.norm(c - b, axis=1),
-                                np.linalg.norm(a - c, axis=1)], axis=1), axis=1)
-    twice_area = np.linalg.norm(np.cross(b - a, c - a), axis=1)
-    sine = np.clip(twice_area / np.maximum(lengths[:, 1] * lengths[:, 2], 1e-300), 0.0, 1.0)
-    return np.degrees(np.arcsin(sine))
-
-
-def _unit_normals(V: np.ndarray, F: np.ndarray) -> np.ndarray:
-    n = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
-    return n / np.maximum(np.linalg.norm(n, axis=1), 1e-300)[:, None]
 
 
 def _flip_candidates(V: np.ndarray, F: np.ndarray, angles: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -62,9 +50,9 @@ def _flip_candidates(V: np.ndarray, F: np.ndarray, angles: np.ndarray) -> tuple[
     edges = unique_edges(F)
     existing = edges[:, 0] * n + edges[:, 1]
     keys = np.minimum(a, b) * n + np.maximum(a, b)
-    before = _unit_normals(V, F[slivers]) + _unit_normals(V, F[g])
-    n1, n2 = _unit_normals(V, new_1), _unit_normals(V, new_2)
-    better = np.minimum(min_angles(V, new_1), min_angles(V, new_2)) > np.minimum(angles[slivers], angles[g])
+    before = unit_normals(V, F[slivers]) + unit_normals(V, F[g])
+    n1, n2 = unit_normals(V, new_1), unit_normals(V, new_2)
+    better = np.minimum(smallest_angles(V, new_1), smallest_angles(V, new_2)) > np.minimum(angles[slivers], angles[g])
     flat = ((n1 * n2).sum(axis=1) >= np.cos(np.radians(MAX_BEND_DEGREES))) & ((n1 * before).sum(axis=1) > 0) \
         & ((n2 * before).sum(axis=1) > 0)
     ok = (a != b) & ~np.isin(keys, existing) & better & flat
@@ -82,7 +70,7 @@ def flip_slivers(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, int]:
     F = np.array(F, dtype=np.int64)
     flips = 0
     for _ in range(FLIP_ROUNDS):
-        faces, neighbours, new_1, new_2, keys = _flip_candidates(V, F, min_angles(V, F))
+        faces, neighbours, new_1, new_2, keys = _flip_candidates(V, F, smallest_angles(V, F))
         touched = np.zeros(len(F), dtype=bool)
         made = set()
         done = 0
@@ -111,7 +99,7 @@ def collapse_needles(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarr
     collapses : int
     """
     V, F = np.array(V, dtype=np.float64), np.array(F, dtype=np.int64)
-    angles = min_angles(V, F)
+    angles = smallest_angles(V, F)
     merged = np.arange(len(V))
     dead = np.zeros(len(F), dtype=bool)
     touched = np.zeros(len(V), dtype=bool)
@@ -146,7 +134,7 @@ def collapse_needles(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarr
     return V[used], F.reshape(-1, 3), collapses
 
 
-def _vertexmin_angles(V: np.ndarray, F: np.ndarray, angles: np.ndarray) -> np.ndarray:
+def _vertex_min_angles(V: np.ndarray, F: np.ndarray, angles: np.ndarray) -> np.ndarray:
     """Smallest angle of the faces around each vertex ``(n,)``."""
     out = np.full(len(V), 180.0)
     np.minimum.at(out, F.reshape(-1), np.repeat(angles, 3))
@@ -157,7 +145,7 @@ def relax_slivers(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, int]:
     """Move the vertices of faces with an angle under ``FLIP_BELOW_DEGREES`` half way to the centre
     of their ring of neighbours, within their tangent plane, where that opens the smallest angle
     around them (moves that close it are taken back). Returns ``(V, moved)``."""
-    angles = min_angles(V, F)
+    angles = smallest_angles(V, F)
     slivers = np.flatnonzero(angles < FLIP_BELOW_DEGREES)
     if not len(slivers):
         return V, 0
@@ -167,17 +155,17 @@ def relax_slivers(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, int]:
     np.add.at(ring_sum, edges[:, 1], V[edges[:, 0]])
     degree = np.bincount(edges.reshape(-1), minlength=len(V))[:, None]
     normal = np.zeros_like(V)
-    face_normal = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
+    face_normal = face_cross(V, F)
     np.add.at(normal, F.reshape(-1), np.repeat(face_normal, 3, axis=0))
     normal /= np.maximum(np.linalg.norm(normal, axis=1), 1e-300)[:, None]
     moving = np.unique(F[slivers].reshape(-1))
     step = 0.5 * (ring_sum[moving] / np.maximum(degree[moving], 1) - V[moving])
     step -= (step * normal[moving]).sum(axis=1)[:, None] * normal[moving]
-    before = _vertexmin_angles(V, F, angles)
+    before = _vertex_min_angles(V, F, angles)
     relaxed = V.copy()
     relaxed[moving] += step
     for _ in range(4):  # take back the moves that made a vertex's neighbourhood worse
-        worse = moving[_vertexmin_angles(relaxed, F, min_angles(relaxed, F))[moving] <= before[moving]]
+        worse = moving[_vertex_min_angles(relaxed, F, smallest_angles(relaxed, F))[moving] <= before[moving]]
         worse = worse[np.any(relaxed[worse] != V[worse], axis=1)]
         if not len(worse):
             break
@@ -201,5 +189,5 @@ def remove_slivers(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray
             relaxed += moved
         if not (flipped or collapsed or moved):
             break
-    left = int((min_angles(V, F) < FLIP_BELOW_DEGREES).sum())
+    left = int((smallest_angles(V, F) < FLIP_BELOW_DEGREES).sum())
     return V, F, {"flips": flips, "collapses": collapses, "relaxed_vertices": relaxed, "slivers_left": left}

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .geometry import bbox_diagonal, face_cross, signed_volume
 from .topology import is_closed_oriented
 
 WRITE_FORMATS = (".obj", ".ply", ".stl", ".off")
@@ -181,11 +182,6 @@ def check_arrays(V, F) -> tuple[np.ndarray, np.ndarray]:
     return V, F
 
 
-def bbox_diagonal(V: np.ndarray) -> float:
-    """Length of the axis-aligned bounding-box diagonal of ``V`` (n, 3)."""
-    return float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
-
-
 def clean_mesh(V, F) -> tuple[np.ndarray, np.ndarray, CleanupRecord]:
     """Merge duplicate vertices, drop degenerate and duplicate faces, orient closed inputs outward.
 
@@ -231,7 +227,7 @@ def clean_mesh(V, F) -> tuple[np.ndarray, np.ndarray, CleanupRecord]:
         F = F[first]
     closed = bool(len(F)) and (closed_as_given() if record.duplicate_faces == 0 else is_closed(F))
     corner = V[F[:, 0]]
-    normal = np.cross(V[F[:, 1]] - corner, V[F[:, 2]] - corner)  # twice the area, for volume and area both
+    normal = face_cross(V, F)  # twice the area, for volume and area both
     volume = float(np.einsum("ij,ij->", corner, normal)) / 6.0 if closed else 0.0  # a . (b - a) x (c - a) = a . b x c
     if volume < 0.0:
         F = F[:, ::-1].copy()
@@ -372,12 +368,6 @@ def distinct_rows(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     inverse = np.empty(n, dtype=np.int64)
     inverse[order] = renumber[group]
     return leaders[by_index].astype(np.int64), inverse
-
-
-def signed_volume(V: np.ndarray, F: np.ndarray) -> float:
-    """Signed volume enclosed by a closed, consistently oriented mesh (positive: outward)."""
-    a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
-    return float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0)
 
 
 def save_mesh(path: str | os.PathLike, V, F) -> None:

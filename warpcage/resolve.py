@@ -27,6 +27,7 @@ import numpy as np
 import warp as wp
 
 from .device import DeviceCage, DeviceMesh, device_cage
+from .geometry import bbox_diagonal
 from .kernels.intersect import APEX_INSIDE, FOLDS, HITS_CAGE, HITS_MODEL, evaluate_fans
 from .launch import MIN_COSTLY_ROWS_PER_CHUNK, launch_rows
 from .queries import cage_self_hits, faces_hitting, nearest_on, segments_hitting
@@ -113,7 +114,7 @@ def resolve_intersections(V, F, model: DeviceMesh, options: ResolveOptions | Non
     face_limit = int(options.max_growth * len(cage.F))
     face_hit = faces_hitting(model, None, None, points=cage.points, tris=cage.tris)
     self_hit = cage_self_hits(cage)
-    touch = TOUCH_TOLERANCE * float(np.linalg.norm(cage.V.max(axis=0) - cage.V.min(axis=0)))
+    touch = TOUCH_TOLERANCE * bbox_diagonal(cage.V)
     inside = _inside_or_touching(model, cage.V, touch, cage.points)
     failures = np.zeros(len(cage.F), dtype=np.int64)
     depth = np.zeros(len(cage.F), dtype=np.int64)
@@ -407,7 +408,7 @@ def test_candidates(cage: DeviceCage, fans: Fans, starts, dirs, step, num_steps:
     starts, dirs, outer_normal, step, fold_cos = upload_together(
         [(starts, wp.vec3d), (dirs, wp.vec3d), (outer_normal, wp.vec3d), (np.broadcast_to(step, (s,)), wp.float64),
          (fold_cos, wp.float64)])
-    touch = TOUCH_TOLERANCE * float(np.linalg.norm(cage.V.max(axis=0) - cage.V.min(axis=0)))
+    touch = TOUCH_TOLERANCE * bbox_diagonal(cage.V)
     bad_area = wp.empty(count, dtype=wp.float64)
     flags = wp.empty(count, dtype=wp.int32)
     launch_rows(

@@ -14,10 +14,11 @@ import time
 import numpy as np
 
 from .device import DeviceMesh
-from .mesh import InputError, bbox_diagonal
+from .geometry import bbox_diagonal, face_normals, total_area, unit_frame
+from .mesh import InputError
 from .queries import faces_hitting
 from .tighten import pull_in
-from .topology import face_normals, is_closed_manifold
+from .topology import is_closed_manifold
 
 SHRINK_STEPS = 16
 SHRINK_ROUNDS = 12
@@ -63,9 +64,9 @@ def hull_cage(V: np.ndarray, F: np.ndarray, target_vertices: int) -> tuple[np.nd
     except ImportError:
         raise InputError("the fallback cage needs pymeshlab (pip install pymeshlab)") from None
     V = np.asarray(V, dtype=np.float64)
-    centre, scale = V.min(axis=0), float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
+    centre, scale = unit_frame(V)
     hV, hF = convex_hull((V - centre) / scale)  # unit size: pymeshlab's tolerances are absolute
-    area = float(np.linalg.norm(np.cross(hV[hF[:, 1]] - hV[hF[:, 0]], hV[hF[:, 2]] - hV[hF[:, 0]]), axis=1).sum() / 2)
+    area = total_area(hV, hF)
     # a closed mesh of n vertices has about 2n faces; equilateral faces of side L have area L^2 sqrt(3)/4
     edge = np.sqrt(4.0 * area / (2.0 * max(target_vertices, 4) * np.sqrt(3.0)))
     for factor in (1.0, 0.95, 1.05, 0.9):

@@ -20,7 +20,8 @@ import numpy as np
 
 from .decimate import decimate, target_faces
 from .envelope import envelope
-from .flips import min_angles, remove_slivers
+from .geometry import smallest_angles
+from .flips import remove_slivers
 from .kernels.quality import MIN_ANGLE_DEGREES
 from .mesh import InputError
 from .queries import self_hits
@@ -113,7 +114,7 @@ def envelope_start(model, model_V, model_F, vertices, faces, attempt: int = 0) -
 def _slivers(V: np.ndarray, F: np.ndarray) -> int:
     """Faces with an angle under twice the minimum a valid cage allows, once the sliver repair
     before step 3 (:func:`warpcage.flips.remove_slivers`) has done what it can."""
-    if not (min_angles(V, F) < 2.0 * MIN_ANGLE_DEGREES).any():  # nothing to repair: the common case, cheaply
+    if not (smallest_angles(V, F) < 2.0 * MIN_ANGLE_DEGREES).any():  # nothing to repair: the common case, cheaply
         return 0
     V, F, _ = remove_slivers(V, F)
-    return int((min_angles(V, F) < 2.0 * MIN_ANGLE_DEGREES).sum())
+    return int((smallest_angles(V, F) < 2.0 * MIN_ANGLE_DEGREES).sum())

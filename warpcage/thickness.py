@@ -13,6 +13,7 @@ import numpy as np
 import warp as wp
 
 from .device import DeviceMesh
+from .geometry import bbox_diagonal, face_cross
 from .kernels.thickness import inward_thickness
 from .transfers import download, upload_together
 
@@ -37,7 +38,7 @@ def thin_fraction(model: DeviceMesh, V: np.ndarray, F: np.ndarray, length: float
         return 0.0
     sample = np.unique(np.linspace(0, len(F) - 1, min(len(F), MAX_SAMPLES)).astype(np.int64))
     A, B, C = (V[F[sample, k]] for k in range(3))
-    cross = np.cross(B - A, C - A)
+    cross = face_cross(V, F[sample])
     twice_area = np.linalg.norm(cross, axis=1)
     keep = twice_area > 0
     if not keep.any():
@@ -46,7 +47,7 @@ def thin_fraction(model: DeviceMesh, V: np.ndarray, F: np.ndarray, length: float
     normals = cross[keep] / twice_area[keep, None]
     points, directions = upload_together([(centroids, wp.vec3), (normals, wp.vec3)])
     thickness = wp.empty(len(centroids), dtype=float)
-    extent = float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
+    extent = bbox_diagonal(V)
     wp.launch(inward_thickness, dim=len(centroids), inputs=[model.id, points, directions, extent],
               outputs=[thickness], device=points.device)
     weights = twice_area[keep]

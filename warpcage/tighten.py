@@ -26,7 +26,7 @@ import numpy as np
 import warp as wp
 
 from .device import DeviceCage, DeviceMesh, device_cage, moved_cage
-from .flips import min_angles
+from .geometry import bbox_diagonal, smallest_angles
 from .kernels.quality import MIN_ANGLE_DEGREES
 from .kernels.tighten import furthest_clear
 from .launch import MIN_COSTLY_ROWS_PER_CHUNK, launch_rows
@@ -84,7 +84,7 @@ def pull_cage_in(cage: DeviceCage, model: DeviceMesh, clearance: float, movable:
     its BVH is refitted, not rebuilt (moves keep the faces). ``log`` is told of every batch."""
     moves = 0
     for _ in range(rounds):
-        extent = float(np.linalg.norm(cage.V.max(axis=0) - cage.V.min(axis=0)))
+        extent = bbox_diagonal(cage.V)
         remaining = np.asarray(movable, dtype=np.int64)
         moved_this_round = 0
         while len(remaining) and (deadline is None or time.perf_counter() < deadline):
@@ -225,7 +225,7 @@ def pull_together(cage: DeviceCage, model: DeviceMesh, clearance: float, movable
     Returns the moved cage and the number of moves made (``cage`` must not be queried afterwards).
     """
     moves = 0
-    extent = float(np.linalg.norm(cage.V.max(axis=0) - cage.V.min(axis=0)))
+    extent = bbox_diagonal(cage.V)
     movable = np.asarray(movable, dtype=np.int64)
     for _ in range(rounds):
         nearest, normal, _ = nearest_on(model, cage.V[movable], with_sign=True)
@@ -291,7 +291,7 @@ def _move_together(cage: DeviceCage, model: DeviceMesh, vertices: np.ndarray, po
             break
         bad = cage_self_hits(trial, touched) >= 0
         bad |= faces_hitting(model, None, None, touched, points=trial.points, tris=trial.tris) >= 0
-        bad |= min_angles(V_new, cage.F[touched]) < MIN_ANGLE_DEGREES
+        bad |= smallest_angles(V_new, cage.F[touched]) < MIN_ANGLE_DEGREES
         if not bad.any():
             break
         changed = np.isin(vertices, cage.F[touched[bad]].reshape(-1)) & (way > 0)

@@ -27,7 +27,8 @@ from .kernels.components import hook_faces, jump_pointers
 from .kernels.quality import MIN_ANGLE_DEGREES
 from .kernels.winding import winding_numbers
 from .launch import launch_rows
-from .mesh import bbox_diagonal, is_closed, signed_volume
+from .geometry import bbox_diagonal, signed_volume
+from .mesh import is_closed
 from .quality import cage_quality
 from .queries import cage_self_hits, faces_hitting, nearest_on
 from .topology import edge_counts, vertex_fan_count

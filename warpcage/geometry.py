@@ -1,0 +1,112 @@
+"""Triangle primitives on the host, vectorised with numpy: face cross products, normals and areas,
+the smallest angle of a triangle, the bounding-box diagonal, the signed volume, and the unit
+scaling that tools with absolute tolerances (pymeshlab, fast-simplification) are given a mesh in.
+
+Every host module takes these from here. Their device counterparts are ``@wp.func``s in the
+kernels: the sliver test :func:`warpcage.kernels.quality.is_sliver` says of a triangle what
+``smallest_angles(...) < MIN_ANGLE_DEGREES`` says here (``tests/test_quality.py`` checks both
+at the threshold). This module imports no other module of the package.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def face_cross(V: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """Cross products ``(b - a) x (c - a)`` of the faces: normals of length twice the face area.
+
+    Parameters
+    ----------
+    V : (n, 3) float array
+    F : (m, 3) int array
+
+    Returns
+    -------
+    (m, 3) float array
+    """
+    return np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
+
+
+def face_normals(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unit normals and areas of the faces (a degenerate face gets a zero normal).
+
+    Parameters
+    ----------
+    V : (n, 3) float array
+    F : (m, 3) int array
+
+    Returns
+    -------
+    normals : (m, 3) float array
+    areas : (m,) float array
+    """
+    cross = face_cross(V, F)
+    double_area = np.linalg.norm(cross, axis=1)
+    return cross / np.maximum(double_area, 1e-300)[:, None], 0.5 * double_area
+
+
+def unit_normals(V: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """Unit normals ``(m, 3)`` of the faces ``F`` (m, 3): the first half of :func:`face_normals`."""
+    return face_normals(V, F)[0]
+
+
+def face_areas(V: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """Areas ``(m,)`` of the faces ``F`` (m, 3) of ``V`` (n, 3)."""
+    return 0.5 * np.linalg.norm(face_cross(V, F), axis=1)
+
+
+def total_area(V: np.ndarray, F: np.ndarray) -> float:
+    """Summed area of the faces ``F`` (m, 3) of ``V`` (n, 3)."""
+    return float(face_areas(V, F).sum())
+
+
+def smallest_angles(V: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """Smallest angle of each face, in degrees.
+
+    The smallest angle lies between the two longest edges; its sine is twice the area over their
+    product (the same rule as :func:`warpcage.kernels.quality.is_sliver` on the device). A
+    degenerate face has angle 0.
+
+    Parameters
+    ----------
+    V : (n, 3) float array
+    F : (m, 3) int array
+
+    Returns
+    -------
+    (m,) float array, in [0, 90]
+    """
+    a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
+    lengths = np.sort(np.stack([np.linalg.norm(b - a, axis=1), np.linalg.norm(c - b, axis=1),
+                                np.linalg.norm(a - c, axis=1)], axis=1), axis=1)
+    twice_area = np.linalg.norm(face_cross(V, F), axis=1)
+    sine = np.clip(twice_area / np.maximum(lengths[:, 1] * lengths[:, 2], 1e-300), 0.0, 1.0)
+    return np.degrees(np.arcsin(sine))
+
+
+def bbox_diagonal(V: np.ndarray) -> float:
+    """Length of the axis-aligned bounding-box diagonal of ``V`` (n, 3)."""
+    return float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
+
+
+def signed_volume(V: np.ndarray, F: np.ndarray) -> float:
+    """Signed volume enclosed by a closed, consistently oriented mesh ``(V, F)`` (positive: outward)."""
+    a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
+    return float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0)
+
+
+def unit_frame(V: np.ndarray, size: float = 1.0) -> tuple[np.ndarray, float]:
+    """The frame in which ``V`` (n, 3) has its bounding box's low corner at the origin and a
+    bounding-box diagonal of ``size``: ``(V - centre) / scale`` goes in, ``W * scale + centre``
+    comes back.
+
+    Tools with absolute tolerances (pymeshlab's decimation and remeshing, fast-simplification)
+    work on such a copy, so that a model and its scaled copy give the same result up to that scale.
+
+    Returns
+    -------
+    centre : (3,) float array
+    scale : float
+    """
+    return V.min(axis=0), bbox_diagonal(V) / size
