@@ -1,8 +1,11 @@
 """Triangle quality: the smallest angle and the altitude of a triangle, and the sliver test.
 
-One definition serves both places that judge triangles: the moves of step 3 and of the tighten
-step refuse a candidate that would make a sliver (:func:`is_sliver`, in ``evaluate_fans``), and
-verification counts the slivers of the final cage (:func:`triangle_quality`).
+One definition serves every place that judges triangles: the moves of step 3 and of the tighten
+step refuse a candidate that would make a sliver (:func:`is_sliver`, in ``evaluate_fans``),
+verification counts the slivers of the final cage (:func:`triangle_quality`), and the host's
+:func:`warpcage.geometry.smallest_angles` computes the same angle for the sliver flips and the
+tighten step's re-test. ``tests/test_quality.py`` checks that all three agree just above and just
+below ``MIN_ANGLE_DEGREES``.
 """
 
 import math
@@ -11,6 +14,8 @@ import warp as wp
 
 MIN_ANGLE_DEGREES = 1.0  # no valid cage has a triangle with a smaller angle
 SIN_MIN_ANGLE = wp.constant(wp.float64(math.sin(math.radians(MIN_ANGLE_DEGREES))))
+# a constant: ``180.0 / math.pi`` written in a kernel is divided in float32 (7 digits)
+DEGREES_PER_RADIAN = wp.constant(wp.float64(180.0 / math.pi))
 
 
 @wp.func
@@ -56,7 +61,7 @@ def triangle_quality(
     sine = wp.float64(0.0)
     if edges[0] * edges[1] > wp.float64(0.0):
         sine = wp.min(twice_area / (edges[0] * edges[1]), wp.float64(1.0))
-    out_min_angle[f] = wp.asin(sine) * wp.float64(180.0 / math.pi)
+    out_min_angle[f] = wp.asin(sine) * DEGREES_PER_RADIAN
     out_altitude[f] = wp.float64(0.0)
     out_edge_ratio[f] = wp.float64(1.0e30)
     if edges[1] > wp.float64(0.0):
