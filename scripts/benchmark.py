@@ -273,6 +273,8 @@ def make_runner(method: str):
                 "strategy": report.strategy,
                 "status": report.status,
                 "stages": dict(report.seconds),
+                "attempts": [{"strategy": a["strategy"], "valid": a["valid"], "seconds": round(sum(a["seconds"].values()), 4)}
+                             for a in report.attempts],
                 "initial_cage": {k: report.initial_cage.get(k) for k in ("vertices", "faces", "target_faces")},
                 "resolve": {k: v for k, v in report.resolve.items() if isinstance(v, (int, float, str, bool))},
                 "device": report.device,

@@ -111,7 +111,8 @@ def run_sweep(args) -> dict:
                 row[method] = {"seconds": round(seconds, 3), "valid": evaluation["audit"]["valid"],
                                "max": evaluation.get("model_to_cage_max"), "mean": evaluation.get("model_to_cage_mean"),
                                **({"strategy": extra["strategy"], "self_valid": extra["self_valid"],
-                                   "stages": {k: round(v, 3) for k, v in extra["stages"].items()}} if extra else {})}
+                                   "stages": {k: round(v, 3) for k, v in extra["stages"].items()},
+                                   "attempts": extra["attempts"]} if extra else {})}
             except Exception as exc:  # a peer that fails is a result too
                 row[method] = {"seconds": round(time.perf_counter() - tic, 3), "valid": False,
                                "error": f"{type(exc).__name__}: {str(exc)[:120]}"}
@@ -184,6 +185,12 @@ def summarize_sweep(rows) -> dict:
     ratios = [r["lazy_cage"]["seconds"] / r["warpcage"]["seconds"] for r in rows if r["warpcage"]["valid"] and "lazy_cage" in r]
     if ratios:
         out["time_ratio_all_valid"] = {"cases": len(ratios), "median": float(np.median(ratios))}
+    # an envelope cage after a failed attempt: the whole run against its envelope attempt alone
+    wasted = [sum(a["seconds"] for a in o["attempts"]) / o["attempts"][-1]["seconds"] for o in valid
+              if o.get("strategy") == "envelope" and len(o.get("attempts", [])) > 1]
+    if wasted:
+        out["envelope_after_a_failed_start"] = {"cases": len(wasted), "median_cost_over_envelope_alone": float(np.median(wasted)),
+                                                "max": float(np.max(wasted))}
     stages = {}
     for o in valid:
         for k, v in o.get("stages", {}).items():
