@@ -17,6 +17,7 @@ the other at the shared vertex (an overlap, or a fold of 180 degrees), which is 
 
 import warp as wp
 
+from .meshes import MeshView
 from .quality import is_sliver
 
 # ---------------------------------------------------------------------------------------------
@@ -264,26 +265,25 @@ def _box_high(a: wp.vec3d, b: wp.vec3d, c: wp.vec3d, pad: float) -> wp.vec3:
 
 @wp.func
 def triangle_hits_mesh(
-    mesh: wp.uint64,
-    points: wp.array(dtype=wp.vec3d),
-    tris: wp.array(dtype=wp.vec3i),
+    mesh: MeshView,
     owner: wp.array(dtype=wp.int32),
     self_owner: int,
     a: wp.vec3d, b: wp.vec3d, c: wp.vec3d, ids: wp.vec3i,
     skip_shared: int,
     pad: float,
 ) -> int:
-    """Index of a mesh face that the triangle (a, b, c) intersects, or -1.
+    """Index of a face of ``mesh`` that the triangle (a, b, c) intersects, or -1; the broad phase
+    pads the triangle's box by ``pad``.
 
     Faces whose ``owner`` equals ``self_owner`` (>= 0) are ignored: they are being replaced.
     """
-    query = wp.mesh_query_aabb(mesh, _box_low(a, b, c, pad), _box_high(a, b, c, pad))
+    query = wp.mesh_query_aabb(mesh.id, _box_low(a, b, c, pad), _box_high(a, b, c, pad))
     face = int(0)
     while wp.mesh_query_next(query, face):
         if self_owner >= 0 and owner[face] == self_owner:
             continue
-        t = tris[face]
-        if triangles_intersect(a, b, c, ids, points[t[0]], points[t[1]], points[t[2]], t, skip_shared):
+        t = mesh.tris[face]
+        if triangles_intersect(a, b, c, ids, mesh.points[t[0]], mesh.points[t[1]], mesh.points[t[2]], t, skip_shared):
             return face
     return -1
 
@@ -295,41 +295,35 @@ def triangle_hits_mesh(
 
 @wp.kernel
 def faces_vs_mesh(
-    mesh: wp.uint64,
-    mesh_points: wp.array(dtype=wp.vec3d),
-    mesh_tris: wp.array(dtype=wp.vec3i),
+    mesh: MeshView,
     points: wp.array(dtype=wp.vec3d),
     tris: wp.array(dtype=wp.vec3i),
     which: wp.array(dtype=wp.int32),
     skip_shared: int,
-    pad: float,
     out_face: wp.array(dtype=wp.int32),
 ):
     """For faces ``tris[which[i]]``: the index of a face of ``mesh`` it intersects, or -1.
 
-    Between two meshes (``skip_shared`` 0) pairs apart by more than ``pad`` are passed over first
-    (:func:`first_face_met`); within one mesh every candidate goes to :func:`triangle_hits_mesh`.
+    Between two meshes (``skip_shared`` 0) pairs apart by more than ``mesh.pad`` are passed over
+    first (:func:`first_face_met`); within one mesh every candidate goes to
+    :func:`triangle_hits_mesh`.
     """
     i = wp.tid()
     f = which[i]
     t = tris[f]
     if skip_shared == 0:
-        out_face[i] = first_face_met(mesh, mesh_points, mesh_tris, points[t[0]], points[t[1]], points[t[2]], t, pad)
+        out_face[i] = first_face_met(mesh, points[t[0]], points[t[1]], points[t[2]], t, mesh.pad)
     else:
         out_face[i] = triangle_hits_mesh(
-            mesh, mesh_points, mesh_tris, which, -1,
-            points[t[0]], points[t[1]], points[t[2]], t, skip_shared, pad,
+            mesh, which, -1, points[t[0]], points[t[1]], points[t[2]], t, skip_shared, mesh.pad,
         )
 
 
 @wp.kernel
 def segments_vs_mesh(
-    mesh: wp.uint64,
-    mesh_points: wp.array(dtype=wp.vec3d),
-    mesh_tris: wp.array(dtype=wp.vec3i),
+    mesh: MeshView,
     points: wp.array(dtype=wp.vec3d),
     segments: wp.array(dtype=wp.vec2i),
-    pad: float,
     out_face: wp.array(dtype=wp.int32),
 ):
     """For segments between ``points``: a face of ``mesh`` that the segment crosses, or -1."""
@@ -337,12 +331,13 @@ def segments_vs_mesh(
     s = segments[i]
     p = points[s[0]]
     q = points[s[1]]
-    query = wp.mesh_query_aabb(mesh, _box_low(p, q, p, pad), _box_high(p, q, p, pad))
+    pad = mesh.pad
+    query = wp.mesh_query_aabb(mesh.id, _box_low(p, q, p, pad), _box_high(p, q, p, pad))
     face = int(0)
     out_face[i] = -1
     while wp.mesh_query_next(query, face):
-        t = mesh_tris[face]
-        if segment_hits_triangle(p, q, mesh_points[t[0]], mesh_points[t[1]], mesh_points[t[2]]):
+        t = mesh.tris[face]
+        if segment_hits_triangle(p, q, mesh.points[t[0]], mesh.points[t[1]], mesh.points[t[2]]):
             out_face[i] = face
             return
 
@@ -354,45 +349,60 @@ FOLDS = wp.constant(4)
 APEX_INSIDE = wp.constant(8)
 
 
+@wp.struct
+class FanArrays:
+    """The fans of one launch of :func:`evaluate_fans`, on the device.
+
+    Fan ``s`` replaces the cage faces whose ``owner`` is ``s`` by the triangles ``(x, y, apex)``
+    for its pairs ``pairs[offsets[s]:offsets[s + 1]]``; its apex is the cage vertex ``apex_id[s]``
+    (or -1 for a new one). Per pair ``j``: the unit normal of the face outside the fan across
+    ``(x, y)`` (``outer_normal``) and the cosine below which a new triangle folds over it
+    (``fold_cos``).
+    """
+
+    owner: wp.array(dtype=wp.int32)
+    apex_id: wp.array(dtype=wp.int32)
+    offsets: wp.array(dtype=wp.int32)
+    pairs: wp.array(dtype=wp.vec2i)
+    outer_normal: wp.array(dtype=wp.vec3d)
+    fold_cos: wp.array(dtype=wp.float64)
+
+
+@wp.struct
+class ApexCandidates:
+    """Where :func:`evaluate_fans` tries each fan's apex: candidate ``(s, d, k)`` at
+    ``start[i] + (k + 1) * step[s] * dirs[i]``, ``i = s * num_dirs + d``, ``k < num_steps``."""
+
+    start: wp.array(dtype=wp.vec3d)
+    dirs: wp.array(dtype=wp.vec3d)
+    step: wp.array(dtype=wp.float64)
+    num_dirs: int
+    num_steps: int
+
+
 @wp.kernel
 def evaluate_fans(
-    model: wp.uint64,
-    model_points: wp.array(dtype=wp.vec3d),
-    model_tris: wp.array(dtype=wp.vec3i),
-    cage: wp.uint64,
-    cage_points: wp.array(dtype=wp.vec3d),
-    cage_tris: wp.array(dtype=wp.vec3i),
-    face_owner: wp.array(dtype=wp.int32),
-    apex_start: wp.array(dtype=wp.vec3d),
-    apex_dirs: wp.array(dtype=wp.vec3d),
-    apex_step: wp.array(dtype=wp.float64),
-    apex_id: wp.array(dtype=wp.int32),
-    fan_offsets: wp.array(dtype=wp.int32),
-    fan_pairs: wp.array(dtype=wp.vec2i),
-    fan_outer_normal: wp.array(dtype=wp.vec3d),
-    fan_fold_cos: wp.array(dtype=wp.float64),
-    num_dirs: int,
-    num_steps: int,
-    pad: float,
+    model: MeshView,
+    cage: MeshView,
+    fans: FanArrays,
+    candidates: ApexCandidates,
     touch: float,
-    model_signed: int,
     first_candidate: int,
     out_bad_area: wp.array(dtype=wp.float64),
     out_flags: wp.array(dtype=wp.int32),
 ):
     """Test every candidate apex position of every fan against the model and the cage.
 
-    A fan ``s`` is the triangles ``(x, y, apex)`` for its pairs ``fan_pairs[fan_offsets[s]:...]``;
-    candidate ``(s, d, k)`` puts the apex at ``apex_start[i] + (k + 1) * apex_step[s] * apex_dirs[i]``
-    with ``i = s * num_dirs + d``. Outputs per candidate: flags, and the area of its triangles that
-    intersect the model. Flags:
+    The fans are ``fans`` (:class:`FanArrays`), their apex positions ``candidates``
+    (:class:`ApexCandidates`). Outputs per candidate: flags, and the area of its triangles that
+    intersect the model. Both meshes' broad phases are padded by ``cage.pad``. Flags:
 
     - ``FOLDS``: a triangle folded over its outer neighbour (the cosine of their normals at most
-      ``fan_fold_cos[j]``), or a sliver (an angle below ``MIN_ANGLE_DEGREES``, :mod:`.quality`);
+      ``fans.fold_cos[j]``), or a sliver (an angle below ``MIN_ANGLE_DEGREES``, :mod:`.quality`);
     - ``HITS_CAGE``: a triangle meets the rest of the cage;
     - ``HITS_MODEL``: a triangle meets the model;
     - ``APEX_INSIDE``: the apex is inside the model (by the model's fast winding number, when
-      ``model_signed``; the model needs ``support_winding_number=True``) or within ``touch`` of it.
+      ``model.is_signed``; the model needs ``support_winding_number=True``) or within ``touch`` of it.
 
     A candidate is usable when none but ``HITS_MODEL`` is set. ``FOLDS`` or ``HITS_CAGE`` ends
     its test (``HITS_MODEL`` and the area are then partial: nothing reads them for an unusable
@@ -401,37 +411,40 @@ def evaluate_fans(
     Thread ``i`` tests candidate ``first_candidate + i`` (a launch split across CPU cores,
     :func:`warpcage.launch.launch_rows`).
     """
+    num_dirs = candidates.num_dirs
+    num_steps = candidates.num_steps
     c = first_candidate + wp.tid()
     s = c // (num_dirs * num_steps)
     d = (c // num_steps) % num_dirs
     k = c % num_steps
     i = s * num_dirs + d
-    apex = apex_start[i] + apex_dirs[i] * (wp.float64(k + 1) * apex_step[s])
+    apex = candidates.start[i] + candidates.dirs[i] * (wp.float64(k + 1) * candidates.step[s])
+    pad = cage.pad
     flags = int(0)
     bad_area = wp.float64(0.0)
-    for j in range(fan_offsets[s], fan_offsets[s + 1]):
-        pair = fan_pairs[j]
-        x = cage_points[pair[0]]
-        y = cage_points[pair[1]]
-        ids = wp.vec3i(pair[0], pair[1], apex_id[s])
+    for j in range(fans.offsets[s], fans.offsets[s + 1]):
+        pair = fans.pairs[j]
+        x = cage.points[pair[0]]
+        y = cage.points[pair[1]]
+        ids = wp.vec3i(pair[0], pair[1], fans.apex_id[s])
         normal = wp.cross(y - x, apex - x)
         length = wp.length(normal)
-        if is_sliver(x, y, apex) or wp.dot(normal, fan_outer_normal[j]) <= fan_fold_cos[j] * length:
+        if is_sliver(x, y, apex) or wp.dot(normal, fans.outer_normal[j]) <= fans.fold_cos[j] * length:
             flags = flags | FOLDS
             break
-        if triangle_hits_mesh(cage, cage_points, cage_tris, face_owner, s, x, y, apex, ids, 1, pad) >= 0:
+        if triangle_hits_mesh(cage, fans.owner, s, x, y, apex, ids, 1, pad) >= 0:
             flags = flags | HITS_CAGE
             break
-        if first_face_met(model, model_points, model_tris, x, y, apex, ids, pad) >= 0:
+        if first_face_met(model, x, y, apex, ids, pad) >= 0:
             flags = flags | HITS_MODEL
             bad_area += wp.float64(0.5) * length
     if (flags & (HITS_CAGE | FOLDS)) == 0:  # only a usable candidate needs the (costlier) sign query
         apex32 = wp.vec3(float(apex[0]), float(apex[1]), float(apex[2]))
-        query = wp.mesh_query_point_sign_winding_number(model, apex32, 1.0e30)
-        if query.sign < 0.0 and model_signed != 0:
+        query = wp.mesh_query_point_sign_winding_number(model.id, apex32, 1.0e30)
+        if query.sign < 0.0 and model.is_signed != 0:
             flags = flags | APEX_INSIDE
         elif query.result:
-            if wp.length(wp.mesh_eval_position(model, query.face, query.u, query.v) - apex32) <= touch:
+            if wp.length(wp.mesh_eval_position(model.id, query.face, query.u, query.v) - apex32) <= touch:
                 flags = flags | APEX_INSIDE
     out_bad_area[c] = bad_area
     out_flags[c] = flags
@@ -458,9 +471,7 @@ def _beyond_plane(a: wp.vec3d, b: wp.vec3d, c: wp.vec3d, p: wp.vec3d, q: wp.vec3
 
 @wp.func
 def first_face_met(
-    mesh: wp.uint64,
-    points: wp.array(dtype=wp.vec3d),
-    tris: wp.array(dtype=wp.vec3i),
+    mesh: MeshView,
     a: wp.vec3d, b: wp.vec3d, c: wp.vec3d, ids: wp.vec3i,
     pad: float,
 ) -> int:
@@ -473,13 +484,13 @@ def first_face_met(
     candidates of a cage face offset from the model are such, and this test is a few dot products
     against the twelve plane tests of the exact one.
     """
-    query = wp.mesh_query_aabb(mesh, _box_low(a, b, c, pad), _box_high(a, b, c, pad))
+    query = wp.mesh_query_aabb(mesh.id, _box_low(a, b, c, pad), _box_high(a, b, c, pad))
     face = int(0)
     while wp.mesh_query_next(query, face):
-        t = tris[face]
-        p = points[t[0]]
-        q = points[t[1]]
-        r = points[t[2]]
+        t = mesh.tris[face]
+        p = mesh.points[t[0]]
+        q = mesh.points[t[1]]
+        r = mesh.points[t[2]]
         if _beyond_plane(a, b, c, p, q, r, pad) or _beyond_plane(p, q, r, a, b, c, pad):
             continue
         if triangles_intersect(a, b, c, ids, p, q, r, t, 0):

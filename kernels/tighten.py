@@ -8,6 +8,7 @@ furthest clear candidate at once and then re-tests the faces whose corners moved
 import warp as wp
 
 from .intersect import first_face_met
+from .meshes import MeshView
 from .quality import is_sliver
 
 
@@ -20,14 +21,9 @@ def _corner_or(p: wp.vec3d, corner: int, moved: int, apex: wp.vec3d) -> wp.vec3d
 
 @wp.func
 def _star_clear(
-    model: wp.uint64,
-    model_points: wp.array(dtype=wp.vec3d),
-    model_tris: wp.array(dtype=wp.vec3i),
-    model_signed: int,
-    pad: float,
+    model: MeshView,
+    cage: MeshView,
     touch: float,
-    cage_points: wp.array(dtype=wp.vec3d),
-    cage_tris: wp.array(dtype=wp.vec3i),
     star_faces: wp.array(dtype=wp.int32),
     first_face: int,
     end_face: int,
@@ -36,34 +32,30 @@ def _star_clear(
 ) -> bool:
     """Whether vertex ``v`` can stand at ``apex``: no face of its star (``star_faces[first_face:
     end_face]``) becomes a sliver or meets the model, and ``apex`` is outside the model (its fast
-    winding number, when ``model_signed``) and further than ``touch`` from it."""
+    winding number, when ``model.is_signed``) and further than ``touch`` from it; the model's broad
+    phase is padded by ``model.pad``."""
     for j in range(first_face, end_face):
-        t = cage_tris[star_faces[j]]
-        a = _corner_or(cage_points[t[0]], t[0], v, apex)
-        b = _corner_or(cage_points[t[1]], t[1], v, apex)
-        c = _corner_or(cage_points[t[2]], t[2], v, apex)
-        if is_sliver(a, b, c) or first_face_met(model, model_points, model_tris, a, b, c, t, pad) >= 0:
+        t = cage.tris[star_faces[j]]
+        a = _corner_or(cage.points[t[0]], t[0], v, apex)
+        b = _corner_or(cage.points[t[1]], t[1], v, apex)
+        c = _corner_or(cage.points[t[2]], t[2], v, apex)
+        if is_sliver(a, b, c) or first_face_met(model, a, b, c, t, model.pad) >= 0:
             return False
     apex32 = wp.vec3(float(apex[0]), float(apex[1]), float(apex[2]))
-    query = wp.mesh_query_point_sign_winding_number(model, apex32, 1.0e30)
-    if query.sign < 0.0 and model_signed != 0:
+    query = wp.mesh_query_point_sign_winding_number(model.id, apex32, 1.0e30)
+    if query.sign < 0.0 and model.is_signed != 0:
         return False
     if query.result:
-        if wp.length(wp.mesh_eval_position(model, query.face, query.u, query.v) - apex32) <= touch:
+        if wp.length(wp.mesh_eval_position(model.id, query.face, query.u, query.v) - apex32) <= touch:
             return False
     return True
 
 
 @wp.kernel
 def furthest_clear(
-    model: wp.uint64,
-    model_points: wp.array(dtype=wp.vec3d),
-    model_tris: wp.array(dtype=wp.vec3i),
-    model_signed: int,
-    pad: float,
+    model: MeshView,
+    cage: MeshView,
     touch: float,
-    cage_points: wp.array(dtype=wp.vec3d),
-    cage_tris: wp.array(dtype=wp.vec3i),
     vertices: wp.array(dtype=wp.int32),
     star_offsets: wp.array(dtype=wp.int32),
     star_faces: wp.array(dtype=wp.int32),
@@ -78,13 +70,12 @@ def furthest_clear(
     vertex that can go all the way costs one test."""
     i = first_vertex + wp.tid()
     v = vertices[i]
-    start = cage_points[v]
+    start = cage.points[v]
     found = int(0)
     for step in range(num_steps):
         k = num_steps - step
         apex = start + (targets[i] - start) * (wp.float64(k) / wp.float64(num_steps))
-        if _star_clear(model, model_points, model_tris, model_signed, pad, touch, cage_points, cage_tris,
-                       star_faces, star_offsets[i], star_offsets[i + 1], v, apex):
+        if _star_clear(model, cage, touch, star_faces, star_offsets[i], star_offsets[i + 1], v, apex):
             found = k
             break
     out_steps[i] = found

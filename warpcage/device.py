@@ -2,9 +2,12 @@
 the static BVH of the model, and the cage of one iteration.
 
 Kernels take float64 positions (``wp.vec3d``) for their decisions and a float32 ``wp.Mesh`` for the
-broad phase; both are made here, once per mesh state, on the current Warp device, from one upload of
-the positions and one of the faces (or none, for ``wp.array`` input). Every copy goes through
-:mod:`warpcage.transfers`, which counts them.
+broad phase; both are made here, once per mesh state, from one upload of the positions and one of
+the faces (or none, for ``wp.array`` input). Every copy goes through :mod:`warpcage.transfers`,
+which counts them. The device is explicit: a function given ``wp.array``s works on theirs, one
+given numpy on ``device`` (default the current one, which only the entry points set, with
+``wp.ScopedDevice``), and every ``wp.empty`` and ``wp.launch`` here names it. A mesh reaches
+kernels as one argument, its :class:`~warpcage.kernels.meshes.MeshView` (``DeviceMesh.view``).
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ import numpy as np
 import warp as wp
 
 from .kernels.arrays import bounds, index_range, to_float32, to_float64
+from .kernels.meshes import MeshView
 from .mesh import InputError, numeric_array
 from .geometry import face_normals
 from .topology import HalfEdges
@@ -167,33 +171,37 @@ def as_numpy_F(F) -> np.ndarray:
     return F.reshape(-1, 3) if F.ndim == 1 and F.size % 3 == 0 else F
 
 
-def vec3d_array(V) -> wp.array:
-    """``(n, 3)`` positions as ``wp.vec3d`` on the current device (a ``wp.array`` is converted there)."""
+def vec3d_array(V, device=None) -> wp.array:
+    """``(n, 3)`` positions as ``wp.vec3d``: a ``wp.array`` converted on its device, numpy uploaded to
+    ``device`` (default the current one)."""
     if isinstance(V, wp.array):
         if V.dtype == wp.vec3d:
             return V
-        out = wp.empty(V.shape[0], dtype=wp.vec3d)
-        wp.launch(to_float64, dim=V.shape[0], inputs=[V], outputs=[out])
+        out = wp.empty(V.shape[0], dtype=wp.vec3d, device=V.device)
+        wp.launch(to_float64, dim=V.shape[0], inputs=[V], outputs=[out], device=V.device)
         return out
-    return upload(np.asarray(V, dtype=np.float64).reshape(-1, 3), wp.vec3d)
+    return upload(np.asarray(V, dtype=np.float64).reshape(-1, 3), wp.vec3d, device)
 
 
-def vec3i_array(F) -> wp.array:
-    """``(m, 3)`` triangles as ``wp.vec3i`` (a flat ``wp.int32`` array is viewed as such)."""
+def vec3i_array(F, device=None) -> wp.array:
+    """``(m, 3)`` triangles as ``wp.vec3i`` (a flat ``wp.int32`` array is viewed as such; numpy is
+    uploaded to ``device``, default the current one)."""
     if isinstance(F, wp.array):
         return F if F.dtype == wp.vec3i else F.reshape((-1, 3)).view(wp.vec3i)
-    return upload(np.asarray(F).reshape(-1, 3), wp.vec3i)
+    return upload(np.asarray(F).reshape(-1, 3), wp.vec3i, device)
 
 
-def int_array(values) -> wp.array:
-    return values if isinstance(values, wp.array) else upload(values, wp.int32)
+def int_array(values, device=None) -> wp.array:
+    """``values`` as ``wp.int32`` (a ``wp.array`` as it is; numpy uploaded to ``device``)."""
+    return values if isinstance(values, wp.array) else upload(values, wp.int32, device)
 
 
-def all_indices(count: int) -> wp.array:
-    """``0, 1, ..., count - 1`` as ``wp.int32``, made on the device."""
-    out = wp.empty(count, dtype=wp.int32)
+def all_indices(count: int, device=None) -> wp.array:
+    """``0, 1, ..., count - 1`` as ``wp.int32``, made on ``device`` (default the current one)."""
+    device = wp.get_device(device)
+    out = wp.empty(count, dtype=wp.int32, device=device)
     if count:
-        wp.launch(index_range, dim=count, outputs=[out])
+        wp.launch(index_range, dim=count, outputs=[out], device=device)
     return out
 
 
@@ -213,24 +221,43 @@ class DeviceMesh:
     def id(self):
         return self.mesh.id
 
+    @property
+    def device(self) -> wp.Device:
+        """The device the mesh lives on (its arrays', its BVH's)."""
+        return self.points.device
 
-def device_mesh(V, F, winding: bool = False) -> DeviceMesh:
-    """``V`` (n, 3) and ``F`` (m, 3) on the current device, with their BVH.
+    @property
+    def view(self) -> MeshView:
+        """The mesh as kernels take it: one :class:`~warpcage.kernels.meshes.MeshView` argument."""
+        view = MeshView()
+        view.id = self.mesh.id
+        view.points = self.points
+        view.tris = self.tris
+        view.pad = self.pad
+        view.is_signed = int(self.signed)
+        return view
 
-    ``V`` and ``F`` may be numpy arrays (uploaded once each) or ``wp.array``s already on the device
-    (``wp.vec3``/``wp.vec3d`` points, ``wp.vec3i`` or flat ``wp.int32`` indices), used in place.
+
+def device_mesh(V, F, winding: bool = False, device=None) -> DeviceMesh:
+    """``V`` (n, 3) and ``F`` (m, 3) on the device, with their BVH.
+
+    ``V`` and ``F`` may be numpy arrays (uploaded once each to ``device``, default the current one)
+    or ``wp.array``s (``wp.vec3``/``wp.vec3d`` points, ``wp.vec3i`` or flat ``wp.int32`` indices),
+    used in place on their device.
     """
     host_V = None if isinstance(V, wp.array) else np.asarray(V, dtype=np.float64).reshape(-1, 3)
-    points = vec3d_array(V if host_V is None else host_V)
-    return _on_device(points, vec3i_array(F), winding, _pad(points if host_V is None else host_V))
+    device = V.device if host_V is None else wp.get_device(device)
+    points = vec3d_array(V if host_V is None else host_V, device)
+    return _on_device(points, vec3i_array(F, device), winding, _pad(points if host_V is None else host_V))
 
 
 def _on_device(points: wp.array, tris: wp.array, winding: bool, pad: float) -> DeviceMesh:
     """The BVH of ``points`` (vec3d) and ``tris`` (vec3i), its float32 points and flat index
-    buffer made on the device from them."""
-    points32 = wp.empty(points.shape[0], dtype=wp.vec3)
+    buffer made on their device from them."""
+    device = points.device
+    points32 = wp.empty(points.shape[0], dtype=wp.vec3, device=device)
     if points.shape[0]:
-        wp.launch(to_float32, dim=points.shape[0], inputs=[points], outputs=[points32])
+        wp.launch(to_float32, dim=points.shape[0], inputs=[points], outputs=[points32], device=device)
     mesh = build_mesh(points32, tris.view(wp.int32).flatten(), winding)
     return DeviceMesh(mesh, points, tris, points.shape[0], tris.shape[0], pad)
 
@@ -241,8 +268,8 @@ def _pad(V) -> float:
     if len(V) == 0:
         return 4.0 * float(np.finfo(np.float32).eps) + 1e-7
     if isinstance(V, wp.array):
-        box = wp.array(np.array([np.inf] * 3 + [-np.inf] * 3), dtype=wp.float64)
-        wp.launch(bounds, dim=V.shape[0], inputs=[V], outputs=[box])
+        box = wp.array(np.array([np.inf] * 3 + [-np.inf] * 3), dtype=wp.float64, device=V.device)
+        wp.launch(bounds, dim=V.shape[0], inputs=[V], outputs=[box], device=V.device)
         lo, hi = np.split(download(box), 2)
     else:
         lo, hi = V.min(axis=0), V.max(axis=0)
@@ -270,15 +297,17 @@ class DeviceCage(DeviceMesh):
         return face_normals(self.V, self.F)
 
 
-def device_cage(V, F) -> DeviceCage:
-    """The cage ``(V, F)`` on the current device with its BVH, and host copies.
+def device_cage(V, F, device=None) -> DeviceCage:
+    """The cage ``(V, F)`` on the device with its BVH, and host copies.
 
-    numpy ``V`` (n, 3) and ``F`` (m, 3) are uploaded once each; ``wp.array``s already on the device
-    (``wp.vec3d`` points, ``wp.vec3i`` faces) are used in place and downloaded once each.
+    numpy ``V`` (n, 3) and ``F`` (m, 3) are uploaded once each to ``device`` (default the current
+    one); ``wp.array``s (``wp.vec3d`` points, ``wp.vec3i`` faces) are used in place on their device
+    and downloaded once each.
     """
     host_V, host_F = as_numpy_V(V).copy(), as_numpy_F(F).astype(np.int64)
-    points = vec3d_array(V if isinstance(V, wp.array) else host_V)
-    tris = vec3i_array(F if isinstance(F, wp.array) else host_F)
+    device = V.device if isinstance(V, wp.array) else wp.get_device(device)
+    points = vec3d_array(V if isinstance(V, wp.array) else host_V, device)
+    tris = vec3i_array(F if isinstance(F, wp.array) else host_F, device)
     return DeviceCage(**_on_device(points, tris, False, _pad(host_V)).__dict__, V=host_V, F=host_F)
 
 
@@ -286,8 +315,8 @@ def moved_cage(cage: DeviceCage, V: np.ndarray) -> DeviceCage:
     """``cage`` with its vertices at ``V`` (same faces): the positions uploaded, the BVH refitted in
     place. ``cage`` shares that BVH and must not be queried afterwards."""
     V = np.asarray(V, dtype=np.float64)
-    points = vec3d_array(V)
-    wp.launch(to_float32, dim=len(V), inputs=[points], outputs=[cage.mesh.points])
+    points = vec3d_array(V, cage.device)
+    wp.launch(to_float32, dim=len(V), inputs=[points], outputs=[cage.mesh.points], device=cage.device)
     refit_mesh(cage.mesh)
     moved = DeviceCage(cage.mesh, points, cage.tris, len(V), cage.num_faces, _pad(V), V=V, F=cage.F)
     if "half" in cage.__dict__:

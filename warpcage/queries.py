@@ -28,14 +28,14 @@ def faces_hitting(target: DeviceMesh, V, F, which=None, skip_shared: bool = Fals
     """
     if which is not None and len(which) == 0:
         return np.zeros(0, dtype=np.int64)
-    points = vec3d_array(V) if points is None else points
-    tris = vec3i_array(F) if tris is None else tris
-    which = all_indices(tris.shape[0]) if which is None else int_array(which)
-    out = wp.empty(which.shape[0], dtype=wp.int32)
+    device = target.device
+    points = vec3d_array(V, device) if points is None else points
+    tris = vec3i_array(F, device) if tris is None else tris
+    which = all_indices(tris.shape[0], device) if which is None else int_array(which, device)
+    out = wp.empty(which.shape[0], dtype=wp.int32, device=device)
     if which.shape[0]:
-        launch_rows(faces_vs_mesh, which.shape[0],
-                    [target.id, target.points, target.tris, points, tris, which, int(skip_shared), target.pad], [out],
-                    rows=("which", "out_face"), min_rows=MIN_COSTLY_ROWS_PER_CHUNK)
+        launch_rows(faces_vs_mesh, which.shape[0], [target.view, points, tris, which, int(skip_shared)], [out],
+                    rows=("which", "out_face"), device=device, min_rows=MIN_COSTLY_ROWS_PER_CHUNK)
     return download(out).astype(np.int64)
 
 
@@ -44,10 +44,11 @@ def segments_hitting(target: DeviceMesh, V, segments: np.ndarray) -> np.ndarray:
     crossed, or -1."""
     if len(segments) == 0:
         return np.zeros(0, dtype=np.int64)
-    out = wp.empty(len(segments), dtype=wp.int32)
+    device = target.device
+    out = wp.empty(len(segments), dtype=wp.int32, device=device)
     wp.launch(segments_vs_mesh, dim=len(segments),
-              inputs=[target.id, target.points, target.tris, vec3d_array(V), upload(segments, wp.vec2i), target.pad],
-              outputs=[out])
+              inputs=[target.view, vec3d_array(V, device), upload(segments, wp.vec2i, device)],
+              outputs=[out], device=device)
     return download(out).astype(np.int64)
 
 

@@ -28,7 +28,7 @@ import warp as wp
 
 from .device import DeviceCage, DeviceMesh, device_cage
 from .geometry import bbox_diagonal
-from .kernels.intersect import APEX_INSIDE, FOLDS, HITS_CAGE, HITS_MODEL, evaluate_fans
+from .kernels.intersect import APEX_INSIDE, FOLDS, HITS_CAGE, HITS_MODEL, ApexCandidates, FanArrays, evaluate_fans
 from .launch import MIN_COSTLY_ROWS_PER_CHUNK, launch_rows
 from .queries import cage_self_hits, faces_hitting, nearest_on, segments_hitting
 from .topology import Fans, apply_fans, concat_fans, edge_split_fans, face_split_fans, unique_edges, vertex_move_fans
@@ -403,25 +403,21 @@ def test_candidates(cage: DeviceCage, fans: Fans, starts, dirs, step, num_steps:
     fold_cos = _fold_limits(normals, cage.half.face_of(fans.pairs[:, 0], fans.pairs[:, 1]), outer)
     owner = np.full(len(cage.F), -1, dtype=np.int64)
     owner[fans.replaced] = np.repeat(np.arange(s), np.diff(fans.replaced_offsets))
-    owner, apex_id, offsets, pairs = upload_together(
-        [(owner, wp.int32), (fans.apex_vertex, wp.int32), (fans.pair_offsets, wp.int32), (fans.pairs, wp.vec2i)])
-    starts, dirs, outer_normal, step, fold_cos = upload_together(
+    device = cage.device
+    on_device = FanArrays()
+    on_device.owner, on_device.apex_id, on_device.offsets, on_device.pairs = upload_together(
+        [(owner, wp.int32), (fans.apex_vertex, wp.int32), (fans.pair_offsets, wp.int32), (fans.pairs, wp.vec2i)],
+        device)
+    candidates = ApexCandidates()
+    candidates.start, candidates.dirs, on_device.outer_normal, candidates.step, on_device.fold_cos = upload_together(
         [(starts, wp.vec3d), (dirs, wp.vec3d), (outer_normal, wp.vec3d), (np.broadcast_to(step, (s,)), wp.float64),
-         (fold_cos, wp.float64)])
+         (fold_cos, wp.float64)], device)
+    candidates.num_dirs, candidates.num_steps = num_dirs, int(num_steps)
     touch = TOUCH_TOLERANCE * bbox_diagonal(cage.V)
-    bad_area = wp.empty(count, dtype=wp.float64)
-    flags = wp.empty(count, dtype=wp.int32)
-    launch_rows(
-        evaluate_fans,
-        count,
-        [
-            model.id, model.points, model.tris, cage.id, cage.points, cage.tris, owner,
-            starts, dirs, step, apex_id, offsets, pairs, outer_normal, fold_cos,
-            num_dirs, int(num_steps), cage.pad, touch, int(model.signed), 0,
-        ],
-        [bad_area, flags],
-        rows=(), first="first_candidate", min_rows=MIN_COSTLY_ROWS_PER_CHUNK,
-    )
+    bad_area = wp.empty(count, dtype=wp.float64, device=device)
+    flags = wp.empty(count, dtype=wp.int32, device=device)
+    launch_rows(evaluate_fans, count, [model.view, cage.view, on_device, candidates, touch, 0], [bad_area, flags],
+                rows=(), first="first_candidate", device=device, min_rows=MIN_COSTLY_ROWS_PER_CHUNK)
     flags = download(flags).reshape(shape)
     usable = (flags & (HITS_CAGE | FOLDS | APEX_INSIDE)) == 0
     return (flags & HITS_MODEL) != 0, download(bad_area).reshape(shape), usable

@@ -256,14 +256,15 @@ def pull_together(cage: DeviceCage, model: DeviceMesh, clearance: float, movable
 def _furthest_clear(cage: DeviceCage, model: DeviceMesh, vertices, star_offsets, star, targets, steps: int,
                     extent: float) -> np.ndarray:
     """``(k,)`` int: per vertex of :func:`pull_together`, the furthest clear step (0: none)."""
+    device = cage.device
     vertices_d, offsets_d, star_d = upload_together(
-        [(vertices, wp.int32), (star_offsets, wp.int32), (star, wp.int32)])
-    (targets_d,) = upload_together([(targets, wp.vec3d)])
-    out = wp.empty(len(vertices), dtype=wp.int32)
+        [(vertices, wp.int32), (star_offsets, wp.int32), (star, wp.int32)], device)
+    (targets_d,) = upload_together([(targets, wp.vec3d)], device)
+    out = wp.empty(len(vertices), dtype=wp.int32, device=device)
     launch_rows(furthest_clear, len(vertices),
-                [model.id, model.points, model.tris, int(model.signed), model.pad, TOUCH_TOLERANCE * extent,
-                 cage.points, cage.tris, vertices_d, offsets_d, star_d, targets_d, int(steps), 0], [out],
-                rows=(), first="first_vertex", min_rows=MIN_COSTLY_ROWS_PER_CHUNK // 8)
+                [model.view, cage.view, TOUCH_TOLERANCE * extent, vertices_d, offsets_d, star_d, targets_d,
+                 int(steps), 0], [out],
+                rows=(), first="first_vertex", device=device, min_rows=MIN_COSTLY_ROWS_PER_CHUNK // 8)
     return download(out).astype(np.int64)
 
 

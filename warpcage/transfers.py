@@ -46,30 +46,33 @@ def counts() -> Counts:
     return Counts(**_counts.__dict__)
 
 
-def upload(values, dtype) -> wp.array:
-    """``values`` (k,) or (k, components) as a ``wp.array`` of ``dtype`` on the current device."""
+def upload(values, dtype, device=None) -> wp.array:
+    """``values`` (k,) or (k, components) as a ``wp.array`` of ``dtype`` on ``device`` (default
+    the current one)."""
     scalar, components = _LAYOUT[dtype]
     host = np.ascontiguousarray(values, dtype=scalar).reshape((-1, components) if components > 1 else (-1,))
     _counts.uploads += 1
     _counts.uploaded_bytes += host.nbytes
-    return wp.array(host, dtype=dtype)
+    return wp.array(host, dtype=dtype, device=wp.get_device(device))
 
 
-def upload_together(parts: list) -> list[wp.array]:
-    """Several arrays in one upload: ``parts`` are ``(values, dtype)`` whose dtypes share one
-    scalar type (e.g. ``wp.int32`` and ``wp.vec2i``); returns a device view of each, in order."""
+def upload_together(parts: list, device=None) -> list[wp.array]:
+    """Several arrays in one upload to ``device`` (default the current one): ``parts`` are
+    ``(values, dtype)`` whose dtypes share one scalar type (e.g. ``wp.int32`` and ``wp.vec2i``);
+    returns a device view of each, in order."""
     scalar = _LAYOUT[parts[0][1]][0]
     flat = [np.asarray(values, dtype=scalar).reshape(-1) for values, _ in parts]
-    whole = upload(np.concatenate(flat), _SCALAR[scalar])
+    whole = upload(np.concatenate(flat), _SCALAR[scalar], device)
     return _views(whole, [len(values) for values in flat], [dtype for _, dtype in parts])
 
 
-def empty_together(parts: list) -> tuple[wp.array, list[wp.array]]:
-    """One device buffer for several outputs, ``parts`` ``(count, dtype)`` of one scalar type, so
-    that they come back in one download: the buffer, and a view of each part in it."""
+def empty_together(parts: list, device=None) -> tuple[wp.array, list[wp.array]]:
+    """One buffer on ``device`` (default the current one) for several outputs, ``parts``
+    ``(count, dtype)`` of one scalar type, so that they come back in one download: the buffer, and
+    a view of each part in it."""
     scalar = _LAYOUT[parts[0][1]][0]
     sizes = [count * _LAYOUT[dtype][1] for count, dtype in parts]
-    whole = wp.empty(sum(sizes), dtype=_SCALAR[scalar])
+    whole = wp.empty(sum(sizes), dtype=_SCALAR[scalar], device=wp.get_device(device))
     return whole, _views(whole, sizes, [dtype for _, dtype in parts])
 
 
@@ -79,7 +82,7 @@ def _views(whole: wp.array, sizes: list[int], dtypes: list) -> list[wp.array]:
     for size, dtype in zip(sizes, dtypes):
         components = _LAYOUT[dtype][1]
         if size == 0:
-            views.append(wp.empty(0, dtype=dtype))
+            views.append(wp.empty(0, dtype=dtype, device=whole.device))
             continue
         view = whole[begin:begin + size]
         views.append(view.reshape((-1, components)).view(dtype) if components > 1 else view)
@@ -96,7 +99,8 @@ def download(array: wp.array) -> np.ndarray:
 
 
 def build_mesh(points: wp.array, indices: wp.array, winding: bool = False) -> wp.Mesh:
-    """A ``wp.Mesh`` (BVH) over float32 ``points`` and flat int32 ``indices`` already on the device."""
+    """A ``wp.Mesh`` (BVH) over float32 ``points`` and flat int32 ``indices`` already on the device
+    (the mesh lives on theirs)."""
     _counts.bvh_builds += 1
     return wp.Mesh(points=points, indices=indices, support_winding_number=winding)
 
