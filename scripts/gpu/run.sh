@@ -6,6 +6,7 @@
 # The second unpacks Warp, pymeshlab, trimesh and the models into $HOME, then runs
 #   tests: the whole pytest suite with WARPCAGE_TEST_DEVICE=$DEVICE (pytest-xdist workers if present);
 #   large: scripts/large_models.py on $DEVICE, if pymeshlab imports.
+# It runs the commit that stage.sh packed (gpu-b/source.tar.gz), unpacked in $HOME, not the copied tree.
 # Everything goes under $OUT (default ./out):
 #   gpu.txt          nvidia-smi, Warp's devices, what was staged (commit, uncommitted files)
 #   tests.log        pytest's output;  cuda-tests.txt  its summary line, the device, the commit, the date
@@ -26,6 +27,13 @@ what=${1:-all}
 if [ "$what" = stash ]; then
     mkdir -p "$STASH" && cp .device/gpu-a/part.00 "$STASH"/ && ls -l "$STASH" && nvidia-smi -L
     exit
+fi
+# run the commit that was staged (.device/gpu-b/source.tar.gz), not the copied working tree
+if [ -s .device/gpu-b/source.tar.gz ] && [ -z "${WARPCAGE_STAGED_SOURCE:-}" ]; then
+    src=$HOME/warpcage-src
+    rm -rf "$src" && mkdir -p "$src" && tar -xzf .device/gpu-b/source.tar.gz -C "$src" || exit 1
+    ln -s "$PWD/.device" "$src/.device"
+    OUT=$(realpath "$OUT") WARPCAGE_STAGED_SOURCE=1 exec bash "$src/scripts/gpu/run.sh" "$what"
 fi
 [ -s "$STASH/part.00" ] || { echo "no $STASH/part.00: run 'bash scripts/gpu/run.sh stash' with .device/gpu-a first" >&2; exit 2; }
 [ -s .device/gpu-b/part.01 ] && [ -s .device/gpu-b/manifest ] || { echo "carry .device/gpu-b (scripts/gpu/stage.sh)" >&2; exit 2; }

@@ -9,7 +9,8 @@
 #   gpu-a/part.00                 first half of the payload (first copy)
 #   gpu-b/part.01, manifest       second half, and the payload's streams with their sizes
 #   gpu-b/kernels.tar.gz           the CUDA kernels compiled here for sm_90 (scripts/gpu/prebuild_kernels.py)
-#   gpu-b/source.txt              the commit and uncommitted files the staged tree was made from
+#   gpu-b/source.txt              the commit the staged tree was made from
+#   gpu-b/source.tar.gz           that commit's files (git archive): what run.sh runs
 # The payload is xz streams one after another: Warp (without its CPU compiler, tests and examples;
 # the GPU run is CUDA only), pymeshlab reduced to what quadric edge collapse and the audit's
 # self-intersection selection load (two of its ~60 plugins, 22 of its ~120 libraries, and the system
@@ -144,6 +145,7 @@ done
 cat "${streams[@]}" > $D/stage/payload
 mib=$((1024 * 1024))
 tree=$(git ls-files -z -co --exclude-standard | xargs -0 stat -c %s 2>/dev/null | awk '{s += $1} END {print s + 0}')
+tree=$((tree + 4 * mib))  # and the committed tree's archive, made below
 payload=$(stat -c %s $D/stage/payload)
 kernels=$(stat -c %s $D/gpu-b/kernels.tar.gz)
 first=$(( (payload + kernels + 1) / 2 ))  # two copies of about the same size
@@ -154,8 +156,10 @@ head -c $first $D/stage/payload > $D/gpu-a/part.00
 tail -c +$((first + 1)) $D/stage/payload > $D/gpu-b/part.01
 rm $D/stage/payload
 cp $D/gpu-b/manifest $D/gpu-a/manifest
+# the committed tree itself: run.sh tests exactly this commit, whatever else the copied tree holds
+git archive --format=tar HEAD | gzip -9 > $D/gpu-b/source.tar.gz
 { echo "commit $(git rev-parse HEAD)"; echo "staged $(date -u +%Y-%m-%dT%H:%M:%SZ)"
-  git status --porcelain --untracked-files=normal | sed 's/^/changed /'; } > $D/gpu-b/source.txt
+  echo "source: the committed tree (git archive HEAD); uncommitted changes are not run"; } > $D/gpu-b/source.txt
 a=$(du -cb $D/gpu-a | tail -1 | cut -f1); b=$(du -cb $D/gpu-b | tail -1 | cut -f1)
 awk -v t=$tree -v a=$a -v b=$b -v m=$mib -v l=$LIMIT_MIB 'BEGIN {
     printf "working tree %.1f MiB; first copy %.1f MiB, second %.1f MiB (limit %d MiB each)\n", t / m, (a + t) / m, (b + t) / m, l }'
