@@ -6,10 +6,12 @@ every decision of validity is made later, in float64, against the model itself.
 
 import warp as wp
 
+from .meshes import MeshView
+
 
 @wp.kernel
 def unsigned_distance(
-    mesh: wp.uint64,
+    mesh: MeshView,
     points: wp.array(dtype=wp.vec3),
     max_distance: float,
     out_distance: wp.array(dtype=float),
@@ -21,8 +23,9 @@ def unsigned_distance(
     """
     i = wp.tid()
     p = points[i]
-    query = wp.mesh_query_point_no_sign(mesh, p, max_distance)
+    query = wp.mesh_query_point_no_sign(mesh.id, p, max_distance)
     if query.result:
-        out_distance[i] = wp.min(wp.length(wp.mesh_eval_position(mesh, query.face, query.u, query.v) - p), max_distance)
+        nearest = wp.mesh_eval_position(mesh.id, query.face, query.u, query.v)
+        out_distance[i] = wp.min(wp.length(nearest - p), max_distance)
     else:
         out_distance[i] = max_distance

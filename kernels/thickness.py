@@ -7,10 +7,12 @@ the paper's offset, and the planner then starts from the envelope (:mod:`warpcag
 
 import warp as wp
 
+from .meshes import MeshView
+
 
 @wp.kernel
 def inward_thickness(
-    mesh: wp.uint64,
+    mesh: MeshView,
     points: wp.array(dtype=wp.vec3),
     normals: wp.array(dtype=wp.vec3),
     max_distance: float,
@@ -22,7 +24,7 @@ def inward_thickness(
     i = wp.tid()
     n = normals[i]
     eps = 1.0e-3 * max_distance
-    query = wp.mesh_query_ray(mesh, points[i] - n * eps, -n, max_distance)
+    query = wp.mesh_query_ray(mesh.id, points[i] - n * eps, -n, max_distance)
     if query.result:
         out_thickness[i] = query.t + eps
     else:

@@ -7,6 +7,8 @@ numbers, dipole approximation) classifies cage vertices against the model inside
 
 import warp as wp
 
+from .meshes import MeshView
+
 
 @wp.func
 def solid_angle(p: wp.vec3d, a: wp.vec3d, b: wp.vec3d, c: wp.vec3d) -> wp.float64:
@@ -41,7 +43,7 @@ def winding_numbers(
 
 @wp.kernel
 def nearest_points(
-    mesh: wp.uint64,
+    mesh: MeshView,
     points: wp.array(dtype=wp.vec3d),
     max_dist: float,
     with_sign: int,
@@ -49,7 +51,7 @@ def nearest_points(
     out_normal: wp.array(dtype=wp.vec3d),
     out_inside: wp.array(dtype=wp.int32),
 ):
-    """Closest point on ``mesh`` and its face normal, and whether the point is inside: by the BVH
+    """Closest point on ``mesh`` (its float32 BVH) and its face normal, and whether the point is inside: by the BVH
     winding number when ``with_sign`` is 1 (the mesh needs ``support_winding_number=True``), by the
     angle-weighted pseudo-normal at the closest point when it is 2 (a closed mesh; much cheaper)."""
     i = wp.tid()
@@ -57,19 +59,19 @@ def nearest_points(
     p = wp.vec3(float(p64[0]), float(p64[1]), float(p64[2]))
     inside = int(0)
     if with_sign == 1:
-        query = wp.mesh_query_point_sign_winding_number(mesh, p, max_dist)
+        query = wp.mesh_query_point_sign_winding_number(mesh.id, p, max_dist)
         if query.sign < 0.0:
             inside = 1
     elif with_sign == 2:
-        query = wp.mesh_query_point_sign_normal(mesh, p, max_dist)
+        query = wp.mesh_query_point_sign_normal(mesh.id, p, max_dist)
         if query.sign < 0.0:
             inside = 1
     else:
-        query = wp.mesh_query_point_no_sign(mesh, p, max_dist)
+        query = wp.mesh_query_point_no_sign(mesh.id, p, max_dist)
     out_inside[i] = inside
     if query.result:
-        q = wp.mesh_eval_position(mesh, query.face, query.u, query.v)
-        n = wp.mesh_eval_face_normal(mesh, query.face)
+        q = wp.mesh_eval_position(mesh.id, query.face, query.u, query.v)
+        n = wp.mesh_eval_face_normal(mesh.id, query.face)
         out_nearest[i] = wp.vec3d(wp.float64(q[0]), wp.float64(q[1]), wp.float64(q[2]))
         out_normal[i] = wp.vec3d(wp.float64(n[0]), wp.float64(n[1]), wp.float64(n[2]))
     else:

@@ -11,7 +11,7 @@ from warpcage.envelope import MAX_SHELL_VERTICES, VERTICES_PER_CELL_AREA, envelo
 from warpcage.mesh import clean_mesh, signed_volume
 from warpcage.queries import faces_hitting, nearest_on
 from warpcage.topology import is_closed_manifold
-from warpcage.verify import exact_winding
+from warpcage.queries import exact_winding
 
 from synthetic import box, icosphere
 

@@ -16,7 +16,7 @@ from synthetic import icosphere
 def _nearest(points, mesh, split: bool):
     k = len(points)
     outs = [wp.empty(k, dtype=wp.vec3d), wp.empty(k, dtype=wp.vec3d), wp.empty(k, dtype=wp.int32)]
-    inputs = [mesh.id, wp.array(points, dtype=wp.vec3d), 1.0e30, 1]
+    inputs = [mesh.view, wp.array(points, dtype=wp.vec3d), 1.0e30, 1]
     if split:
         launch.launch_rows(nearest_points, k, inputs, outs, rows=("points", "out_nearest", "out_normal", "out_inside"))
     else:

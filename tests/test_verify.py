@@ -8,7 +8,8 @@ import pytest
 import warpcage.verify as verify_module
 from warpcage.audit import numpy_winding_numbers
 from warpcage.device import device_mesh
-from warpcage.verify import connected_components, exact_winding, verify_cage
+from warpcage.queries import connected_components, exact_winding
+from warpcage.verify import verify_cage
 
 from synthetic import box, icosphere, torus
 

@@ -33,7 +33,7 @@ from .kernels.envelope import unsigned_distance
 from .launch import launch_rows
 from .geometry import signed_volume, total_area
 from .mesh import is_closed
-from .verify import connected_components, exact_winding
+from .queries import connected_components, exact_winding
 
 CELLS_PER_EDGE = 3.0  # grid cells per target cage edge length
 MIN_CLEARANCE_CELLS = 1.0  # clearance in grid cells: every model point is within sqrt(3)/2 cell of a grid
@@ -80,10 +80,11 @@ def level_set(model: DeviceMesh, lower: np.ndarray, upper: np.ndarray, scale: En
     ``lower``, ``upper`` : (3,) must lie further than the clearance from the model.
     """
     max_distance = float(np.linalg.norm(upper - lower))
+    view = model.view
 
     def distance(points: wp.array) -> wp.array:
         out = wp.empty(points.shape[0], dtype=float, device=points.device)
-        launch_rows(unsigned_distance, points.shape[0], [model.id, points, max_distance], [out],
+        launch_rows(unsigned_distance, points.shape[0], [view, points, max_distance], [out],
                     rows=("points", "out_distance"), device=points.device)
         return out
 

@@ -1,9 +1,12 @@
-"""Batch geometric queries on the current Warp device.
+"""Batch geometric queries on the device: faces and segments against a mesh, nearest points, exact
+winding numbers and connected components.
 
-Each is one kernel launch over all of its inputs; the callers (step 3, tightening and verification)
-pass only what changed or what they must check. Inputs may be numpy arrays (uploaded) or
-``wp.array``s already on the device (used in place, e.g. a :class:`~warpcage.device.DeviceCage`'s
-``points`` and ``tris``); results come back as numpy, one download per array asked for.
+Each is one kernel launch over all of its inputs (the components a few); the callers (the starts,
+step 3, tightening and verification) pass only what changed or what they must check. A query
+against a :class:`~warpcage.device.DeviceMesh` runs on the mesh's device; the others on
+``device`` (default the current one). Inputs may be numpy arrays (uploaded) or ``wp.array``s
+already on the device (used in place, e.g. a :class:`~warpcage.device.DeviceCage`'s ``points``
+and ``tris``); results come back as numpy, one download per array asked for.
 """
 
 from __future__ import annotations
@@ -12,8 +15,9 @@ import numpy as np
 import warp as wp
 
 from .device import DeviceMesh, all_indices, device_mesh, int_array, vec3d_array, vec3i_array
+from .kernels.components import hook_faces, jump_pointers
 from .kernels.intersect import faces_vs_mesh, segments_vs_mesh
-from .kernels.winding import nearest_points
+from .kernels.winding import nearest_points, winding_numbers
 from .launch import MIN_COSTLY_ROWS_PER_CHUNK, launch_rows
 from .transfers import download, empty_together, upload
 
@@ -62,10 +66,11 @@ def nearest_on(target: DeviceMesh, points, with_sign: bool | str, normals: bool 
     k = len(points)
     if k == 0:
         return np.zeros((0, 3)), np.zeros((0, 3)) if normals else None, np.zeros(0, dtype=bool)
-    both, (nearest, normal) = empty_together([(k, wp.vec3d), (k, wp.vec3d)])  # one download for the two
-    inside = wp.empty(k, dtype=wp.int32)
-    launch_rows(nearest_points, k, [target.id, vec3d_array(points), 1.0e30, with_sign], [nearest, normal, inside],
-                rows=("points", "out_nearest", "out_normal", "out_inside"))
+    device = target.device
+    both, (nearest, normal) = empty_together([(k, wp.vec3d), (k, wp.vec3d)], device)  # one download for the two
+    inside = wp.empty(k, dtype=wp.int32, device=device)
+    launch_rows(nearest_points, k, [target.view, vec3d_array(points, device), 1.0e30, with_sign],
+                [nearest, normal, inside], rows=("points", "out_nearest", "out_normal", "out_inside"), device=device)
     if normals:
         nearest, normal = np.split(download(both).reshape(2 * k, 3), 2)
     else:
@@ -82,3 +87,36 @@ def cage_self_hits(cage: DeviceMesh, which=None) -> np.ndarray:
 def self_hits(V, F, which=None) -> np.ndarray:
     """:func:`cage_self_hits` of the mesh ``(V, F)``, uploading it and building its BVH."""
     return cage_self_hits(device_mesh(V, F), which)
+
+
+def exact_winding(points: np.ndarray, V: np.ndarray, F: np.ndarray, device=None) -> np.ndarray:
+    """Exact generalized winding numbers ``(k,)`` of ``points`` (k, 3) for the mesh ``(V, F)``
+    (numpy, all of them), computed on ``device`` (default the current one)."""
+    device = wp.get_device(device)
+    out = wp.empty(len(points), dtype=wp.float64, device=device)
+    if len(points):
+        launch_rows(winding_numbers, len(points), [vec3d_array(points, device), vec3d_array(V, device),
+                    wp.array(np.ascontiguousarray(F, dtype=np.int32), dtype=wp.vec3i, device=device)], [out],
+                    rows=("points", "out_winding"), device=device)
+    return out.numpy()
+
+
+def connected_components(F: np.ndarray, num_vertices: int, device=None) -> np.ndarray:
+    """Component label per vertex ``(num_vertices,)``: the least vertex index of its component
+    (vertices linked by edges of ``F``); computed on ``device`` (default the current one)."""
+    device = wp.get_device(device)
+    parent = wp.array(np.arange(num_vertices, dtype=np.int32), dtype=wp.int32, device=device)
+    if len(F) == 0:
+        return parent.numpy().astype(np.int64)
+    tris = wp.array(np.ascontiguousarray(F, dtype=np.int32), dtype=wp.vec3i, device=device)
+    changed = wp.zeros(1, dtype=wp.int32, device=device)
+    while True:
+        changed.zero_()
+        wp.launch(hook_faces, dim=len(F), inputs=[tris, parent, changed], device=device)
+        if not changed.numpy()[0]:
+            return parent.numpy().astype(np.int64)
+        while True:  # jump until every vertex points at a root
+            changed.zero_()
+            wp.launch(jump_pointers, dim=num_vertices, inputs=[parent, changed], device=device)
+            if not changed.numpy()[0]:
+                break

@@ -45,10 +45,11 @@ def thin_fraction(model: DeviceMesh, V: np.ndarray, F: np.ndarray, length: float
         return 0.0
     centroids = ((A + B + C) / 3.0)[keep]
     normals = cross[keep] / twice_area[keep, None]
-    points, directions = upload_together([(centroids, wp.vec3), (normals, wp.vec3)])
-    thickness = wp.empty(len(centroids), dtype=float)
+    device = model.device
+    points, directions = upload_together([(centroids, wp.vec3), (normals, wp.vec3)], device)
+    thickness = wp.empty(len(centroids), dtype=float, device=device)
     extent = bbox_diagonal(V)
-    wp.launch(inward_thickness, dim=len(centroids), inputs=[model.id, points, directions, extent],
-              outputs=[thickness], device=points.device)
+    wp.launch(inward_thickness, dim=len(centroids), inputs=[model.view, points, directions, extent],
+              outputs=[thickness], device=device)
     weights = twice_area[keep]
     return float(weights[download(thickness) < length].sum() / weights.sum())

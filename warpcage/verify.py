@@ -20,17 +20,13 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-import warp as wp
 
-from .device import DeviceMesh, device_mesh, vec3d_array
-from .kernels.components import hook_faces, jump_pointers
-from .kernels.quality import MIN_ANGLE_DEGREES
-from .kernels.winding import winding_numbers
-from .launch import launch_rows
+from .device import DeviceMesh, device_mesh
 from .geometry import bbox_diagonal, signed_volume
+from .kernels.quality import MIN_ANGLE_DEGREES
 from .mesh import is_closed
 from .quality import cage_quality
-from .queries import cage_self_hits, faces_hitting, nearest_on
+from .queries import cage_self_hits, connected_components, exact_winding, faces_hitting, nearest_on
 from .topology import edge_counts, vertex_fan_count
 
 EXACT_WINDING_BUDGET = 8_000_000  # point-triangle pairs for an exact count, or exact checks, on an invalid cage
@@ -93,36 +89,6 @@ class Verification:
         if closed and not c.get("outward", True):  # an open or inconsistent cage has no orientation to judge
             out.append("faces oriented inward (the cage encloses a negative volume)")
         return out
-
-
-def exact_winding(points: np.ndarray, V: np.ndarray, F: np.ndarray) -> np.ndarray:
-    """Exact generalized winding numbers ``(k,)`` of ``points`` (k, 3) for the mesh ``(V, F)``."""
-    out = wp.empty(len(points), dtype=wp.float64)
-    if len(points):
-        launch_rows(winding_numbers, len(points), [vec3d_array(points), vec3d_array(V),
-                    wp.array(np.ascontiguousarray(F, dtype=np.int32), dtype=wp.vec3i)], [out],
-                    rows=("points", "out_winding"))
-    return out.numpy()
-
-
-def connected_components(F: np.ndarray, num_vertices: int) -> np.ndarray:
-    """Component label per vertex ``(num_vertices,)``: the least vertex index of its component
-    (vertices linked by edges of ``F``); computed on the current Warp device."""
-    parent = wp.array(np.arange(num_vertices, dtype=np.int32), dtype=wp.int32)
-    if len(F) == 0:
-        return parent.numpy().astype(np.int64)
-    tris = wp.array(np.ascontiguousarray(F, dtype=np.int32), dtype=wp.vec3i)
-    changed = wp.zeros(1, dtype=wp.int32)
-    while True:
-        changed.zero_()
-        wp.launch(hook_faces, dim=len(F), inputs=[tris, parent, changed])
-        if not changed.numpy()[0]:
-            return parent.numpy().astype(np.int64)
-        while True:  # jump until every vertex points at a root
-            changed.zero_()
-            wp.launch(jump_pointers, dim=num_vertices, inputs=[parent, changed])
-            if not changed.numpy()[0]:
-                break
 
 
 def verify_cage(V: np.ndarray, F: np.ndarray, model_V: np.ndarray, model_F: np.ndarray, model: DeviceMesh,
