@@ -128,9 +128,10 @@ def bind(model_V, cage_V, cage_F, method: str = "mvc", *, device: str | None = N
     cage_V, cage_F = check_cage(cage_V, cage_F)
     device = resolve_device(device)
     with wp.ScopedDevice(device):
-        weights, face_weights, status = _coordinates(points, cage_V, cage_F, method, chunk_size)
-        tris = vec3i_array(cage_F)
-        face_rest = wp.array(green_rest_frames(cage_V, cage_F), dtype=wp.vec4d) if method == "green" else None
+        weights, face_weights, status = _coordinates(points, cage_V, cage_F, method, chunk_size, device)
+        tris = vec3i_array(cage_F, device)
+        face_rest = (wp.array(green_rest_frames(cage_V, cage_F), dtype=wp.vec4d, device=device)
+                     if method == "green" else None)
     outside_points = np.flatnonzero(status == int(kc.OUTSIDE))
     if len(outside_points) and outside == "raise":
         raise InputError(f"{len(outside_points)} of {len(points)} model points lie outside the cage (generalized "
@@ -139,25 +140,28 @@ def bind(model_V, cage_V, cage_F, method: str = "mvc", *, device: str | None = N
                    int(np.count_nonzero(status == int(kc.ON_CAGE))))
 
 
-def _coordinates(points: np.ndarray, cage_V: np.ndarray, cage_F: np.ndarray, method: str, chunk_size: int):
-    """Coordinates of ``points`` (n, 3) on the current device, ``chunk_size`` points per launch:
-    ``weights`` (n, #cage V), Green's ``face_weights`` (n, #cage F) or None, and the points'
-    statuses (n,) (inside, on the cage, outside)."""
+def _coordinates(points: np.ndarray, cage_V: np.ndarray, cage_F: np.ndarray, method: str, chunk_size: int,
+                 device=None):
+    """Coordinates of ``points`` (n, 3) on ``device`` (default the current one), ``chunk_size``
+    points per launch: ``weights`` (n, #cage V), Green's ``face_weights`` (n, #cage F) or None, and
+    the points' statuses (n,) (inside, on the cage, outside)."""
+    device = wp.get_device(device)
     n, green = len(points), method == "green"
     eps = ON_CAGE_TOLERANCE * bbox_diagonal(cage_V)
-    cage_points, tris = vec3d_array(cage_V), vec3i_array(cage_F)
-    weights = wp.zeros((n, len(cage_V)), dtype=wp.float64)
-    face_weights = wp.zeros((n, len(cage_F)), dtype=wp.float64) if green else None
+    cage_points, tris = vec3d_array(cage_V, device), vec3i_array(cage_F, device)
+    weights = wp.zeros((n, len(cage_V)), dtype=wp.float64, device=device)
+    face_weights = wp.zeros((n, len(cage_F)), dtype=wp.float64, device=device) if green else None
     status = np.empty(n, dtype=np.int32)
     for start in range(0, n, chunk_size):
-        chunk = vec3d_array(points[start:start + chunk_size])
-        chunk_status = wp.empty(chunk.shape[0], dtype=wp.int32)
+        chunk = vec3d_array(points[start:start + chunk_size], device)
+        chunk_status = wp.empty(chunk.shape[0], dtype=wp.int32, device=device)
         inputs = [chunk, cage_points, tris, eps, start]
         if green:
             wp.launch(kc.green_coordinates, dim=chunk.shape[0], inputs=inputs,
-                      outputs=[weights, face_weights, chunk_status])
+                      outputs=[weights, face_weights, chunk_status], device=device)
         else:
-            wp.launch(kc.mean_value_coordinates, dim=chunk.shape[0], inputs=inputs, outputs=[weights, chunk_status])
+            wp.launch(kc.mean_value_coordinates, dim=chunk.shape[0], inputs=inputs, outputs=[weights, chunk_status],
+                      device=device)
         status[start:start + chunk.shape[0]] = chunk_status.numpy()
     return weights, face_weights, status
 
@@ -190,9 +194,10 @@ def deform(binding: Binding, new_cage_V, out: wp.array | None = None, dtype=None
         if binding.method == "green":
             wp.launch(kc.deform_green, dim=binding.num_points,
                       inputs=[binding.weights, binding.face_weights, cage, binding.cage_F, binding.face_rest],
-                      outputs=[out])
+                      outputs=[out], device=binding.device)
         else:
-            wp.launch(kc.deform_mvc, dim=binding.num_points, inputs=[binding.weights, cage], outputs=[out])
+            wp.launch(kc.deform_mvc, dim=binding.num_points, inputs=[binding.weights, cage], outputs=[out],
+                      device=binding.device)
     return out.numpy() if on_host else out
 
 
@@ -274,7 +279,7 @@ def _host_cage(binding: Binding, V) -> wp.array:
         raise InputError(f"the deformed cage must be ({binding.num_cage_vertices}, 3), got shape {V.shape}")
     if not np.isfinite(V).all():
         raise InputError("the deformed cage has non-finite (NaN or infinite) coordinates")
-    return vec3d_array(V)
+    return vec3d_array(V, binding.device)
 
 
 def _device_cage(binding: Binding, cage: wp.array) -> wp.array:
@@ -288,7 +293,7 @@ def _device_cage(binding: Binding, cage: wp.array) -> wp.array:
 def _output(binding: Binding, out: wp.array | None, dtype, default) -> wp.array:
     vector = _vector_type(dtype) if dtype is not None else None
     if out is None:
-        return wp.empty(binding.num_points, dtype=vector or default)
+        return wp.empty(binding.num_points, dtype=vector or default, device=binding.device)
     if out.dtype not in (wp.vec3, wp.vec3d) or out.ndim != 1 or out.shape[0] != binding.num_points:
         raise InputError(f"out must be a wp.array of {binding.num_points} wp.vec3 or wp.vec3d")
     if vector is not None and out.dtype != vector:

@@ -52,7 +52,7 @@ def parse_weights(weights) -> tuple[float, float, float, float]:
 
 
 def offset_cage(V: np.ndarray, F: np.ndarray, weights=(0.25, 0.25, 0.25, 0.25),
-                min_offset: float = MIN_OFFSET) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                min_offset: float = MIN_OFFSET, device=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Offset each vertex of the initial cage along its area-weighted unit normal.
 
     Parameters
@@ -67,6 +67,7 @@ def offset_cage(V: np.ndarray, F: np.ndarray, weights=(0.25, 0.25, 0.25, 0.25),
         Smallest distance, as a fraction of the vertex's mean edge length (0 for the paper's rule
         exactly). Where the paper's distance vanishes (a flat, symmetric ring) the vertex would
         stay on the model.
+    device : the Warp device to compute on, default the current one
 
     Returns
     -------
@@ -76,21 +77,24 @@ def offset_cage(V: np.ndarray, F: np.ndarray, weights=(0.25, 0.25, 0.25, 0.25),
     """
     w = parse_weights(weights)
     n = len(V)
+    device = wp.get_device(device)
     offsets, incident = vertex_face_csr(np.asarray(F), n)
-    offsets, incident = upload_together([(offsets, wp.int32), (incident, wp.int32)])
-    normals = wp.empty(n, dtype=wp.vec3d)
-    distance = wp.empty(n, dtype=wp.float64)
-    out = wp.empty(n, dtype=wp.vec3d)
+    offsets, incident = upload_together([(offsets, wp.int32), (incident, wp.int32)], device)
+    normals = wp.empty(n, dtype=wp.vec3d, device=device)
+    distance = wp.empty(n, dtype=wp.float64, device=device)
+    out = wp.empty(n, dtype=wp.vec3d, device=device)
     wp.launch(
         offset_vertices,
         dim=n,
-        inputs=[vec3d_array(V), vec3i_array(F), offsets, incident, wp.vec4d(*w), wp.float64(min_offset)],
+        inputs=[vec3d_array(V, device), vec3i_array(F, device), offsets, incident, wp.vec4d(*w),
+                wp.float64(min_offset)],
         outputs=[normals, distance, out],
+        device=device,
     )
     return download(out), download(normals), download(distance)
 
 
-def untangle(V_initial: np.ndarray, V_offset: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, int]:
+def untangle(V_initial: np.ndarray, V_offset: np.ndarray, F: np.ndarray, device=None) -> tuple[np.ndarray, int]:
     """Pull back the offsets of vertices whose faces intersect other cage faces.
 
     Normal offsets cross each other in concave creases. Halving the offset of every vertex of a
@@ -102,6 +106,7 @@ def untangle(V_initial: np.ndarray, V_offset: np.ndarray, F: np.ndarray) -> tupl
     V_initial : (n, 3) float array, initial cage before the offset
     V_offset : (n, 3) float array, after the offset
     F : (m, 3) int array
+    device : the Warp device of the self-intersection queries, default the current one
 
     Returns
     -------
@@ -113,7 +118,7 @@ def untangle(V_initial: np.ndarray, V_offset: np.ndarray, F: np.ndarray) -> tupl
     for _ in range(UNTANGLE_ROUNDS + 1):
         V = V_initial + scale[:, None] * (V_offset - V_initial)
         # only positions change from round to round: the BVH of the first is refitted
-        cage = device_cage(V, F) if cage is None else moved_cage(cage, V)
+        cage = device_cage(V, F, device) if cage is None else moved_cage(cage, V)
         tangled = cage_self_hits(cage) >= 0
         if not tangled.any():
             break

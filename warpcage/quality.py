@@ -52,9 +52,10 @@ def coincident(points: np.ndarray, V: np.ndarray, tolerance: float) -> np.ndarra
     return clash
 
 
-def cage_quality(V: np.ndarray, F: np.ndarray, diag: float, points=None, tris=None) -> dict:
+def cage_quality(V: np.ndarray, F: np.ndarray, diag: float, points=None, tris=None, device=None) -> dict:
     """Triangle quality of the mesh ``(V, F)``, lengths relative to ``diag``; ``points`` and
-    ``tris``, when given, are its device copies (``wp.vec3d``, ``wp.vec3i``).
+    ``tris``, when given, are its device copies (``wp.vec3d``, ``wp.vec3i``) and the work is done on
+    their device, else on ``device`` (default the current one).
 
     Returns
     -------
@@ -65,12 +66,14 @@ def cage_quality(V: np.ndarray, F: np.ndarray, diag: float, points=None, tris=No
         below ``ALTITUDE_TOLERANCE``), ``duplicate_vertices``.
     """
     n = len(F)
-    angle = wp.empty(n, dtype=wp.float64)
-    altitude = wp.empty(n, dtype=wp.float64)
-    ratio = wp.empty(n, dtype=wp.float64)
+    device = points.device if points is not None else wp.get_device(device)
+    angle = wp.empty(n, dtype=wp.float64, device=device)
+    altitude = wp.empty(n, dtype=wp.float64, device=device)
+    ratio = wp.empty(n, dtype=wp.float64, device=device)
     if n:
-        wp.launch(triangle_quality, dim=n, inputs=[points if points is not None else vec3d_array(V),
-                  tris if tris is not None else vec3i_array(F)], outputs=[angle, altitude, ratio])
+        wp.launch(triangle_quality, dim=n, inputs=[points if points is not None else vec3d_array(V, device),
+                  tris if tris is not None else vec3i_array(F, device)], outputs=[angle, altitude, ratio],
+                  device=device)
     angle, altitude, ratio = angle.numpy(), altitude.numpy() / diag, ratio.numpy()
     degenerate = altitude < ALTITUDE_TOLERANCE
     return {

@@ -84,9 +84,10 @@ def cage_self_hits(cage: DeviceMesh, which=None) -> np.ndarray:
     return faces_hitting(cage, None, None, which, skip_shared=True, points=cage.points, tris=cage.tris)
 
 
-def self_hits(V, F, which=None) -> np.ndarray:
-    """:func:`cage_self_hits` of the mesh ``(V, F)``, uploading it and building its BVH."""
-    return cage_self_hits(device_mesh(V, F), which)
+def self_hits(V, F, which=None, device=None) -> np.ndarray:
+    """:func:`cage_self_hits` of the mesh ``(V, F)``, uploading it to ``device`` (default the
+    current one) and building its BVH there."""
+    return cage_self_hits(device_mesh(V, F, device=device), which)
 
 
 def exact_winding(points: np.ndarray, V: np.ndarray, F: np.ndarray, device=None) -> np.ndarray:

@@ -110,7 +110,7 @@ def resolve_intersections(V, F, model: DeviceMesh, options: ResolveOptions | Non
     t_begin = time.perf_counter()
 
     tic = time.perf_counter()
-    cage = device_cage(V, F)
+    cage = device_cage(V, F, model.device)
     face_limit = int(options.max_growth * len(cage.F))
     face_hit = faces_hitting(model, None, None, points=cage.points, tris=cage.tris)
     self_hit = cage_self_hits(cage)
@@ -453,7 +453,7 @@ def applicable_fans(cage: DeviceCage, fans: Fans, apex: np.ndarray, record: Reso
             break
         sub = fans.subset(keep_fans)
         V_new, F_new, created = apply_fans(cage.V, cage.F, sub, apex[keep_fans])
-        new_cage = device_cage(V_new, F_new)
+        new_cage = device_cage(V_new, F_new, cage.device)
         hits = cage_self_hits(new_cage, np.flatnonzero(created))
         if not np.any(hits >= 0):
             return keep_fans, new_cage, created

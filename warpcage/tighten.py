@@ -72,7 +72,7 @@ def pull_in(V: np.ndarray, F: np.ndarray, model: DeviceMesh, clearance: float, m
     F : (m, 3) int64 array, the same faces (moves change positions only)
     moves : int
     """
-    cage, moves = pull_cage_in(device_cage(V, F), model, clearance, movable, rounds=rounds, steps=steps, rng=rng,
+    cage, moves = pull_cage_in(device_cage(V, F, model.device), model, clearance, movable, rounds=rounds, steps=steps, rng=rng,
                                min_fraction=min_fraction, deadline=deadline)
     return cage.V, cage.F, moves
 
@@ -156,7 +156,7 @@ def tighten_outliers(V, F, model: DeviceMesh, rng=None):
     """
     rng = np.random.default_rng(0) if rng is None else rng
     log = TransferLog()
-    cage = device_cage(V, F)
+    cage = device_cage(V, F, model.device)
     nearest, _, _ = nearest_on(model, cage.points, with_sign=False, normals=False)
     clearance = np.linalg.norm(nearest - cage.V, axis=1)
     median = float(np.median(clearance))
@@ -194,7 +194,7 @@ def tighten_envelope(V, F, model: DeviceMesh, distance: float):
     record : dict, ``candidates`` (vertices tried), ``moved``, ``distance`` and ``transfers``
     """
     log = TransferLog()
-    cage = device_cage(V, F)
+    cage = device_cage(V, F, model.device)
     nearest, _, _ = nearest_on(model, cage.points, with_sign=False, normals=False)
     clearance = np.linalg.norm(nearest - cage.V, axis=1)
     far = np.flatnonzero(clearance > ENVELOPE_SLACK * distance)

@@ -123,7 +123,7 @@ def verify_cage(V: np.ndarray, F: np.ndarray, model_V: np.ndarray, model_F: np.n
         counts["unreferenced_vertices"] = int(len(V) - len(np.unique(F)))
     volume = signed_volume(V, F)
     counts["outward"] = bool(closed and volume > 0.0)
-    cage = device_mesh(V, F, winding=True)  # the cage goes up once; every query below reads it there
+    cage = device_mesh(V, F, winding=True, device=model.device)  # up once, on the model's device; every query reads it
     diag = bbox_diagonal(model_V)
     quality = cage_quality(V, F, diag, points=cage.points, tris=cage.tris)
     for key in ("degenerate_faces", "sliver_faces", "duplicate_vertices"):
