@@ -8,7 +8,10 @@
 - :mod:`.coordinates`: mean value and Green coordinates of points in a cage, and the deformation
   they define (``@wp.func`` helpers for user kernels);
 - :mod:`.envelope`: the unsigned distance to the model at grid points (the envelope start);
-- :mod:`.quality`: the smallest angle of a triangle and the sliver test.
+- :mod:`.quality`: the smallest angle of a triangle and the sliver test;
+- :mod:`.meshes`: :class:`~.meshes.MeshView`, a mesh on the device as one kernel argument.
 
-Kernels run on whatever device the caller chose with ``wp.ScopedDevice``.
+A kernel that reads a mesh takes its ``MeshView`` (``model``, ``cage``), not its BVH id, points,
+faces and padding one by one. The host code launches every kernel on the device of its arrays and
+says so (``device=`` in every ``wp.launch``).
 """

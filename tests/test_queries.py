@@ -114,3 +114,29 @@ def test_transfer_log_splits_start_and_iterations():
     assert record["start"]["uploads"] == 1
     assert record["per_iteration"]["uploads"] == [1, 2] and record["per_iteration"]["downloads"] == [1, 2]
     assert record["total"]["uploads"] == 4 and record["total"]["uploaded_bytes"] == 4 * 24
+
+
+def test_a_mesh_reaches_kernels_as_one_view(device):
+    V, F = icosphere(1)
+    mesh = device_mesh(V, F, device=device)
+    view = mesh.view
+    assert mesh.device == wp.get_device(device)
+    assert view.id == mesh.id and view.points.ptr == mesh.points.ptr and view.tris.ptr == mesh.tris.ptr
+    assert view.pad == np.float32(mesh.pad) and view.is_signed == 1
+    mesh.signed = False
+    assert mesh.view.is_signed == 0
+
+
+def test_queries_run_on_the_mesh_device_not_the_current_one(device):
+    """Made on ``device`` and queried while another device is current: the same answers."""
+    others = [d for d in ["cpu"] + [str(c) for c in wp.get_cuda_devices()] if d != device]
+    if not others:
+        pytest.skip("one Warp device only")
+    V, F = _bent_sphere()
+    cage = device_cage(V, F, device)
+    model = device_mesh(*icosphere(1), device=device)
+    expected = cage_self_hits(cage), faces_hitting(model, V, F), nearest_on(model, V, with_sign=False)[0]
+    with wp.ScopedDevice(others[0]):
+        got = cage_self_hits(cage), faces_hitting(model, V, F), nearest_on(model, V, with_sign=False)[0]
+    for a, b in zip(expected, got):
+        np.testing.assert_array_equal(a, b)
