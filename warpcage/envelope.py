@@ -92,7 +92,8 @@ def level_set(model: DeviceMesh, lower: np.ndarray, upper: np.ndarray, scale: En
     upper = lower + (n - 1) * scale.cell
     verts, indices = warp.geometry.sparse_marching_cubes(
         distance, int(n[0]), int(n[1]), int(n[2]), lower=wp.vec3(*lower.astype(np.float32)),
-        upper=wp.vec3(*upper.astype(np.float32)), threshold=scale.clearance, lipschitz_bound=1.0)
+        upper=wp.vec3(*upper.astype(np.float32)), threshold=scale.clearance, lipschitz_bound=1.0,
+        device=model.device)
     V = verts.numpy().astype(np.float64)
     F = indices.numpy().astype(np.int64).reshape(-1, 3)
     return V, F
