@@ -31,7 +31,7 @@ import warp.geometry
 from .device import DeviceMesh
 from .kernels.envelope import unsigned_distance
 from .launch import launch_rows
-from .geometry import signed_volume, total_area
+from .geometry import bbox_diagonal, signed_volume, total_area
 from .mesh import is_closed
 from .queries import connected_components, exact_winding
 
@@ -162,7 +162,7 @@ def envelope(model: DeviceMesh, model_V: np.ndarray, model_F: np.ndarray, target
         each way); the start checks the decimated shell for manifold vertices too
     """
     low, high = model_V.min(axis=0), model_V.max(axis=0)
-    diag = float(np.linalg.norm(high - low))
+    diag = bbox_diagonal(model_V)
     area = total_area(model_V, model_F)
     # a flat sheet is enclosed by a shell of twice its area; a solid by about its own
     scale = envelope_scale(max(area, 1e-12 * diag * diag), high - low, target_vertices, widen)
