@@ -1,0 +1,51 @@
+"""Host triangle primitives (warpcage.geometry): known values, shapes, and the unit frame."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from warpcage import geometry
+
+from synthetic import box, icosphere
+
+
+def test_one_right_triangle():
+    V = np.array([[0.0, 0, 0], [2, 0, 0], [0, 2, 0]])
+    F = np.array([[0, 1, 2]])
+    np.testing.assert_array_equal(geometry.face_cross(V, F), [[0.0, 0, 4]])
+    normals, areas = geometry.face_normals(V, F)
+    np.testing.assert_array_equal(normals, [[0.0, 0, 1]])
+    np.testing.assert_array_equal(areas, [2.0])
+    np.testing.assert_array_equal(geometry.unit_normals(V, F), normals)
+    np.testing.assert_array_equal(geometry.face_areas(V, F), areas)
+    assert geometry.total_area(V, F) == 2.0
+    assert geometry.smallest_angles(V, F) == pytest.approx([45.0])
+    assert geometry.bbox_diagonal(V) == pytest.approx(np.sqrt(8.0))
+
+
+def test_shapes_and_a_degenerate_face():
+    V, F = icosphere(1)
+    F = np.concatenate([F, [[0, 0, 1]]])
+    assert geometry.face_cross(V, F).shape == (len(F), 3)
+    normals, areas = geometry.face_normals(V, F)
+    assert normals.shape == (len(F), 3) and areas.shape == (len(F),)
+    np.testing.assert_array_equal(normals[-1], 0.0)
+    assert areas[-1] == 0.0 and geometry.smallest_angles(V, F)[-1] == 0.0
+    assert np.all(geometry.smallest_angles(V, F)[:-1] > 40)
+
+
+def test_signed_volume_of_a_box():
+    V, F = box()
+    volume = geometry.signed_volume(V, F)
+    assert volume == pytest.approx(float(np.prod(V.max(axis=0) - V.min(axis=0))))
+    assert geometry.signed_volume(V, F[:, ::-1]) == pytest.approx(-volume)
+
+
+@pytest.mark.parametrize("size", [1.0, 10.0])
+def test_unit_frame(size):
+    V = np.random.default_rng(0).normal(size=(50, 3)) * 300.0 + 7.0
+    centre, scale = geometry.unit_frame(V, size)
+    W = (V - centre) / scale
+    assert W.min() >= 0.0 and geometry.bbox_diagonal(W) == pytest.approx(size)
+    np.testing.assert_allclose(W * scale + centre, V, rtol=1e-13)
