@@ -139,18 +139,26 @@ def test_unknown_device_is_a_value_error():
         warpcage.generate_cage(V, F, vertices=40, device="tpu:7")
 
 
-def test_fallback_off_reports_failure_plainly(loaded, device):
-    """adis16480 at 300 vertices defeats the paper's method (its decimation self-intersects): with
-    no fallback the paper's start is the only one tried, refused as a start, and said so."""
+def test_a_refused_start_is_reported_plainly(loaded, device):
+    """adis16480 at 300 vertices defeats the paper's method (its decimation self-intersects): the
+    paper's start alone is tried, refused as a start, and said so."""
     pytest.importorskip("pymeshlab", reason="decimation and the audit need pymeshlab")
     V, F = loaded("adis16480")
-    result = warpcage.generate_cage(V, F, vertices=300, fallback=False, device=device, max_iterations=30)
+    result = warpcage.generate_cage(V, F, vertices=300, strategy="paper", device=device, max_iterations=30)
     assert not result.valid
     assert result.report.strategy == "paper" and len(result.report.attempts) == 1
     assert "no start gave a valid cage; tried paper (the decimated model crosses itself" in result.report.status
     remaining = result.report.remaining
     assert remaining["intersecting_faces"]["count"] == result.report.checks["cage_model_intersections"]
     assert len(remaining["intersecting_faces"]["centroids"]) == min(200, remaining["intersecting_faces"]["count"])
+
+
+def test_fallback_off_tries_only_the_first_start(verify_fails, device):
+    V, F = icosphere(3)
+    result = warpcage.generate_cage(V, F, vertices=60, fallback=False, device=device)
+    assert not result.valid and [a["strategy"] for a in result.report.attempts] == ["paper"]
+    assert result.report.status.startswith("no start gave a valid cage; tried paper (done: ")
+    assert result.report.options["fallback"] is False
 
 
 def test_a_valid_cage_given_without_offset_comes_back_unchanged():
@@ -162,3 +170,25 @@ def test_a_valid_cage_given_without_offset_comes_back_unchanged():
     assert np.array_equal(again.numpy()[0], first.numpy()[0]) and np.array_equal(again.numpy()[1], first.numpy()[1])
     moved = warpcage.generate_cage(V, F, initial_cage=first.numpy(), tighten=False, device=TEST_DEVICE)
     assert not np.array_equal(moved.numpy()[0], first.numpy()[0])  # the default offsets it again
+
+
+def test_start_records_are_read_once():
+    """A start's dict becomes a StartRecord: usable or not and why, and the hull's stop, typed."""
+    from warpcage.pipeline import StartRecord
+    from warpcage.resolve import Stop, StopKind
+
+    fine = StartRecord.read({"source": "decimated model", "usable": True, "target": 60})
+    assert fine.usable and fine.stop() is None and fine.record["target"] == 60
+    crossed = StartRecord.read({"usable": False, "why_not": "the decimated model crosses itself (88 faces)"})
+    assert crossed.stop() == Stop(StopKind.UNUSABLE_START, "the decimated model crosses itself (88 faces)")
+    assert str(StartRecord.read({"usable": False}).stop()) == "the start is not a closed manifold"
+    hull = StartRecord.read({"source": "hull", "stopped": "time limit"})
+    assert hull.stop().kind is StopKind.TIME and str(hull.stop()) == "time limit"
+
+
+def test_attempts_report_their_stop_as_text(device):
+    V, F = icosphere(3)
+    result = warpcage.generate_cage(V, F, vertices=60, max_iterations=1, strategy="paper", device=device)
+    attempt = result.report.attempts[0]
+    assert isinstance(attempt["stopped"], str) and attempt["stopped"] == result.report.resolve["stopped"]
+    assert attempt["stopped"] in ("done", "iteration budget")
