@@ -127,3 +127,9 @@ def test_report_gives_peak_memory(result, device):
     assert memory["peak_host_mb"] > 50  # Warp and numpy alone take more
     assert (memory["peak_device_mb"] is None) == (not device.startswith("cuda"))
     assert "peak_host_mb" in result.report.units["memory"]
+
+
+def test_no_empty_fallback_field(result):
+    """The attempts say what was tried; there is no ``fallback`` field that nothing fills."""
+    assert "fallback" not in result.report.to_dict() and result.report.to_dict()["attempts"]
+    assert result.report.to_dict()["schema_version"] == 2

@@ -11,7 +11,7 @@ from datetime import datetime, timezone
 
 import numpy as np
 
-SCHEMA_VERSION = 1  # of the JSON form: raised when a field is removed or changes meaning
+SCHEMA_VERSION = 2  # of the JSON form: raised when a field is removed or changes meaning (2: no "fallback")
 
 
 def _package_version() -> str:
@@ -48,9 +48,8 @@ class Report:
 
     valid: bool = False
     status: str = ""  # "valid", or which stage gave up and why
-    strategy: str = ""  # what made the returned cage: "paper", or the fallback's name
+    strategy: str = ""  # the start that made the returned cage: "paper", "envelope", "hull" or "given"
     attempts: list = field(default_factory=list)  # each strategy tried, with its verdict
-    fallback: dict = field(default_factory=dict)
     options: dict = field(default_factory=dict)
     input: dict = field(default_factory=dict)  # counts of the model and its clean-up
     initial_cage: dict = field(default_factory=dict)  # vertices, faces, target, source
@@ -67,7 +66,7 @@ class Report:
     warp_version: str = ""
     output: str = ""  # where the CLI wrote the cage, if it did
     units: dict = field(default_factory=lambda: dict(UNITS))
-    request: dict = field(default_factory=dict)  # the options as given to `warpcage batch`: what --resume compares
+    request: dict = field(default_factory=dict)  # the options as given to `warpcage batch`, before defaults
     warpcage_version: str = field(default_factory=_package_version)
     created: str = field(default_factory=_now)
     schema_version: int = SCHEMA_VERSION
@@ -82,7 +81,7 @@ class Report:
 
         Numpy scalars and arrays become numbers and lists; NaN and infinities become None.
         """
-        return _plain(dict(self.__dict__))
+        return plain(dict(self.__dict__))
 
     as_dict = to_dict
 
@@ -176,16 +175,16 @@ def file_sha256(path: str | os.PathLike) -> str:
     return digest.hexdigest()
 
 
-def _plain(value):
+def plain(value):
     """JSON-ready copy: numpy scalars and arrays become Python numbers and lists, NaN and inf None."""
     if isinstance(value, dict):
-        return {str(k): _plain(v) for k, v in value.items()}
+        return {str(k): plain(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
+        return [plain(v) for v in value]
     if isinstance(value, np.ndarray):
-        return _plain(value.tolist())
+        return plain(value.tolist())
     if isinstance(value, np.generic):
-        return _plain(value.item())
+        return plain(value.item())
     if isinstance(value, float) and not math.isfinite(value):
         return None
     return value
