@@ -27,8 +27,8 @@ from conftest import TEST_DEVICE
 pytest.importorskip("pymeshlab", reason="the cages of these tests are decimated, and audited, with pymeshlab")
 
 IS_ROOT = hasattr(os, "geteuid") and os.geteuid() == 0
-OPTIONS = ("--vertices", "--faces", "--weights", "--max-steps", "--max-iterations", "--time-limit", "--device",
-           "--report", "--keep-invalid", "--no-tighten")
+OPTIONS = ("--vertices", "--faces", "--weights", "--strategy", "--max-steps", "--max-iterations", "--max-growth",
+           "--time-limit", "--device", "--report", "--keep-invalid", "--no-tighten")
 
 
 def run_cli(capsys, *argv: str) -> tuple[int, str, str]:
@@ -275,11 +275,18 @@ BAD_INPUTS = [
                  id="device-unknown"),
     pytest.param(lambda d, m: [m, "-o", _out(d), "--device", "cuda:99"], "unknown or unavailable device",
                  id="device-absent"),
-    pytest.param(lambda d, m: [m, "-o", _out(d), "--max-steps", "0"], "must be positive", id="max-steps-0"),
-    pytest.param(lambda d, m: [m, "-o", _out(d), "--max-iterations", "-1"], "must be positive",
+    pytest.param(lambda d, m: [m, "-o", _out(d), "--max-steps", "0"], "--max-steps: must be at least 1; got 0",
+                 id="max-steps-0"),
+    pytest.param(lambda d, m: [m, "-o", _out(d), "--max-steps", "2.5"], "expected a whole number",
+                 id="max-steps-float"),
+    pytest.param(lambda d, m: [m, "-o", _out(d), "--max-iterations", "-1"], "must be at least 1; got -1",
                  id="max-iterations-negative"),
-    pytest.param(lambda d, m: [m, "-o", _out(d), "--time-limit", "0"], "must be positive", id="time-limit-0"),
-    pytest.param(lambda d, m: [m, "-o", _out(d), "--time-limit", "nan"], "must be positive", id="time-limit-nan"),
+    pytest.param(lambda d, m: [m, "-o", _out(d), "--max-growth", "0.5"], "--max-growth: must be at least 1; got 0.5",
+                 id="max-growth-small"),
+    pytest.param(lambda d, m: [m, "-o", _out(d), "--max-growth", "lots"], "expected a number", id="max-growth-word"),
+    pytest.param(lambda d, m: [m, "-o", _out(d), "--time-limit", "0"], "must be more than 0; got 0", id="time-limit-0"),
+    pytest.param(lambda d, m: [m, "-o", _out(d), "--time-limit", "nan"], "must be a finite number; got nan",
+                 id="time-limit-nan"),
     pytest.param(lambda d, m: [m], "required", id="no-output"),
     pytest.param(lambda d, m: [m, "-o", _out(d), "--report", str(d / "no" / "report.json")], "report folder",
                  id="report-folder-missing"),
@@ -416,6 +423,33 @@ def test_help_lists_every_option(capsys):
     assert code == 0
     for option in OPTIONS + ("--output", "--quiet", "INPUT"):
         assert option in out, option
+
+
+def test_the_cage_options_are_the_declared_ones():
+    """``generate`` and ``batch`` take every option of the declaration that has a flag, with its default."""
+    from warpcage.options import OPTIONS
+
+    for command in ("generate", "batch"):
+        parser = cli.build_parser()._subparsers._group_actions[0].choices[command]
+        flags = {flag: action for action in parser._actions for flag in action.option_strings}
+        for option in OPTIONS:
+            if option.flag is None:
+                assert f"--{option.name.replace('_', '-')}" not in flags, option.name
+                continue
+            action = flags[option.flag]
+            assert action.dest == option.name and action.default == option.default, option.name
+            if option.choices is not None:
+                assert tuple(action.choices) == tuple(option.choices)
+        options = cli._cage_options(parser.parse_args(["-o", "out", *(["in.ply"] if command == "batch" else [])]))
+        assert options == {o.name: o.default for o in OPTIONS if o.flag is not None and o.name != "device"}
+
+
+def test_max_growth_reaches_the_report(capsys, tmp_path, model):
+    report_path = tmp_path / "report.json"
+    code, _, err = run_cli(capsys, model, "-o", _out(tmp_path), "--vertices", "60", "--max-growth", "2",
+                           "--device", TEST_DEVICE, "-q", "--report", str(report_path))
+    assert code == cli.EXIT_VALID, err
+    assert json.loads(report_path.read_text())["options"]["max_growth"] == 2.0
 
 
 def test_help_says_a_time_limit_makes_runs_machine_dependent(capsys):

@@ -16,7 +16,8 @@ import warpcage.pipeline
 from synthetic import icosphere, perturbed_sphere
 from warpcage.device import resolve_device
 from warpcage.mesh import InputError
-from warpcage.options import CageOptions, check_options
+from warpcage.options import (BY_NAME, DEFAULT_VERTICES, DEFAULTS, OPTIONS, CageOptions, check_options,
+                              resolved_options)
 from conftest import TEST_DEVICE
 
 CUDA_AVAILABLE = wp.is_cuda_available()
@@ -29,6 +30,59 @@ def test_defaults_match_generate_cage(device):
     assert (options.vertices, options.faces, options.max_steps, options.max_iterations) == (None, None, 16, 200)
     assert (options.max_growth, options.time_limit, options.fallback, options.tighten) == (8.0, None, True, True)
     assert options.device == str(wp.get_device(device))
+
+
+def test_the_signature_is_the_declaration():
+    """``generate_cage`` takes exactly the declared options, in their order, with their defaults."""
+    import inspect
+
+    parameters = inspect.signature(warpcage.generate_cage).parameters
+    keywords = [p for p in parameters.values() if p.kind is inspect.Parameter.KEYWORD_ONLY]
+    assert [p.name for p in keywords] == [option.name for option in OPTIONS]
+    assert {p.name: p.default for p in keywords} == dict(DEFAULTS)
+    assert list(inspect.signature(warpcage.pipeline.generate_cage).parameters)[:2] == ["V", "F"]
+
+
+def test_the_declaration_is_whole():
+    assert list(BY_NAME) == [option.name for option in OPTIONS] and len(BY_NAME) == len(OPTIONS)
+    assert [f for f in CageOptions.__dataclass_fields__] == [option.name for option in OPTIONS]
+    for option in OPTIONS:
+        assert option.check(option.name, option.default) is not None or option.default is None, option.name
+        if option.choices is not None:
+            assert option.metavar, option.name  # else argparse would load the choices' module to list them
+            assert option.default in option.choices
+    from warpcage.starts import STRATEGIES
+
+    assert tuple(BY_NAME["strategy"].choices) == STRATEGIES
+
+
+def test_unknown_option_is_a_type_error():
+    with pytest.raises(TypeError, match="no option max_step"):
+        check_options(max_step=3, device=TEST_DEVICE)
+
+
+def test_report_options_resolve_the_default_size():
+    options = check_options(device=TEST_DEVICE)
+    report = options.report()
+    assert report["vertices"] == DEFAULT_VERTICES and report["faces"] is None
+    assert report["weights"] == [0.25, 0.25, 0.25, 0.25]
+    assert set(report) == {o.name for o in OPTIONS if o.report}
+    assert "device" not in report and "progress" not in report and "initial_cage" not in report
+    assert check_options(faces=200, device=TEST_DEVICE).report()["vertices"] is None
+    V, F = icosphere(1)
+    assert check_options(initial_cage=(V, F), device=TEST_DEVICE).report()["vertices"] is None
+
+
+def test_resolved_options_are_the_option_set_not_the_words():
+    """What --resume compares: the default given explicitly, or a preset spelled out, is the same set."""
+    assert resolved_options({}) == resolved_options({"vertices": DEFAULT_VERTICES})
+    assert resolved_options({"weights": "tight"}) == resolved_options({"weights": "0.25,0.25,0.25,0.25"})
+    assert resolved_options({"max_growth": 8}) == resolved_options({})
+    assert resolved_options({"vertices": 90}) != resolved_options({})
+    assert resolved_options({"weights": "loose"}) != resolved_options({})
+    assert resolved_options({"device": "tpu"}) == resolved_options({})  # the device is not part of it
+    with pytest.raises(InputError, match="max_steps must be at least 1"):
+        resolved_options({"max_steps": 0})
 
 
 def test_numpy_scalars_become_python_types():

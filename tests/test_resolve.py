@@ -11,7 +11,7 @@ from warpcage.audit import audit_cage
 from warpcage.device import device_cage, device_mesh
 from warpcage.queries import faces_hitting, nearest_on
 from warpcage import resolve
-from warpcage.resolve import ResolveOptions, independent_fans, resolve_intersections
+from warpcage.resolve import ResolveOptions, ResolveRecord, Stop, StopKind, independent_fans, resolve_intersections
 from warpcage.geometry import face_normals
 from warpcage.topology import HalfEdges, apply_fans, edge_split_fans, face_split_fans, unique_edges, vertex_move_fans
 
@@ -33,7 +33,7 @@ def test_inscribed_cage_is_pushed_clear(sphere_model):
     cage_V, cage_F = icosphere(1)
     assert np.all(faces_hitting(model, cage_V, cage_F, np.arange(len(cage_F))) >= 0)
     out_V, out_F, record = resolve_intersections(cage_V, cage_F, model)
-    assert record.stopped == "done"
+    assert record.stopped.done and record.stopped == Stop(StopKind.DONE)
     assert record.remaining_faces == 0 and record.remaining_inside_vertices == 0
     assert record.edge_splits + record.face_splits + record.vertex_moves > 0
     pytest.importorskip("pymeshlab", reason="the independent audit needs pymeshlab")
@@ -56,7 +56,7 @@ def test_clean_cage_is_left_alone(sphere_model):
     V, F, model = sphere_model
     cage_V, cage_F = icosphere(1, radius=1.3)
     out_V, out_F, record = resolve_intersections(cage_V, cage_F, model)
-    assert record.iterations == 0 and record.stopped == "done"
+    assert record.iterations == 0 and record.stopped.done
     np.testing.assert_array_equal(out_V, cage_V)
     np.testing.assert_array_equal(out_F, cage_F)
 
@@ -65,7 +65,8 @@ def test_iteration_budget_stops_and_reports(sphere_model):
     V, F, model = sphere_model
     cage_V, cage_F = icosphere(1)
     out_V, out_F, record = resolve_intersections(cage_V, cage_F, model, ResolveOptions(max_iterations=1))
-    assert record.iterations == 1 and record.stopped == "iteration budget"
+    assert record.iterations == 1 and record.stopped.kind is StopKind.ITERATIONS and not record.stopped.done
+    assert record.as_dict()["stopped"] == "iteration budget"  # the report's text
     assert record.remaining_faces > 0
     mesh = trimesh.Trimesh(out_V, out_F, process=False)
     assert mesh.is_watertight and mesh.is_winding_consistent  # still a closed cage, only unfinished
@@ -75,7 +76,8 @@ def test_growth_budget(sphere_model):
     V, F, model = sphere_model
     cage_V, cage_F = icosphere(1)
     out_V, out_F, record = resolve_intersections(cage_V, cage_F, model, ResolveOptions(max_growth=1.0))
-    assert record.stopped == "cage growth limit" and record.iterations == 0
+    assert record.stopped.kind is StopKind.GROWTH and record.iterations == 0
+    assert record.as_dict()["stopped"] == "cage growth limit"
     np.testing.assert_array_equal(out_F, cage_F)
 
 
@@ -86,7 +88,7 @@ def test_blob_models():
         model = device_mesh(V, F, winding=True)
         cage_V, cage_F = icosphere(1, radius=float(np.linalg.norm(V, axis=1).mean()))
         out_V, out_F, record = resolve_intersections(cage_V, cage_F, model)
-        assert record.stopped == "done", (seed, record.as_dict())
+        assert record.stopped.done, (seed, record.as_dict())
         results.append((out_V, out_F, V, F))
     pytest.importorskip("pymeshlab", reason="the independent audit needs pymeshlab")
     for seed, (out_V, out_F, V, F) in enumerate(results):
@@ -170,3 +172,23 @@ def test_each_iteration_sends_the_cage_once_and_builds_one_bvh(sphere_model):
     assert max(per["uploads"]) <= 10 and max(per["downloads"]) <= 10
     start = record.transfers["start"]
     assert start["uploads"] == 2 and start["bvh_builds"] == 1  # V and F, once
+
+
+def test_stop_reasons_keep_the_reports_text():
+    """The kinds of :class:`~warpcage.resolve.Stop` are the texts the reports have always had (batch
+    --resume and the tests read them); a message says more where it is given."""
+    assert [kind.value for kind in StopKind][:7] == ["done", "iteration budget", "cage growth limit", "time limit",
+                                                   "no correction succeeds", "no progress", "no correction left to try"]
+    stalled = Stop(StopKind.NO_PROGRESS, "no progress in 5 iterations")
+    assert str(stalled) == "no progress in 5 iterations" and not stalled.done
+    assert str(Stop(StopKind.TIME)) == "time limit" and Stop(StopKind.DONE).done
+    assert ResolveRecord(stopped=stalled).as_dict()["stopped"] == "no progress in 5 iterations"
+    assert ResolveRecord().as_dict()["stopped"] == ""
+
+
+def test_resolve_options_defaults_are_the_declared_ones():
+    from warpcage.options import DEFAULTS
+
+    options = ResolveOptions()
+    for name in ("max_steps", "max_iterations", "max_growth", "time_limit"):
+        assert getattr(options, name) == DEFAULTS[name], name

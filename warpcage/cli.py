@@ -34,17 +34,26 @@ def _positive_int(text: str) -> int:
     return value
 
 
-def _cage_size(text: str) -> int:
-    """A target size of the cage: a whole number, at least the API's smallest (4), worded as the API words it."""
-    from .options import MIN_CAGE_SIZE
+def _option_type(option):
+    """The argparse type of an option of :data:`warpcage.options.OPTIONS` that the command line reads
+    as a number: the text as ``option.text``, then the option's own check, worded as the API words
+    it (argparse names the flag)."""
+    kind = "a whole number" if option.text is int else "a number"
 
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got '{text}'") from None
-    if value < MIN_CAGE_SIZE:
-        raise argparse.ArgumentTypeError(f"must be at least {MIN_CAGE_SIZE}; got {value}")
-    return value
+    def parse(text: str):
+        from .mesh import InputError
+
+        try:
+            value = option.text(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {kind}, got '{text}'") from None
+        try:
+            return option.check(option.name, value)
+        except InputError as exc:
+            raise argparse.ArgumentTypeError(str(exc).removeprefix(f"{option.name} ")) from None
+
+    parse.__name__ = option.name  # argparse's "invalid <name> value" message, should it ever print it
+    return parse
 
 
 def _positive_float(text: str) -> float:
@@ -108,8 +117,7 @@ def _add_generate_parser(sub) -> None:
     gen.add_argument("-o", "--output", required=True, metavar="CAGE",
                      help="where to write the cage (.obj, .ply, .stl or .off)")
     _add_cage_options(gen)
-    gen.add_argument("--device", default=None, metavar="DEVICE",
-                     help="Warp device: cpu, cuda, cuda:0, ... (default: CUDA when present, else cpu)")
+    _add_device_option(gen)
     gen.add_argument("--report", metavar="REPORT.json", help="write the full report as JSON")
     gen.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")
     gen.set_defaults(run=_generate)
@@ -247,6 +255,8 @@ def _first_line(exc: BaseException) -> str:
 
 
 def _add_deform_parser(sub) -> None:
+    from .options import Choices
+
     dfm = sub.add_parser(
         "deform",
         help="move a model with its cage",
@@ -260,12 +270,11 @@ def _add_deform_parser(sub) -> None:
     dfm.add_argument("cage", metavar="CAGE", help="its closed cage, at rest")
     dfm.add_argument("deformed", metavar="DEFORMED_CAGE", help="the cage moved: same vertex count and faces as CAGE")
     dfm.add_argument("-o", "--output", required=True, metavar="OUT", help="where to write the moved model")
-    dfm.add_argument("--method", choices=("mvc", "green"), default="mvc",
-                     help="mean value (mvc, default) or Green coordinates")
+    dfm.add_argument("--method", choices=Choices(_methods), default="mvc", metavar="METHOD",
+                     help="mean value (mvc, default) or Green coordinates: one of %(choices)s")
     dfm.add_argument("--allow-outside", action="store_true",
                      help="bind model vertices outside the cage too (default: refuse, exit 2)")
-    dfm.add_argument("--device", default=None, metavar="DEVICE",
-                     help="Warp device: cpu, cuda, cuda:0, ... (default: CUDA when present, else cpu)")
+    _add_device_option(dfm)
     dfm.set_defaults(run=_deform)
 
 
@@ -298,40 +307,62 @@ def _check_report_path(path: str, source: str, output: str) -> None:
 
 
 def _add_cage_options(parser: argparse.ArgumentParser) -> None:
-    """The options of the cage itself, shared by ``generate`` and ``batch``."""
-    size = parser.add_mutually_exclusive_group()
-    size.add_argument("--vertices", type=_cage_size, metavar="N",
-                      help="target vertex count of the initial cage (default 500, at least 4)")
-    size.add_argument("--faces", type=_cage_size, metavar="N",
-                      help="target face count of the initial cage (at least 4)")
-    parser.add_argument("--weights", default="tight", metavar="W",
-                        help="face-point weights: 'tight' (1/4 each), 'loose' (0.02,0.02,0.95,0.01) "
-                             "or a,b,c,d summing to 1")
-    parser.add_argument("--strategy", default="auto", choices=["auto", "paper", "envelope", "hull"],
-                        help="start of the cage: the decimated model (paper), the decimated envelope of the model, "
-                             "or the shrink-wrapped convex hull; auto (default) tries paper where it can work, "
-                             "then envelope, then hull")
-    parser.add_argument("--max-steps", type=_positive_int, default=16, metavar="K",
-                        help="push steps tried per local correction (default 16)")
-    parser.add_argument("--max-iterations", type=_positive_int, default=200, metavar="K",
-                        help="iterations of intersection removal (default 200)")
-    parser.add_argument("--time-limit", type=_positive_float, default=None, metavar="SECONDS",
-                        help="stop intersection removal after this long (default: no limit); with a limit the "
-                             "cage depends on the machine's speed and load, so runs may differ")
-    parser.add_argument("--no-tighten", dest="tighten", action="store_false",
-                        help="keep the cage as step 3 left it (default: pull in vertices standing far out)")
+    """The options of the cage itself, shared by ``generate`` and ``batch``: every option of
+    :data:`warpcage.options.OPTIONS` with a flag (the device aside: each command words its own),
+    and ``--keep-invalid``."""
+    from .options import OPTIONS
+
+    groups = {}
+    for option in OPTIONS:
+        if option.flag is None or option.name == "device":
+            continue
+        where = parser
+        if option.group is not None:
+            if option.group not in groups:
+                groups[option.group] = parser.add_mutually_exclusive_group()
+            where = groups[option.group]
+        if option.default is True:  # a flag that turns it off
+            where.add_argument(option.flag, dest=option.name, action="store_false", help=option.help)
+        else:
+            where.add_argument(option.flag, dest=option.name, default=option.default, metavar=option.metavar,
+                               type=None if option.text is None else _option_type(option), choices=option.choices,
+                               help=option.help)
     parser.add_argument("--keep-invalid", action="store_true",
                         help="write the best attempt even when it is not a valid cage")
 
 
+def _add_device_option(parser: argparse.ArgumentParser, **wording) -> None:
+    """``--device`` as :data:`warpcage.options.OPTIONS` declares it (``wording``: another metavar and help)."""
+    from .options import BY_NAME
+
+    device = BY_NAME["device"]
+    parser.add_argument(device.flag, dest=device.name, default=device.default,
+                        **{"metavar": device.metavar, "help": device.help, **wording})
+
+
 def _cage_options(args) -> dict:
-    """The keyword arguments of ``generate_cage`` that the options ask for (the device aside)."""
-    return {"vertices": args.vertices, "faces": args.faces, "weights": args.weights, "strategy": args.strategy,
-            "max_steps": args.max_steps, "max_iterations": args.max_iterations, "time_limit": args.time_limit,
-            "tighten": args.tighten}
+    """The keyword arguments of ``generate_cage`` that the command line gives (the device aside)."""
+    from .options import OPTIONS
+
+    return {option.name: getattr(args, option.name) for option in OPTIONS
+            if option.flag is not None and option.name != "device"}
+
+
+def _methods() -> tuple:
+    from .deform import METHODS
+
+    return METHODS
+
+
+def _write_formats() -> tuple:
+    from .mesh import WRITE_FORMATS
+
+    return tuple(ext.lstrip(".") for ext in WRITE_FORMATS)
 
 
 def _add_batch_parser(sub) -> None:
+    from .options import Choices
+
     batch = sub.add_parser(
         "batch",
         help="build cages for many models",
@@ -346,12 +377,12 @@ def _add_batch_parser(sub) -> None:
                        help="mesh files, folders (searched recursively), glob patterns, or .txt files listing paths")
     batch.add_argument("-o", "--output", required=True, metavar="OUTDIR",
                        help="folder for the cages and reports (made if missing)")
-    batch.add_argument("--format", default="ply", choices=("ply", "obj", "stl", "off"),
-                       help="cage file format (default ply)")
+    batch.add_argument("--format", default="ply", choices=Choices(_write_formats), metavar="FORMAT",
+                       help="cage file format: one of %(choices)s (default ply)")
     _add_cage_options(batch)
     batch.add_argument("--workers", type=_positive_int, default=None, metavar="N",
                        help="worker processes (default: one per listed device, else one per core)")
-    batch.add_argument("--device", default=None, metavar="LIST",
+    _add_device_option(batch, metavar="LIST",
                        help="Warp devices, comma-separated (cuda:0,cuda:1,cpu): workers are spread over them "
                             "(default: CUDA when present, else cpu)")
     batch.add_argument("--timeout-per-model", type=_positive_float, default=None, metavar="SECONDS",
@@ -410,17 +441,10 @@ def _batch_outdir(path: str) -> str:
 
 def _checked_options(args) -> dict:
     """The cage options, checked once here rather than failing on every model."""
-    import inspect
-
-    from .mesh import InputError
-    from .offset import parse_weights
-    from .pipeline import generate_cage
+    from .options import resolved_options
 
     options = _cage_options(args)
-    parse_weights(options["weights"])
-    unknown = sorted(set(options) - set(inspect.signature(generate_cage).parameters))
-    if unknown:
-        raise InputError(f"this version of generate_cage has no option {', '.join(unknown)}")
+    resolved_options(options)
     return options
 
 

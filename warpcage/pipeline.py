@@ -8,20 +8,21 @@ from __future__ import annotations
 
 import time
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import warp as wp
 
 from .device import as_numpy_F, as_numpy_V, device_mesh, vec3d_array, vec3i_array
-from .flips import min_angles, remove_slivers
+from .flips import remove_slivers
+from .geometry import bbox_diagonal, smallest_angles
 from .kernels.quality import MIN_ANGLE_DEGREES
-from .mesh import bbox_diagonal, clean_mesh, closed_cage, mesh_arrays
+from .mesh import clean_mesh, closed_cage, mesh_arrays
 from .offset import offset_cage, shorten_offsets, untangle
-from .options import check_options
+from .options import DEFAULTS, OPTIONS, CageOptions, check_options
 from .queries import faces_hitting
 from .report import Report, peak_memory
-from .resolve import ResolveOptions, resolve_intersections
+from .resolve import ResolveOptions, Stop, StopKind, resolve_intersections
 from .shrinkwrap import shrinkwrap_cage
 from .envelope import cage_edge_length
 from .starts import THIN_AREA, THIN_EDGE_FRACTION, envelope_start, paper_start, plan
@@ -31,9 +32,9 @@ from .verify import model_facts, verify_cage
 
 MAX_REPORTED_LOCATIONS = 200
 HOPELESS_CROSSING = 0.25  # an offset cage crossing the model on more of its faces is given up (if a start is left)
-HOPELESS_MIN_FACES = 1000
+HOPELESS_MIN_FACES = 1000  # ... when it has at least this many faces (small cages cross a lot and still finish)
 SHORT_PATIENCE = 5  # step 3 of a start with another after it stops after this many iterations without progress
-HULL_SECONDS = 60.0  # the hull's shrinking stops after this long unless the user's time limit says otherwise  # ... when it has at least this many faces (small cages cross a lot and still finish)
+HULL_SECONDS = 60.0  # the hull's shrinking stops after this long unless the user's time limit says otherwise
 
 
 @dataclass
@@ -78,37 +79,24 @@ class Stopwatch:
         return sum(self.seconds.values())
 
 
-@dataclass
-class Settings:
-    """The options of one run that every attempt shares."""
-
-    vertices: int | None
-    faces: int | None
-    weights: tuple
-    resolve: ResolveOptions
-    time_limit: float | None
-    tighten: bool
-    offset: bool
-
-
 def generate_cage(
     V,
     F=None,
     *,
-    vertices: int | None = None,
-    faces: int | None = None,
-    weights="tight",
-    strategy: str = "auto",
-    max_steps: int = 16,
-    max_iterations: int = 200,
-    max_growth: float = 8.0,
-    time_limit: float | None = None,
-    device: str | None = None,
-    initial_cage=None,
-    offset: bool = True,
-    fallback: bool = True,
-    tighten: bool = True,
-    progress=None,
+    vertices: int | None = DEFAULTS["vertices"],
+    faces: int | None = DEFAULTS["faces"],
+    weights=DEFAULTS["weights"],
+    strategy: str = DEFAULTS["strategy"],
+    max_steps: int = DEFAULTS["max_steps"],
+    max_iterations: int = DEFAULTS["max_iterations"],
+    max_growth: float = DEFAULTS["max_growth"],
+    time_limit: float | None = DEFAULTS["time_limit"],
+    device: str | None = DEFAULTS["device"],
+    initial_cage=DEFAULTS["initial_cage"],
+    offset: bool = DEFAULTS["offset"],
+    fallback: bool = DEFAULTS["fallback"],
+    tighten: bool = DEFAULTS["tighten"],
+    progress=DEFAULTS["progress"],
 ) -> CageResult:
     """Build a cage around the triangle mesh ``(V, F)``.
 
@@ -156,16 +144,15 @@ def generate_cage(
     InputError
         Bad arrays or options (the CLI turns it into exit code 2).
     """
+    given_options = dict(zip((option.name for option in OPTIONS), (
+        vertices, faces, weights, strategy, max_steps, max_iterations, max_growth, time_limit, device, initial_cage,
+        offset, fallback, tighten, progress), strict=True))  # the declaration's order
     watch = Stopwatch()
-    say = progress or (lambda message: None)
     with watch.stage("load"):
-        o = check_options(vertices=vertices, faces=faces, weights=weights, strategy=strategy, max_steps=max_steps,
-                          max_iterations=max_iterations, max_growth=max_growth, time_limit=time_limit, device=device,
-                          initial_cage=initial_cage, offset=offset, fallback=fallback, tighten=tighten,
-                          progress=progress)
+        o = check_options(**given_options)
         V, F = mesh_arrays(V, F)  # a trimesh.Trimesh given as V holds both
         device_input = isinstance(V, wp.array)
-        settings, report = _settings_and_report(o)
+        report = Report(options=o.report(), device=o.device, warp_version=wp.config.version)
         model_V, model_F, cleanup = clean_mesh(as_numpy_V(V), as_numpy_F(F))
         given = None if o.initial_cage is None else closed_cage(as_numpy_V(o.initial_cage[0]),
                                                                  as_numpy_F(o.initial_cage[1]))
@@ -179,195 +166,252 @@ def generate_cage(
             facts = model_facts(model_V, model_F, closed=cleanup.closed, volume=cleanup.volume)
             report.input["components"] = facts.components
             wp.synchronize_device(o.device)  # CUDA builds the BVH asynchronously: charge it to this stage
-        starts = ["given"] if given is not None else _plan(o.strategy, cleanup, facts, model, model_V, model_F,
-                                                           settings, report)
-        kept = _try_starts(starts if o.fallback else starts[:1], model_V, model_F, model, facts, given, settings,
-                           watch, say, report)
+        run = Run(model_V, model_F, model, facts, given, o, watch, progress or (lambda message: None))
+        starts = ["given"] if given is not None else _plan(run, cleanup, report)
+        kept = _try_starts(run, starts if o.fallback else starts[:1], report)
         out_V, out_F = (vec3d_array(kept.V), vec3i_array(kept.F)) if device_input else (kept.V, kept.F)
 
     _fill_report(report, kept, model_V, watch)
     return CageResult(out_V, out_F, kept.check.valid, report)
 
 
-def _settings_and_report(o) -> tuple[Settings, Report]:
-    """The shared settings of the attempts, and the report that records the options."""
-    vertices = 500 if o.vertices is None and o.faces is None and o.initial_cage is None else o.vertices
-    settings = Settings(vertices, o.faces, o.weights, ResolveOptions(max_steps=o.max_steps,
-                        max_iterations=o.max_iterations, max_growth=o.max_growth), o.time_limit, o.tighten, o.offset)
-    options = {"vertices": vertices, "faces": o.faces, "weights": list(o.weights), "strategy": o.strategy,
-               "max_steps": o.max_steps, "max_iterations": o.max_iterations, "max_growth": o.max_growth,
-               "time_limit": o.time_limit, "offset": o.offset, "fallback": o.fallback, "tighten": o.tighten}
-    return settings, Report(options=options, device=o.device, warp_version=wp.config.version)
+@dataclass
+class Run:
+    """What every attempt of one run shares: the model (host arrays, on the device, and its facts
+    for the verification), the cage given, the checked options, the run's clock and its progress."""
+
+    model_V: np.ndarray
+    model_F: np.ndarray
+    model: object  # DeviceMesh
+    facts: object  # ModelFacts
+    given: tuple | None
+    options: CageOptions
+    watch: Stopwatch
+    say: object
+
+    def __post_init__(self):
+        o = self.options
+        self.diag = bbox_diagonal(self.model_V)
+        self.resolve = ResolveOptions(max_steps=o.max_steps, max_iterations=o.max_iterations, max_growth=o.max_growth)
+
+    @property
+    def size(self) -> int:
+        """The start's target in vertices: the vertex target, else half the face target (at least 4)."""
+        vertices = self.options.target_vertices
+        return vertices if vertices is not None else max(int(self.options.faces) // 2, 4)
 
 
-def _plan(strategy, cleanup, facts, model, model_V, model_F, settings: Settings, report) -> list[str]:
+@dataclass
+class StartRecord:
+    """What a start (step 1) says of its cage: the report's ``initial_cage`` as the start wrote it
+    (``record``) and, read from it, whether the cage can be used, why not, and where the hull's
+    shrinking stopped."""
+
+    record: dict
+    usable: bool = True
+    why_not: str = ""
+    stopped: Stop | None = None
+
+    @classmethod
+    def read(cls, record: dict) -> StartRecord:
+        stopped = record.get("stopped")
+        return cls(record, usable=bool(record.get("usable", True)), why_not=record.get("why_not", ""),
+                   stopped=None if stopped is None else Stop(StopKind(stopped)))
+
+    def stop(self) -> Stop | None:
+        """Why an attempt from this start ends before steps 2-4 (None: it goes on)."""
+        if not self.usable:
+            return Stop(StopKind.UNUSABLE_START, self.why_not)
+        return self.stopped
+
+
+def _plan(run: Run, cleanup, report: Report) -> list[str]:
     """:func:`warpcage.starts.plan` for this model; where ``auto`` would try the paper's start
     first, the model's thinness against the cage's edge length is measured first (recorded in
     ``report.input["thin_fraction"]``)."""
-    args = (strategy, cleanup.closed, cleanup.flat, facts.components, len(model_F))
+    strategy = run.options.strategy
+    args = (strategy, cleanup.closed, cleanup.flat, run.facts.components, len(run.model_F))
     if plan(*args)[0] != "paper" or strategy != "auto":
         return plan(*args)
-    size = settings.vertices if settings.vertices is not None else max(int(settings.faces) // 2, 4)
-    edge = cage_edge_length(cleanup.area, size)
-    thin = thin_fraction(model, model_V, model_F, THIN_EDGE_FRACTION * edge)
+    edge = cage_edge_length(cleanup.area, run.size)
+    thin = thin_fraction(run.model, run.model_V, run.model_F, THIN_EDGE_FRACTION * edge)
     report.input["thin_fraction"] = round(thin, 4)
     return plan(*args, thin=thin > THIN_AREA)
 
 
-def _try_starts(starts, model_V, model_F, model, facts, given, settings: Settings, watch: Stopwatch, say, report):
+def _try_starts(run: Run, starts: list[str], report: Report) -> Attempt:
     """Each start of the plan in turn until one gives a valid cage; the attempt kept: the valid one,
     else the one with the fewest problems."""
     attempts = []
     for start in starts:
-        say(f"start: {start}")
-        tries = sum(a.strategy == "envelope" for a in attempts)  # each envelope try differs
-        attempt = _attempt(start, model_V, model_F, model, facts, given, settings, watch, say, tries,
-                           last=len(attempts) == len(starts) - 1)
+        run.say(f"start: {start}")
+        attempt = Attempt(start, tries=sum(a.strategy == "envelope" for a in attempts),  # each envelope try differs
+                          last=len(attempts) == len(starts) - 1)
+        _attempt(run, attempt)
         attempts.append(attempt)
         report.attempts.append(attempt.summary())
         if attempt.check.valid:
             return attempt
-        say(f"no valid cage from the {start} start ({', '.join(attempt.check.problems())})")
+        run.say(f"no valid cage from the {start} start ({', '.join(attempt.check.problems())})")
     return min(attempts, key=lambda a: a.problem_count())
 
 
 @dataclass
 class Attempt:
-    """One start taken through steps 2-4 and verification."""
+    """One start taken through steps 2-4 and verification, filled in as it goes.
+
+    ``strategy`` is the start, ``tries`` the envelope attempts before this one, ``last`` says no
+    start comes after it. The rest is its result: the cage, the report's records of the steps
+    (``initial_cage``, ``resolve``, ``tighten``), why it stopped, the verification (``check``) and
+    its seconds per stage (``watch``).
+    """
 
     strategy: str
-    V: np.ndarray
-    F: np.ndarray
-    check: object  # Verification
-    initial_cage: dict
-    resolve: dict
-    tighten: dict
-    stopped: str
-    seconds: dict
+    tries: int = 0
+    last: bool = True
+    V: np.ndarray | None = None
+    F: np.ndarray | None = None
+    initial_cage: dict = field(default_factory=dict)
+    resolve: dict = field(default_factory=dict)
+    tighten: dict = field(default_factory=dict)
+    stopped: Stop = field(default_factory=lambda: Stop(StopKind.DONE))
+    check: object = None  # Verification
+    watch: Stopwatch = field(default_factory=Stopwatch)
 
     def problem_count(self) -> int:
-        return sum(v for v in self.check.counts.values() if isinstance(v, (int, np.integer)) and not isinstance(v, bool) and v > 0)
+        return sum(v for v in self.check.counts.values()
+                   if isinstance(v, (int, np.integer)) and not isinstance(v, bool) and v > 0)
 
     def summary(self) -> dict:
         return {"strategy": self.strategy, "valid": self.check.valid, "vertices": len(self.V), "faces": len(self.F),
-                "stopped": self.stopped, "problems": self.check.problems(),
-                "seconds": {k: round(v, 4) for k, v in self.seconds.items()}}
+                "stopped": str(self.stopped), "problems": self.check.problems(),
+                "seconds": {k: round(v, 4) for k, v in self.watch.seconds.items()}}
 
 
-def _attempt(start, model_V, model_F, model, facts, given, settings: Settings, watch: Stopwatch, say,
-             tries: int = 0, last: bool = True) -> Attempt:
-    """Make a cage from one start and verify it (``facts``: the model's, for verification);
-    ``last`` says no start comes after this one."""
-    mine = Stopwatch()
+def _attempt(run: Run, attempt: Attempt) -> None:
+    """Make a cage from one start and verify it, into ``attempt``; its seconds are added to the run's."""
+    mine, start = attempt.watch, attempt.strategy
     with mine.stage("start"):
-        V, F, initial = _start(start, model_V, model_F, model, given, settings, say, tries, watch.total())
-    initial.update(vertices=len(V), faces=len(F))
-    resolved, tightened, stopped = {}, {}, "done"
-    if not initial.get("usable", True):
-        stopped = initial.get("why_not", "the start is not a closed manifold")
-    elif start == "hull":  # a cage by construction: no steps 2-4
-        stopped = initial.get("stopped", "done")
-    else:
-        V, F, initial, resolved, tightened, stopped = _steps(V, F, initial, model, bbox_diagonal(model_V), settings,
-                                                             watch, mine, say, last)
+        attempt.V, attempt.F, started = _start(run, attempt)
+    attempt.initial_cage = {**started.record, "vertices": len(attempt.V), "faces": len(attempt.F)}
+    stop = started.stop()
+    if stop is not None:  # an unusable start, or the hull: a cage by construction, no steps 2-4
+        attempt.stopped = stop
+    elif start != "hull":
+        _steps(run, attempt)
     with mine.stage("verify"):
-        say("verifying")
-        check = verify_cage(V, F, model_V, model_F, model, facts)
+        run.say("verifying")
+        attempt.check = verify_cage(attempt.V, attempt.F, run.model_V, run.model_F, run.model, run.facts)
+    attempt.F = np.asarray(attempt.F, dtype=np.int64)
     if start == "envelope":  # the start is the shell, then its decimation
-        mine.seconds["envelope"] = initial["envelope"]["seconds"]
+        mine.seconds["envelope"] = attempt.initial_cage["envelope"]["seconds"]
         mine.seconds["start"] -= mine.seconds["envelope"]
     for name, seconds in mine.seconds.items():
         key = name if name != "start" else ("decimate" if start in ("paper", "envelope") else start)
-        watch.seconds[key] = watch.seconds.get(key, 0.0) + seconds
-    return Attempt(start, V, np.asarray(F, dtype=np.int64), check, initial, resolved, tightened, stopped,
-                   mine.seconds)
+        run.watch.seconds[key] = run.watch.seconds.get(key, 0.0) + seconds
 
 
-def _steps(V, F, initial, model, diag: float, settings: Settings, watch: Stopwatch, mine: Stopwatch, say, last: bool):
-    """Steps 2-4 on an initial cage: offset (and sliver repair), resolve, tighten.
+def _steps(run: Run, attempt: Attempt) -> None:
+    """Steps 2-4 on the attempt's initial cage: offset (and sliver repair), resolve, tighten.
 
-    Returns ``(V, F, initial, resolve record, tighten record, why step 3 stopped)``. Where a later
-    start exists, an offset cage of ``HOPELESS_MIN_FACES`` faces or more that crosses the model on
-    more than ``HOPELESS_CROSSING`` of them is given up before step 3 (a decimation that lost the
-    model's shape).
+    Where a later start exists, an offset cage of ``HOPELESS_MIN_FACES`` faces or more that crosses
+    the model on more than ``HOPELESS_CROSSING`` of them is given up before step 3 (a decimation
+    that lost the model's shape).
     """
+    o, mine, initial = run.options, attempt.watch, attempt.initial_cage
+    V, F = attempt.V, attempt.F
     with mine.stage("offset"):
-        V, initial = _offset(V, F, initial, settings, diag)
-        if settings.offset:  # a cage taken as it is is not re-meshed either
+        V = _offset(V, F, initial, o.weights, o.offset, run.diag)
+        if o.offset:  # a cage taken as it is is not re-meshed either
             V, F, initial["sliver_repair"] = remove_slivers(V, F)
-    if not last and len(F) >= HOPELESS_MIN_FACES:  # else step 3's own first test is the only one
-        crossing = int((faces_hitting(model, V, F) >= 0).sum())
+    attempt.V, attempt.F = V, F
+    if not attempt.last and len(F) >= HOPELESS_MIN_FACES:  # else step 3's own first test is the only one
+        crossing = int((faces_hitting(run.model, V, F) >= 0).sum())
         if crossing > HOPELESS_CROSSING * len(F):
-            return V, F, initial, {}, {}, f"the offset cage crosses the model on {crossing} of {len(F)} faces"
+            attempt.stopped = Stop(StopKind.HOPELESS, f"the offset cage crosses the model on {crossing} of {len(F)} faces")
+            return
     with mine.stage("resolve"):
-        say(f"resolving intersections of a {len(V)}-vertex cage")
-        left = None if settings.time_limit is None else max(0.0, settings.time_limit - watch.total() - mine.total())
-        options = ResolveOptions(**{**settings.resolve.__dict__, "time_limit": left})
-        if not last:  # a stalled step 3 is given up early when another start can still be tried
+        run.say(f"resolving intersections of a {len(V)}-vertex cage")
+        left = None if o.time_limit is None else max(0.0, o.time_limit - run.watch.total() - mine.total())
+        options = ResolveOptions(**{**run.resolve.__dict__, "time_limit": left})
+        if not attempt.last:  # a stalled step 3 is given up early when another start can still be tried
             options.patience = min(options.patience, SHORT_PATIENCE)
-        V, F, resolved = resolve_intersections(V, F, model, options, progress=say)
-    tightened = {}
-    if settings.tighten and resolved.stopped == "done":
-        with mine.stage("tighten"):
-            V, F, tightened = tighten_outliers(V, F, model)
-        tightened["median_clearance"] /= diag
-        if tightened["moved"]:
-            say(f"pulled in {tightened['moved']} of {tightened['outliers']} outlying vertices")
-        if "clearance" in initial and settings.offset:  # an envelope cage: its clearance is not paid twice
-            with mine.stage("tighten"):
-                V, F, tightened["envelope"] = tighten_envelope(V, F, model, initial["paper_distance"] * diag)
-            tightened["envelope"]["distance"] /= diag
-            say(f"pulled {tightened['envelope']['moved']} envelope cage vertices in to the paper's distance")
-    if settings.offset and resolved.stopped == "done" and (min_angles(V, F) < MIN_ANGLE_DEGREES).any():
+        V, F, resolved = resolve_intersections(V, F, run.model, options, progress=run.say)
+    attempt.stopped, attempt.resolve = resolved.stopped, resolved.as_dict()
+    if o.tighten and resolved.stopped.done:
+        V, F = _tighten(run, attempt, V, F)
+    if o.offset and resolved.stopped.done and (smallest_angles(V, F) < MIN_ANGLE_DEGREES).any():
         with mine.stage("resolve"):  # slivers the first repair could not remove: repair, then step 3 again
-            V, F, initial["sliver_repair_again"] = _repair_again(V, F, model, settings)
-    return V, F, initial, resolved.as_dict(), tightened, resolved.stopped
+            V, F, initial["sliver_repair_again"] = _repair_again(V, F, run.model, run.resolve)
+    attempt.V, attempt.F = V, F
 
 
-def _repair_again(V, F, model, settings: Settings):
+def _tighten(run: Run, attempt: Attempt, V, F):
+    """Step 4 on a cage that step 3 finished: its outlying vertices pulled in and, for an envelope
+    cage, every vertex pulled in to the paper's distance; the record goes into ``attempt.tighten``."""
+    mine, initial = attempt.watch, attempt.initial_cage
+    with mine.stage("tighten"):
+        V, F, tightened = tighten_outliers(V, F, run.model)
+    tightened["median_clearance"] /= run.diag
+    if tightened["moved"]:
+        run.say(f"pulled in {tightened['moved']} of {tightened['outliers']} outlying vertices")
+    if "clearance" in initial and run.options.offset:  # an envelope cage: its clearance is not paid twice
+        with mine.stage("tighten"):
+            V, F, tightened["envelope"] = tighten_envelope(V, F, run.model, initial["paper_distance"] * run.diag)
+        tightened["envelope"]["distance"] /= run.diag
+        run.say(f"pulled {tightened['envelope']['moved']} envelope cage vertices in to the paper's distance")
+    attempt.tighten = tightened
+    return V, F
+
+
+def _repair_again(V, F, model, options: ResolveOptions):
     """Sliver repair on a finished cage, then step 3 on what it disturbed; the cage as it was if
     step 3 cannot finish."""
     V2, F2, record = remove_slivers(V, F)
-    V2, F2, resolved = resolve_intersections(V2, F2, model, settings.resolve)
-    record["resolve"] = resolved.stopped
-    if resolved.stopped != "done":
+    V2, F2, resolved = resolve_intersections(V2, F2, model, options)
+    record["resolve"] = str(resolved.stopped)
+    if not resolved.stopped.done:
         return V, F, record
     return V2, F2, record
 
 
-def _start(start, model_V, model_F, model, given, settings: Settings, say, tries: int, time_used: float):
-    """The initial cage ``(V, F, record)`` of one start (``time_used``: seconds the run has taken)."""
+def _start(run: Run, attempt: Attempt) -> tuple[np.ndarray, np.ndarray, StartRecord]:
+    """The initial cage ``(V, F, record)`` of the attempt's start."""
+    o, say, start = run.options, run.say, attempt.strategy
     if start == "given":
-        return given[0], given[1], {"source": "given", "target": None}
-    target = {"target": settings.vertices if settings.vertices is not None else settings.faces,
-              "target_kind": "vertices" if settings.vertices is not None else "faces"}
+        return run.given[0], run.given[1], StartRecord({"source": "given", "target": None})
+    vertices = o.target_vertices
+    target = {"target": vertices if vertices is not None else o.faces,
+              "target_kind": "vertices" if vertices is not None else "faces"}
     if start == "paper":
-        say(f"decimating {len(model_F)} faces to the target")
-        V, F, record = paper_start(model_V, model_F, settings.vertices, settings.faces)
+        say(f"decimating {len(run.model_F)} faces to the target")
+        V, F, record = paper_start(run.model_V, run.model_F, vertices, o.faces)
     elif start == "envelope":
-        say("building the envelope of the model" + (f" (try {tries + 1})" if tries else ""))
-        V, F, record = envelope_start(model, model_V, model_F, settings.vertices, settings.faces, tries)
+        say("building the envelope of the model" + (f" (try {attempt.tries + 1})" if attempt.tries else ""))
+        V, F, record = envelope_start(run.model, run.model_V, run.model_F, vertices, o.faces, attempt.tries)
     else:
         say("shrink-wrapping the convex hull")
-        size = settings.vertices if settings.vertices is not None else max(int(settings.faces) // 2, 4)
-        limit = HULL_SECONDS if settings.time_limit is None else max(settings.time_limit - time_used, 0.0)
-        V, F, record = shrinkwrap_cage(model_V, model_F, model, max(int(size), 4), time_limit=limit)
+        limit = HULL_SECONDS if o.time_limit is None else max(o.time_limit - run.watch.total(), 0.0)
+        V, F, record = shrinkwrap_cage(run.model_V, run.model_F, run.model, run.size, time_limit=limit)
         record["source"] = record.pop("strategy")
-    return V, F, {**target, **record}
+    return V, F, StartRecord.read({**target, **record})
 
 
-def _offset(V, F, initial: dict, settings: Settings, diag: float):
+def _offset(V, F, initial: dict, weights, offset: bool, diag: float) -> np.ndarray:
     """Step 2, and the pull-back of offsets that cross; the envelope's clearance counts towards
-    the paper's distance (the envelope already stands that far from the model)."""
-    if not settings.offset:
-        return V, {**initial, "mean_offset": 0.0, "offsets_pulled_back": 0}
-    offset_V, normals, distance = offset_cage(V, F, settings.weights)
+    the paper's distance (the envelope already stands that far from the model). The offset's
+    record goes into ``initial``."""
+    if not offset:
+        initial.update(mean_offset=0.0, offsets_pulled_back=0)
+        return V
+    offset_V, normals, distance = offset_cage(V, F, weights)
     if "clearance" in initial:
         offset_V = shorten_offsets(V, normals, distance, initial["clearance"] * diag)
     V_out, pulled_back = untangle(V, offset_V, F)
     moved = np.linalg.norm(V_out - V, axis=1)
-    return V_out, {**initial, "mean_offset": float(moved.mean() / diag), "offsets_pulled_back": pulled_back,
-                   "paper_distance": float(np.median(distance) / diag)}
+    initial.update(mean_offset=float(moved.mean() / diag), offsets_pulled_back=pulled_back,
+                   paper_distance=float(np.median(distance) / diag))
+    return V_out
 
 
 def _fill_report(report: Report, kept: Attempt, model_V, watch: Stopwatch) -> None:

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from enum import Enum
 
 import numpy as np
 import warp as wp
@@ -30,6 +31,7 @@ from .device import DeviceCage, DeviceMesh, device_cage
 from .geometry import bbox_diagonal
 from .kernels.intersect import APEX_INSIDE, FOLDS, HITS_CAGE, HITS_MODEL, ApexCandidates, FanArrays, evaluate_fans
 from .launch import MIN_COSTLY_ROWS_PER_CHUNK, launch_rows
+from .options import DEFAULTS
 from .queries import cage_self_hits, faces_hitting, nearest_on, segments_hitting
 from .topology import Fans, apply_fans, concat_fans, edge_split_fans, face_split_fans, unique_edges, vertex_move_fans
 from .transfers import TransferLog, download, upload_together
@@ -44,7 +46,7 @@ NO_PROGRESS_ITERATIONS = 15  # stop when the problem count has not reached a new
 
 @dataclass
 class ResolveOptions:
-    """Budgets and step settings of step 3.
+    """Budgets and step settings of step 3; the defaults are those of :data:`warpcage.options.OPTIONS`.
 
     max_steps : push steps tried per correction (each a quarter of the fan's mean edge length).
     max_iterations : iterations of detect / choose / apply.
@@ -53,15 +55,53 @@ class ResolveOptions:
     patience : stop when the problem count has not reached a new low for this many iterations.
     """
 
-    max_steps: int = 16
-    max_iterations: int = 200
-    max_growth: float = 8.0
-    time_limit: float | None = None
+    max_steps: int = DEFAULTS["max_steps"]
+    max_iterations: int = DEFAULTS["max_iterations"]
+    max_growth: float = DEFAULTS["max_growth"]
+    time_limit: float | None = DEFAULTS["time_limit"]
     patience: int = NO_PROGRESS_ITERATIONS
+
+
+class StopKind(Enum):
+    """Why step 3 stopped (the value is the report's text), or why an attempt ended before it."""
+
+    DONE = "done"
+    ITERATIONS = "iteration budget"
+    GROWTH = "cage growth limit"
+    TIME = "time limit"
+    STALLED = "no correction succeeds"
+    NO_PROGRESS = "no progress"
+    NOTHING_TO_TRY = "no correction left to try"
+    UNUSABLE_START = "the start is not a closed manifold"  # step 1 gave no cage to work on
+    HOPELESS = "the offset cage crosses the model"  # given up before step 3 (a later start is left)
+
+
+@dataclass(frozen=True)
+class Stop:
+    """A reason to stop: its kind, and the message the report shows (the kind's text unless given).
+
+    ``stop.done`` says step 3 finished; ``str(stop)`` is the message.
+    """
+
+    kind: StopKind
+    message: str = ""
+
+    def __post_init__(self):
+        if not self.message:
+            object.__setattr__(self, "message", self.kind.value)
+
+    @property
+    def done(self) -> bool:
+        return self.kind is StopKind.DONE
+
+    def __str__(self) -> str:
+        return self.message
 
 
 @dataclass
 class ResolveRecord:
+    """What step 3 did; ``as_dict()`` is the report's ``resolve`` (``stopped`` as its message)."""
+
     iterations: int = 0
     edge_splits: int = 0
     face_splits: int = 0
@@ -69,7 +109,7 @@ class ResolveRecord:
     partial_corrections: int = 0
     refinements: int = 0
     undone: int = 0
-    stopped: str = ""
+    stopped: Stop | None = None
     remaining_faces: int = 0
     remaining_self_intersections: int = 0
     remaining_inside_vertices: int = 0
@@ -80,7 +120,7 @@ class ResolveRecord:
     transfers: dict = field(default_factory=dict)  # uploads, downloads, BVH builds: start, per iteration, total
 
     def as_dict(self) -> dict:
-        return dict(self.__dict__)
+        return {**self.__dict__, "stopped": "" if self.stopped is None else str(self.stopped)}
 
 
 def resolve_intersections(V, F, model: DeviceMesh, options: ResolveOptions | None = None, progress=None):
@@ -133,33 +173,33 @@ def resolve_intersections(V, F, model: DeviceMesh, options: ResolveOptions | Non
         self_bad = np.flatnonzero((self_hit >= 0) & retry)
         to_refine = np.flatnonzero((face_hit >= 0) & ~retry & (depth < MAX_DEPTH))
         if not np.any(face_hit >= 0) and not np.any(self_hit >= 0) and not inside.any():
-            record.stopped = "done"
+            record.stopped = Stop(StopKind.DONE)
             break
         if record.iterations >= options.max_iterations:
-            record.stopped = "iteration budget"
+            record.stopped = Stop(StopKind.ITERATIONS)
             break
         if len(cage.F) >= face_limit:
-            record.stopped = "cage growth limit"
+            record.stopped = Stop(StopKind.GROWTH)
             break
         if options.time_limit is not None and time.perf_counter() - t_begin > options.time_limit:
-            record.stopped = "time limit"
+            record.stopped = Stop(StopKind.TIME)
             break
         record.iterations += 1
         if stalled > 2 * MAX_FAILURES + 2:
-            record.stopped = "no correction succeeds"
+            record.stopped = Stop(StopKind.STALLED)
             break
         problems = int((face_hit >= 0).sum() + (self_hit >= 0).sum() + inside.sum())
         if problems < fewest:
             fewest, fewest_at = problems, record.iterations
         if record.iterations - fewest_at > options.patience:
-            record.stopped = f"no progress in {options.patience} iterations"
+            record.stopped = Stop(StopKind.NO_PROGRESS, f"no progress in {options.patience} iterations")
             break
 
         tic = time.perf_counter()
         fans, rank = _propose(cage, model_bad, self_bad, to_refine, inside, failures, model)
         record.seconds["detect"] += time.perf_counter() - tic
         if len(fans) == 0:
-            record.stopped = "no correction left to try"
+            record.stopped = Stop(StopKind.NOTHING_TO_TRY)
             break
         chosen = independent_fans(fans, rank, len(cage.V), rng)
         fans, rank = fans.subset(chosen), rank[chosen]
