@@ -194,12 +194,34 @@ def test_resume_redoes_only_what_changed(capsys, first_run, models, tmp_path):
     assert json.loads((outdir / "spot.report.json").read_text())["request"]["vertices"] == 90
 
 
-def test_resume_needs_the_cage_the_report_and_the_same_request(first_run, models):
+def test_resume_compares_the_resolved_options_not_the_words(capsys, models, tmp_path):
+    """The default size given explicitly, or the tight weights spelled out, is the same option set:
+    the model is kept; another size is not."""
+    sphere = str(models / "sphere.ply")
+    outdir = tmp_path / "out"
+    code, _, err = run_batch_cli(capsys, sphere, "-o", str(outdir), "-q", "--device", TEST_DEVICE)
+    assert code == cli.EXIT_VALID, err
+    for same in (["--vertices", "500"], ["--weights", "0.25,0.25,0.25,0.25", "--max-growth", "8"]):
+        code, _, err = run_batch_cli(capsys, sphere, "-o", str(outdir), "--resume", "--device", TEST_DEVICE, *same)
+        assert code == cli.EXIT_VALID, err
+        assert summary(outdir)["sphere"]["resumed"] == "True", same
+        assert "1 models unchanged since the last run, kept" in err
+    code, _, err = run_batch_cli(capsys, sphere, "-o", str(outdir), "--resume", "-q", "--device", TEST_DEVICE,
+                                 "--vertices", "499")
+    assert code == cli.EXIT_VALID, err
+    assert summary(outdir)["sphere"]["resumed"] == "False"
+    report = json.loads((outdir / "sphere.report.json").read_text())
+    assert report["request"]["vertices"] == 499 and report["options"]["vertices"] == 499
+
+
+def test_resume_needs_the_cage_the_report_and_the_same_options(first_run, models):
     _, outdir = first_run
     job = Job("spot", str(models / "spot.ply"), str(outdir / "spot.ply"), str(outdir / "spot.report.json"),
               json.loads((outdir / "spot.report.json").read_text())["request"])
     assert resumed_row(job)["resumed"] is True
     assert resumed_row(Job(**{**job.__dict__, "options": {**job.options, "weights": "loose"}})) is None
+    assert resumed_row(Job(**{**job.__dict__, "options": {**job.options, "max_steps": 15}})) is None
+    assert resumed_row(Job(**{**job.__dict__, "options": {**job.options, "max_steps": 16}}))["resumed"] is True
     assert resumed_row(Job(**{**job.__dict__, "cage": str(outdir / "spot.obj")})) is None
     assert resumed_row(Job(**{**job.__dict__, "name": "big", "report": str(outdir / "big.report.json")})) is None
 

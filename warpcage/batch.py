@@ -15,6 +15,7 @@ import time
 from dataclasses import dataclass, field
 
 from .mesh import InputError, load_mesh, save_mesh
+from .options import resolved_options
 from .pipeline import generate_cage
 from .report import Report, file_sha256
 
@@ -118,7 +119,8 @@ def row_from_report(job: Job, report: dict, seconds: float, kind: str | None = N
 
 def resumed_row(job: Job) -> dict | None:
     """The row of a model done before, when its cage and report exist and its input file and
-    options are unchanged (same SHA-256, same request); else None."""
+    options are unchanged (same SHA-256; the report's ``options`` are those the job's options
+    resolve to, so that ``--vertices 500``, the default, given or not, is the same); else None."""
     if not (os.path.isfile(job.cage) and os.path.isfile(job.report) and os.path.isfile(job.input)):
         return None
     try:
@@ -127,7 +129,7 @@ def resumed_row(job: Job) -> dict | None:
     except (OSError, ValueError):
         return None
     same = (report.get("input", {}).get("sha256") == file_sha256(job.input)
-            and report.get("request") == json.loads(json.dumps(job.options))
+            and report.get("options") == resolved_options(job.options)
             and (report.get("valid") or job.keep_invalid))
     if not same:
         return None
