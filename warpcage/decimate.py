@@ -19,7 +19,8 @@ from .mesh import InputError
 from .topology import is_closed_manifold, unique_edges
 
 PREREDUCE_FACTOR = 4  # a pre-reduction stops at this many times the target's faces
-PREREDUCE_ABOVE = 8  # ... and runs only on meshes with more than this many times the target's faces
+PREREDUCE_ABOVE = 5  # ... and runs only on meshes with more than this many times the target's faces
+PREREDUCE_GUARDED = 20_000  # faces left to pymeshlab at most, down to twice the target: its guarded collapses cost
 PREREDUCE_SIZE = 100.0  # bounding-box diagonal of the copy that is pre-reduced
 PREREDUCE_AGGRESSIVENESS = 7.0  # fast-simplification's ``agg`` (its default): lower keeps more but may stop short of the goal
 
@@ -101,7 +102,9 @@ def decimate(V: np.ndarray, F: np.ndarray, target_face_count: int, shapely: bool
 
 
 def prereduced(V: np.ndarray, F: np.ndarray, target_face_count: int) -> tuple[np.ndarray, np.ndarray]:
-    """``(V, F)`` reduced by fast-simplification to ``PREREDUCE_FACTOR * target_face_count`` faces, or,
+    """``(V, F)`` reduced by fast-simplification to ``PREREDUCE_FACTOR * target_face_count`` faces (for
+    large targets fewer, down to twice the target, so that pymeshlab's part stays within about
+    ``PREREDUCE_GUARDED`` faces), or,
     where that breaks its topology (two sheets of a shell pinched together in a narrow gap), to
     twice or four times as many; ``(V, F)`` itself when it is not above ``PREREDUCE_ABOVE`` times the
     target, when fast-simplification is not installed, or when no reduction stays a closed manifold.
@@ -119,8 +122,9 @@ def prereduced(V: np.ndarray, F: np.ndarray, target_face_count: int) -> tuple[np
     # every scale (at this size and aggressiveness the shells of the sweep stay closed manifolds)
     centre, scale = unit_frame(V, PREREDUCE_SIZE)
     unit_V, F32 = (V - centre) / scale, np.asarray(F, dtype=np.int32)
-    for goal in (PREREDUCE_FACTOR * target, 2 * PREREDUCE_FACTOR * target, 4 * PREREDUCE_FACTOR * target):
-        if 2 * goal > len(F):  # too little left to gain over pymeshlab alone
+    first = min(PREREDUCE_FACTOR * target, max(2 * target, PREREDUCE_GUARDED))
+    for goal in (first, 2 * first, 4 * first):
+        if 5 * goal > 4 * len(F):  # too little left to gain over pymeshlab alone
             break
         out_V, out_F = fast_simplification.simplify(unit_V, F32, target_count=goal, agg=PREREDUCE_AGGRESSIVENESS)
         out_F = np.asarray(out_F, dtype=np.int64)

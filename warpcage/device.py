@@ -248,7 +248,10 @@ def device_mesh(V, F, winding: bool = False, device=None) -> DeviceMesh:
     host_V = None if isinstance(V, wp.array) else np.asarray(V, dtype=np.float64).reshape(-1, 3)
     device = V.device if host_V is None else wp.get_device(device)
     points = vec3d_array(V if host_V is None else host_V, device)
-    return _on_device(points, vec3i_array(F, device), winding, _pad(points if host_V is None else host_V))
+    tris = vec3i_array(F, device)
+    if tris.shape[0] == 0 or points.shape[0] == 0:  # wp.Mesh would fail hard (a crash, not an error)
+        raise ValueError("a BVH needs at least one face")
+    return _on_device(points, tris, winding, _pad(points if host_V is None else host_V))
 
 
 def _on_device(points: wp.array, tris: wp.array, winding: bool, pad: float) -> DeviceMesh:

@@ -84,6 +84,9 @@ class Verification:
             "sliver_faces": f"faces with an angle under {MIN_ANGLE_DEGREES} degrees",
             "duplicate_vertices": "vertices at a duplicate position",
         }
+        if c.get("too_few_faces", 0) > 0:  # no cage: nothing else to judge
+            return [f"{4 - c['too_few_faces']} cage faces, too few for a closed cage",
+                    f"{c['model_vertices_outside']} model vertices outside the cage"]
         out = [f"{c[key]} {label}" for key, label in names.items() if c.get(key, 0) > 0]
         closed = not any(c.get(key, 0) for key in ("boundary_edges", "non_manifold_edges", "inconsistent_edges"))
         if closed and not c.get("outward", True):  # an open or inconsistent cage has no orientation to judge
@@ -104,7 +107,9 @@ def verify_cage(V: np.ndarray, F: np.ndarray, model_V: np.ndarray, model_F: np.n
         cage's vertices (cage to model); the volume ratio only for a closed model.
     """
     V = np.asarray(V, dtype=np.float64)
-    F = np.asarray(F, dtype=np.int64)
+    F = np.asarray(F, dtype=np.int64).reshape(-1, 3)
+    if len(F) < 4:  # a start that made no shell: nothing to build a BVH of, nothing to query
+        return _no_cage(V, F, model_V)
     counts: dict = {}
     details: dict = {}
 
@@ -177,6 +182,20 @@ def verify_cage(V: np.ndarray, F: np.ndarray, model_V: np.ndarray, model_F: np.n
         and counts["duplicate_vertices"] == 0
     )
     return Verification(bool(valid), counts, distances, quality, details)
+
+
+def _no_cage(V: np.ndarray, F: np.ndarray, model_V: np.ndarray) -> Verification:
+    """The verdict on fewer than four faces: no cage, every model vertex outside, distances infinite."""
+    counts = {"too_few_faces": 4 - len(F), "boundary_edges": 0, "non_manifold_edges": 0, "inconsistent_edges": 0,
+              "non_manifold_vertices": -1, "unreferenced_vertices": int(len(V) - len(np.unique(F))), "outward": False,
+              "degenerate_faces": 0, "sliver_faces": 0, "duplicate_vertices": 0, "cage_model_intersections": 0,
+              "self_intersections": 0, "model_vertices_outside": len(model_V)}
+    details = {"intersecting_faces": np.zeros(0, dtype=np.int64), "self_intersecting_faces": np.zeros(0, dtype=np.int64),
+               "outside_vertices": np.arange(len(model_V)), "winding_method": "not counted: no cage"}
+    distances = {key: float("inf") for key in ("model_to_cage_max", "model_to_cage_mean", "cage_to_model_max",
+                                               "cage_to_model_mean")}
+    distances["cage_volume_ratio"] = None
+    return Verification(False, counts, distances, {}, details)
 
 
 def _outside_by_component(V, F, model_V, labels) -> tuple[np.ndarray, str]:
