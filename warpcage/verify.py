@@ -190,7 +190,8 @@ def _no_cage(V: np.ndarray, F: np.ndarray, model_V: np.ndarray) -> Verification:
               "non_manifold_vertices": -1, "unreferenced_vertices": int(len(V) - len(np.unique(F))), "outward": False,
               "degenerate_faces": 0, "sliver_faces": 0, "duplicate_vertices": 0, "cage_model_intersections": 0,
               "self_intersections": 0, "model_vertices_outside": len(model_V)}
-    details = {"intersecting_faces": np.zeros(0, dtype=np.int64), "self_intersecting_faces": np.zeros(0, dtype=np.int64),
+    none = np.zeros(0, dtype=np.int64)
+    details = {"intersecting_faces": none, "self_intersecting_faces": none,
                "outside_vertices": np.arange(len(model_V)), "winding_method": "not counted: no cage"}
     distances = {key: float("inf") for key in ("model_to_cage_max", "model_to_cage_mean", "cage_to_model_max",
                                                "cage_to_model_mean")}
