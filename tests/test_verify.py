@@ -221,3 +221,15 @@ def test_volume_ratio_only_for_closed_models(sphere):
     opened = verify_cage(cage_V, cage_F, V, F[1:], device_mesh(V, F[1:], winding=True))
     assert closed.distances["cage_volume_ratio"] == pytest.approx(27.0 / (4 / 3 * np.pi), rel=0.05)
     assert opened.distances["cage_volume_ratio"] is None
+
+
+def test_no_cage_is_a_verdict_not_a_crash():
+    """Fewer than four faces (an envelope that found no level set) is no cage: every model vertex
+    outside, said plainly; the BVH builder refuses an empty mesh with an error."""
+    V, F = icosphere(2)
+    model = device_mesh(V, F, winding=True)
+    check = verify_cage(np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64), V, F, model)
+    assert not check.valid and check.counts["model_vertices_outside"] == len(V)
+    assert check.problems() == ["0 cage faces, too few for a closed cage", f"{len(V)} model vertices outside the cage"]
+    with pytest.raises(ValueError, match="at least one face"):
+        device_mesh(np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64))
