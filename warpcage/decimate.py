@@ -104,10 +104,11 @@ def decimate(V: np.ndarray, F: np.ndarray, target_face_count: int, shapely: bool
 def prereduced(V: np.ndarray, F: np.ndarray, target_face_count: int) -> tuple[np.ndarray, np.ndarray]:
     """``(V, F)`` reduced by fast-simplification to ``PREREDUCE_FACTOR * target_face_count`` faces (for
     large targets fewer, down to twice the target, so that pymeshlab's part stays within about
-    ``PREREDUCE_GUARDED`` faces), or,
-    where that breaks its topology (two sheets of a shell pinched together in a narrow gap), to
-    twice or four times as many; ``(V, F)`` itself when it is not above ``PREREDUCE_ABOVE`` times the
-    target, when fast-simplification is not installed, or when no reduction stays a closed manifold.
+    ``PREREDUCE_GUARDED`` faces). Where that breaks its topology (two sheets of a shell pinched
+    together in a narrow gap), the faces are halved step by step instead, each step checked, and
+    the last closed manifold is kept. ``(V, F)`` itself when it is not above ``PREREDUCE_ABOVE``
+    times the target, when fast-simplification is not installed, or when not even one halving
+    stays a closed manifold.
 
     Deterministic: the same input gives the same output.
     """
@@ -123,11 +124,26 @@ def prereduced(V: np.ndarray, F: np.ndarray, target_face_count: int) -> tuple[np
     centre, scale = unit_frame(V, PREREDUCE_SIZE)
     unit_V, F32 = (V - centre) / scale, np.asarray(F, dtype=np.int32)
     first = min(PREREDUCE_FACTOR * target, max(2 * target, PREREDUCE_GUARDED))
-    for goal in (first, 2 * first, 4 * first):
-        if 5 * goal > 4 * len(F):  # too little left to gain over pymeshlab alone
-            break
-        out_V, out_F = fast_simplification.simplify(unit_V, F32, target_count=goal, agg=PREREDUCE_AGGRESSIVENESS)
-        out_F = np.asarray(out_F, dtype=np.int64)
-        if is_closed_manifold(out_F, len(out_V)):
-            return np.asarray(out_V, dtype=np.float64) * scale + centre, out_F
-    return V, F
+    if 5 * first > 4 * len(F):  # too little left to gain over pymeshlab alone
+        return V, F
+    out = _fast_collapse(fast_simplification, unit_V, F32, first)
+    if out is None:  # pinched at once: halve the faces step by step, each checked, and keep the last good one
+        reached, out = F32, None
+        while len(reached) > 2 * first:
+            step = _fast_collapse(fast_simplification, unit_V if out is None else out[0], reached, len(reached) // 2)
+            if step is None:
+                break
+            out, reached = step, step[1].astype(np.int32)
+        if out is None:
+            return V, F
+    return out[0] * scale + centre, out[1]
+
+
+def _fast_collapse(fast_simplification, V: np.ndarray, F: np.ndarray, goal: int):
+    """fast-simplification of ``(V, F)`` to ``goal`` faces as ``(V, F)`` (float64, int64), or None
+    when the result is not a closed manifold."""
+    out_V, out_F = fast_simplification.simplify(V, F, target_count=goal, agg=PREREDUCE_AGGRESSIVENESS)
+    out_F = np.asarray(out_F, dtype=np.int64)
+    if not is_closed_manifold(out_F, len(out_V)):
+        return None
+    return np.asarray(out_V, dtype=np.float64), out_F
