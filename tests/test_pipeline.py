@@ -192,3 +192,22 @@ def test_attempts_report_their_stop_as_text(device):
     attempt = result.report.attempts[0]
     assert isinstance(attempt["stopped"], str) and attempt["stopped"] == result.report.resolve["stopped"]
     assert attempt["stopped"] in ("done", "iteration budget")
+
+
+@pytest.mark.parametrize("strategy", ["paper", "envelope"])
+def test_extreme_scales_give_the_same_cage(strategy, device):
+    """A model at 1e-12 and at 1e30 of its size, far from the origin, gets the cage it gets at scale 1,
+    scaled and moved with it (every stage works in a unit frame; the float32 BVHs would otherwise
+    lose the model or overflow), valid and audited."""
+    V, F = perturbed_sphere(1, subdivisions=3)
+    cages = {}
+    for scale in (1.0, 1e-12, 1e30):
+        result = warpcage.generate_cage(V * scale + 3.0 * scale, F, vertices=120, strategy=strategy, device=device)
+        assert result.valid, (scale, result.report.status)
+        cage_V, cage_F = result.numpy()
+        cages[scale] = ((cage_V - 3.0 * scale) / scale, cage_F)
+        if scale != 1.0:
+            assert audit_cage(cage_V, cage_F, V * scale + 3.0 * scale, F)["valid"]
+    for scale in (1e-12, 1e30):
+        np.testing.assert_array_equal(cages[scale][1], cages[1.0][1])
+        np.testing.assert_allclose(cages[scale][0], cages[1.0][0], atol=1e-9)

@@ -15,7 +15,7 @@ import warp as wp
 
 from .device import as_numpy_F, as_numpy_V, device_mesh, vec3d_array, vec3i_array
 from .flips import remove_slivers
-from .geometry import bbox_diagonal, smallest_angles
+from .geometry import bbox_diagonal, smallest_angles, unit_frame
 from .kernels.quality import MIN_ANGLE_DEGREES
 from .mesh import clean_mesh, closed_cage, mesh_arrays
 from .offset import offset_cage, shorten_offsets, untangle
@@ -158,6 +158,14 @@ def generate_cage(
                                                                  as_numpy_F(o.initial_cage[1]))
         report.input = {"vertices": len(model_V), "faces": len(model_F), "bbox_diagonal": bbox_diagonal(model_V),
                         **cleanup.as_dict()}
+        # every stage works on a copy of unit diagonal, its box's low corner at the origin: the float32
+        # BVHs then neither overflow (a model at 1e30) nor lose their precision (at 1e-12 or far from
+        # the origin); the cage goes back to the model's frame at the end
+        input_V, (centre, scale) = model_V, unit_frame(model_V)
+        model_V = (model_V - centre) / scale
+        cleanup.volume, cleanup.area = cleanup.volume / scale ** 3, cleanup.area / scale ** 2
+        if given is not None:
+            given = ((given[0] - centre) / scale, given[1])
 
     with wp.ScopedDevice(o.device):
         with watch.stage("bvh"):
@@ -169,9 +177,10 @@ def generate_cage(
         run = Run(model_V, model_F, model, facts, given, o, watch, progress or (lambda message: None))
         starts = ["given"] if given is not None else _plan(run, cleanup, report)
         kept = _try_starts(run, starts if o.fallback else starts[:1], report)
+        kept.V = np.asarray(kept.V, dtype=np.float64) * scale + centre
         out_V, out_F = (vec3d_array(kept.V), vec3i_array(kept.F)) if device_input else (kept.V, kept.F)
 
-    _fill_report(report, kept, model_V, watch)
+    _fill_report(report, kept, input_V, watch)
     return CageResult(out_V, out_F, kept.check.valid, report)
 
 
