@@ -211,3 +211,14 @@ def test_extreme_scales_give_the_same_cage(strategy, device):
     for scale in (1e-12, 1e30):
         np.testing.assert_array_equal(cages[scale][1], cages[1.0][1])
         np.testing.assert_allclose(cages[scale][0], cages[1.0][0], atol=1e-9)
+
+
+def test_no_start_begins_after_the_time_limit(verify_fails, device):
+    """With every verification failing, ``auto`` would try five starts; a time limit spent by the
+    first stops there, and the report says so."""
+    V, F = icosphere(3)
+    result = warpcage.generate_cage(V, F, vertices=60, time_limit=1e-3, device=device)
+    assert not result.valid and len(result.report.attempts) == 1
+    assert "time limit of 0.001 s spent, no further start tried" in result.report.status
+    everything = warpcage.generate_cage(V, F, vertices=60, device=device)
+    assert len(everything.report.attempts) > 1

@@ -249,10 +249,15 @@ def _plan(run: Run, cleanup, report: Report) -> list[str]:
 
 
 def _try_starts(run: Run, starts: list[str], report: Report) -> Attempt:
-    """Each start of the plan in turn until one gives a valid cage; the attempt kept: the valid one,
-    else the one with the fewest problems."""
+    """Each start of the plan in turn until one gives a valid cage, or until the time limit is spent
+    (no start begins after it); the attempt kept: the valid one, else the one with the fewest problems."""
     attempts = []
+    limit = run.options.time_limit
     for start in starts:
+        if attempts and limit is not None and run.watch.total() >= limit:
+            run.say(f"time limit of {limit:g} s spent: no further start tried")
+            report.attempts[-1]["stopped"] += f"; time limit of {limit:g} s spent, no further start tried"
+            break
         run.say(f"start: {start}")
         attempt = Attempt(start, tries=sum(a.strategy == "envelope" for a in attempts),  # each envelope try differs
                           last=len(attempts) == len(starts) - 1)
