@@ -72,9 +72,18 @@ def load_mesh(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
     Raises
     ------
     InputError
-        Missing, unreadable or empty file, or a file without triangles.
+        Missing, unreadable or empty file, or a file without triangles; a header that claims more
+        elements than the file holds, a truncated binary file, binary data in a text format, an
+        OBJ face index 0, face indices out of range, NaN or infinite coordinates. Sizes are
+        checked against the file's length before anything is allocated (:mod:`warpcage.readers`).
+
+    Polygons of any number of corners are triangulated as fans from their first corner (trimesh's
+    reading); the cost is linear in the file's size, so no limit is set. The fan of a non-convex
+    polygon covers the polygon and more, so a cage of it encloses the polygon.
     """
     import trimesh
+
+    from .readers import FileProblem, check_mesh_file
 
     path = os.fspath(path)
     if not os.path.exists(path):
@@ -86,11 +95,16 @@ def load_mesh(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
     if os.path.getsize(path) == 0:
         raise InputError(f"input file is empty: {path}")
     try:
+        check_mesh_file(path)
+    except FileProblem as problem:
+        raise InputError(f"could not read a mesh from {path}: {problem}") from None
+    except OSError as exc:
+        raise InputError(f"could not read {path}: {exc.strerror or exc}") from None
+    try:
         # process=False: the clean-up below is ours, so that it is counted in the report.
         loaded = trimesh.load(path, process=False, force="mesh")
     except Exception as exc:  # trimesh raises many types for unreadable data
-        reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        raise InputError(f"could not read a mesh from {path}: {reason}") from None
+        raise InputError(f"could not read a mesh from {path}: {_reader_reason(exc)}") from None
     if not isinstance(loaded, trimesh.Trimesh):
         raise InputError(f"{path} holds no triangle mesh (points or lines only?)")
     V = np.asarray(loaded.vertices, dtype=np.float64)
@@ -98,7 +112,31 @@ def load_mesh(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
     if F.size == 0:
         found = f"{len(V)} vertices and no faces" if len(V) else "no vertices and no faces"
         raise InputError(f"{path} holds no triangle mesh: {found} were read from it")
-    return V, F.reshape(-1, 3)
+    F = F.reshape(-1, 3)
+    bad = ~np.isfinite(V).all(axis=1)
+    if bad.any():
+        first = int(np.argmax(bad))
+        raise InputError(f"could not read a mesh from {path}: {int(bad.sum())} of {len(V)} vertices have non-finite "
+                         f"(NaN or infinite) coordinates (the first, vertex {first}: {V[first].tolist()})")
+    if F.min() < 0 or F.max() >= len(V):
+        raise InputError(f"could not read a mesh from {path}: face indices out of range: found "
+                         f"{int(F.min())}..{int(F.max())} with {len(V)} vertices")
+    return V, F
+
+
+def _reader_reason(exc: Exception) -> str:
+    """One line for an exception of trimesh's readers; numpy's out-of-bounds index said as such."""
+    import re
+
+    text = str(exc).strip()
+    if not text:
+        return type(exc).__name__
+    bounds = re.fullmatch(r"index (-?\d+) is out of bounds for axis 0 with size (\d+)", text.splitlines()[0])
+    if isinstance(exc, IndexError) and bounds:
+        index, count = bounds.groups()
+        counted = "counted back from the last" if index.startswith("-") else "counted from 0"
+        return f"face indices out of range: a face refers to vertex index {index} ({counted}) of {count} vertices"
+    return text.splitlines()[0]
 
 
 def mesh_arrays(V, F=None) -> tuple:
