@@ -172,6 +172,20 @@ def test_directory_is_one_line_error(tmp_path):
     assert "\n" not in str(info.value)
 
 
+@pytest.mark.skipif(not hasattr(os, "mkfifo"), reason="no named pipes here")
+def test_pipe_is_refused_without_reading(tmp_path):
+    os.mkfifo(tmp_path / "model.obj")  # opening it for reading would block until a writer comes
+    with pytest.raises(InputError, match="not a regular file"):
+        measured_load(tmp_path / "model.obj")
+
+
+@pytest.mark.skipif(not os.path.exists("/dev/zero"), reason="no /dev/zero here")
+def test_endless_device_is_refused(capsys, tmp_path):
+    code, _, err = run_command(capsys, "generate", "/dev/zero", "-o", str(tmp_path / "cage.obj"), "-q")
+    assert code == 2 and "not a regular file" in one_error_line(err)
+    assert os.listdir(tmp_path) == []
+
+
 def one_error_line(err: str) -> str:
     assert "Traceback" not in err
     lines = err.strip().splitlines()

@@ -90,6 +90,8 @@ def load_mesh(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
         raise InputError(f"input file not found: {path}")
     if os.path.isdir(path):
         raise InputError(f"input is a directory, not a mesh file: {path}")
+    if not os.path.isfile(path):  # reading a pipe or /dev/zero would block or never end
+        raise InputError(f"input is not a regular file (a device, pipe or socket?): {path}")
     if not os.access(path, os.R_OK):
         raise InputError(f"input file is not readable: {path}")
     if os.path.getsize(path) == 0:
