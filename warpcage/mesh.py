@@ -136,6 +136,8 @@ def _reader_reason(exc: Exception) -> str:
     bounds = re.fullmatch(r"index (-?\d+) is out of bounds for axis 0 with size (\d+)", text.splitlines()[0])
     if isinstance(exc, IndexError) and bounds:
         index, count = bounds.groups()
+        if abs(int(index)) >= 2**62:  # numpy clipped a number too large for 64 bits
+            return f"face indices out of range: a face index is beyond 64 bits, with {count} vertices"
         counted = "counted back from the last" if index.startswith("-") else "counted from 0"
         return f"face indices out of range: a face refers to vertex index {index} ({counted}) of {count} vertices"
     return text.splitlines()[0]
