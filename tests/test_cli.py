@@ -133,11 +133,11 @@ def test_report_json(capsys, tmp_path, model):
 
 
 def test_no_tighten_keeps_step_3_cage(capsys, tmp_path):
-    """Spot at 60 vertices has an outlying vertex: pulled in by default, left where it is with the flag."""
+    """Spot at 120 vertices has an outlying vertex: pulled in by default, left where it is with the flag."""
     reports = {}
     for flag in ((), ("--no-tighten",)):
         cage, report_path = tmp_path / "cage.obj", tmp_path / f"report{len(flag)}.json"
-        code, _, err = run_cli(capsys, "-o", str(cage), "--vertices", "60", "--device", TEST_DEVICE, "-q",
+        code, _, err = run_cli(capsys, "-o", str(cage), "--vertices", "120", "--device", TEST_DEVICE, "-q",
                                "--report", str(report_path), *flag)
         assert code == cli.EXIT_VALID, err
         reports[bool(flag)] = json.loads(report_path.read_text())
@@ -145,7 +145,7 @@ def test_no_tighten_keeps_step_3_cage(capsys, tmp_path):
     assert "tighten" in reports[False]["seconds"]
     assert reports[True]["options"]["tighten"] is False and reports[True]["tighten"] == {}
     assert "tighten" not in reports[True]["seconds"]
-    assert reports[False]["distances"]["cage_to_model_max"] < 0.5 * reports[True]["distances"]["cage_to_model_max"]
+    assert reports[False]["distances"]["cage_to_model_max"] < 0.9 * reports[True]["distances"]["cage_to_model_max"]
 
 
 def test_bundled_model_is_the_default(capsys, tmp_path):

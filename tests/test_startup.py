@@ -3,13 +3,17 @@
 from __future__ import annotations
 
 import subprocess
+import tempfile
 import sys
 
 from warpcage.data import bundled_model
 
 
 def _python(code: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
+    # from a folder of its own: the checkout's warpcage/ (without its kernels/, which install beside
+    # it) must not shadow the installed package
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600,
+                          cwd=tempfile.gettempdir())
 
 
 def test_import_and_version_load_no_warp():
