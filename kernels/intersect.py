@@ -91,7 +91,9 @@ def _segments_meet_2d(p: wp.vec2d, q: wp.vec2d, a: wp.vec2d, b: wp.vec2d) -> boo
     d2 = _orient2(a, b, q)
     d3 = _orient2(p, q, a)
     d4 = _orient2(p, q, b)
-    if ((d1 > zero and d2 > zero) or (d1 < zero and d2 < zero)) or ((d3 > zero and d4 > zero) or (d3 < zero and d4 < zero)):
+    if ((d1 > zero and d2 > zero) or (d1 < zero and d2 < zero)) or (
+        (d3 > zero and d4 > zero) or (d3 < zero and d4 < zero)
+    ):
         return False
     if d1 == zero and d2 == zero and d3 == zero and d4 == zero:
         # collinear: overlap of the 1D intervals on the longer axis
@@ -247,7 +249,9 @@ def triangles_intersect(
         if segment_hits_triangle(b2, b0, a0, a1, a2):
             return True
     if skip_shared != 0:
-        return _overlap_beyond_shared(a0, a1, a2, ia, b0, b1, b2, ib) or _overlap_beyond_shared(b0, b1, b2, ib, a0, a1, a2, ia)
+        return _overlap_beyond_shared(a0, a1, a2, ia, b0, b1, b2, ib) or _overlap_beyond_shared(
+            b0, b1, b2, ib, a0, a1, a2, ia
+        )
     return False
 
 

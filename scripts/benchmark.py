@@ -273,7 +273,8 @@ def make_runner(method: str):
                 "strategy": report.strategy,
                 "status": report.status,
                 "stages": dict(report.seconds),
-                "attempts": [{"strategy": a["strategy"], "valid": a["valid"], "seconds": round(sum(a["seconds"].values()), 4)}
+                "attempts": [{"strategy": a["strategy"], "valid": a["valid"],
+                              "seconds": round(sum(a["seconds"].values()), 4)}
                              for a in report.attempts],
                 "initial_cage": {k: report.initial_cage.get(k) for k in ("vertices", "faces", "target_faces")},
                 "resolve": {k: v for k, v in report.resolve.items() if isinstance(v, (int, float, str, bool))},
@@ -636,7 +637,8 @@ def render_markdown(payload: dict) -> str:
         measured = f"warpcage as committed in {chosen} = {str(machine.get('sources_commit'))[:10]}"
     else:
         measured = (f"warpcage from the working tree at commit {str(machine.get('git_commit'))[:10]}"
-                    + (f" with local changes to {', '.join(machine['git_modified'])}" if machine.get("git_modified") else "")
+                    + (f" with local changes to {', '.join(machine['git_modified'])}"
+                       if machine.get("git_modified") else "")
                     + (" (copied at the start)" if chosen == "worktree" else ""))
     if machine.get("source_fingerprint"):
         measured += f"; sources hash {machine['source_fingerprint']}"
@@ -680,7 +682,8 @@ def render_markdown(payload: dict) -> str:
             _fmt(r.get("warm_s"), ".2f"),
             _fmt(r.get("warm_cpu_s"), ".2f"),
             _fmt(r.get("cold_s"), ".2f"),
-            _fmt(r.get("peak_mb"), ".0f") + ("" if r.get("gpu_mem_high_mb") is None else f" (+{r['gpu_mem_high_mb']:.0f} GPU)"),
+            _fmt(r.get("peak_mb"), ".0f")
+            + ("" if r.get("gpu_mem_high_mb") is None else f" (+{r['gpu_mem_high_mb']:.0f} GPU)"),
             cage,
             _fmt(r.get("model_to_cage_max"), ".4f"),
             _fmt(r.get("model_to_cage_mean"), ".4f"),
@@ -698,7 +701,8 @@ def render_markdown(payload: dict) -> str:
         for r in stage_records:
             cells = [_fmt(r["stages_warm"].get(s), ".3f") for s in present]
             self_check = "valid" if r.get("self_valid") else "invalid"
-            lines.append(f"| {r['case']} | {r['method']} | {r.get('strategy')} | {self_check} | " + " | ".join(cells) + " |")
+            lines.append(f"| {r['case']} | {r['method']} | {r.get('strategy')} | {self_check} | "
+                         + " | ".join(cells) + " |")
 
     lines += _paper_table(payload)
 
@@ -729,14 +733,16 @@ def _paper_table(payload: dict) -> list[str]:
     lines = ["", "## Beside the paper's Table 1", "",
              "Table 1 of Toth and Kunkli (2018): their models on an Intel i7 at 4.4 GHz. This run: the stand-in "
              "models above, on the machine above. Only the orders of magnitude compare.", "",
-             "| case | paper model: faces -> cage faces | paper s | Nested Cages in the paper, s | stand-in: faces -> cage faces | "
+             "| case | paper model: faces -> cage faces | paper s | Nested Cages in the paper, s | "
+             "stand-in: faces -> cage faces | "
              + " | ".join(f"{m} warm s" for m in methods) + " |",
              "|" + "---|" * (5 + len(methods))]
     for c in specs:
         nested = c.get("paper_nested_cages_seconds")
         model_faces = next((r.get("model_faces") for r in payload["records"] if r["case"] == c["name"]), None)
         cells = [_fmt(warm.get((c["name"], m)), ".2f") for m in methods]
-        lines.append(f"| {c['name']} | {c.get('paper_model')}: {c.get('paper_input_faces')} -> {c.get('paper_cage_faces')} | "
+        lines.append(f"| {c['name']} | {c.get('paper_model')}: "
+                     f"{c.get('paper_input_faces')} -> {c.get('paper_cage_faces')} | "
                      f"{c['paper_seconds']:g} | {'failed' if nested is None else f'{nested:g}'} | "
                      f"{c.get('model')}: {model_faces} -> {c.get('faces')} | " + " | ".join(cells) + " |")
     return lines

@@ -62,7 +62,8 @@ def _sample_meshes():
 def run_models(args) -> dict:
     import warpcage
 
-    names = args.models.split(",") if args.models else [m["name"] for m in json.loads((MODELS / "manifest.json").read_text())]
+    names = (args.models.split(",") if args.models
+             else [m["name"] for m in json.loads((MODELS / "manifest.json").read_text())])
     rows = []
     for name, V, F in _cases_of_models(names):
         for target in TARGETS:
@@ -153,7 +154,8 @@ def run_large(args) -> dict:
                 seconds = time.perf_counter() - tic
                 evaluation = evaluate_cage(cage_V, cage_F, V, F)
                 row["lazy_cage"] = {"seconds": round(seconds, 3), "valid": evaluation["audit"]["valid"],
-                                    "max": evaluation.get("model_to_cage_max"), "mean": evaluation.get("model_to_cage_mean")}
+                                    "max": evaluation.get("model_to_cage_max"),
+                                    "mean": evaluation.get("model_to_cage_mean")}
             except Exception as exc:  # a peer that fails is a result too
                 row["lazy_cage"] = {"seconds": round(time.perf_counter() - tic, 3), "valid": False,
                                     "error": f"{type(exc).__name__}: {str(exc)[:120]}"}
@@ -181,15 +183,18 @@ def summarize_sweep(rows) -> dict:
                                           "min": float(np.min(ratios)), "at_least_2x": int(sum(x >= 2 for x in ratios))}
         maxima = [o["max"] for o in valid if o.get("strategy") == start]
         if maxima:
-            out[f"{start}_max_distance"] = {"median": float(np.median(maxima)), "above_8_percent": int(sum(m > 0.08 for m in maxima))}
-    ratios = [r["lazy_cage"]["seconds"] / r["warpcage"]["seconds"] for r in rows if r["warpcage"]["valid"] and "lazy_cage" in r]
+            out[f"{start}_max_distance"] = {"median": float(np.median(maxima)),
+                                            "above_8_percent": int(sum(m > 0.08 for m in maxima))}
+    ratios = [r["lazy_cage"]["seconds"] / r["warpcage"]["seconds"] for r in rows
+              if r["warpcage"]["valid"] and "lazy_cage" in r]
     if ratios:
         out["time_ratio_all_valid"] = {"cases": len(ratios), "median": float(np.median(ratios))}
     # an envelope cage after a failed attempt: the whole run against its envelope attempt alone
     wasted = [sum(a["seconds"] for a in o["attempts"]) / o["attempts"][-1]["seconds"] for o in valid
               if o.get("strategy") == "envelope" and len(o.get("attempts", [])) > 1]
     if wasted:
-        out["envelope_after_a_failed_start"] = {"cases": len(wasted), "median_cost_over_envelope_alone": float(np.median(wasted)),
+        out["envelope_after_a_failed_start"] = {"cases": len(wasted),
+                                                "median_cost_over_envelope_alone": float(np.median(wasted)),
                                                 "max": float(np.max(wasted))}
     stages = {}
     for o in valid:
@@ -202,13 +207,15 @@ def summarize_sweep(rows) -> dict:
         out["median_max_peer"] = float(np.median([r["lazy_cage"]["max"] for r in both]))
         out["median_max_ours_same_models"] = float(np.median([r["warpcage"]["max"] for r in both]))
         out["tighter"] = sum(r["warpcage"]["max"] < r["lazy_cage"]["max"] for r in both)
-        out["median_time_ratio_peer_over_ours"] = float(np.median([r["lazy_cage"]["seconds"] / r["warpcage"]["seconds"] for r in both]))
+        out["median_time_ratio_peer_over_ours"] = float(np.median([r["lazy_cage"]["seconds"] / r["warpcage"]["seconds"]
+                                                                   for r in both]))
     return out
 
 
 def _machine() -> str:
     info = machine_info({})
-    return f"{info['cpu']}, {info['usable_cores']} cores, Python {info['python']}, Warp CPU device, commit {info['git_commit'][:7]}"
+    return (f"{info['cpu']}, {info['usable_cores']} cores, Python {info['python']}, Warp CPU device, "
+            f"commit {info['git_commit'][:7]}")
 
 
 def write(out: Path, kind: str, payload: dict) -> None:
@@ -221,10 +228,12 @@ def write(out: Path, kind: str, payload: dict) -> None:
              f"Machine: {payload['machine']}. Date: {payload['date']}. Distances: max/mean from the model's vertices "
              "to the cage, of the bounding-box diagonal; `audit`: the independent check (`warpcage.audit`).", ""]
     if kind == "models":
-        lines += ["| model | faces | target | weights | strategy (attempts) | valid / audit | vertices | max | mean | min angle | s |",
+        lines += ["| model | faces | target | weights | strategy (attempts) | valid / audit | vertices | max | mean "
+                  "| min angle | s |",
                   "|---|---|---|---|---|---|---|---|---|---|---|"]
         for r in payload["rows"]:
-            lines.append(f"| {r['model']} | {r['faces']} | {r['target']} | {r['weights']} | {r['strategy']} ({', '.join(r['attempts'])}) "
+            lines.append(f"| {r['model']} | {r['faces']} | {r['target']} | {r['weights']} | "
+                         f"{r['strategy']} ({', '.join(r['attempts'])}) "
                          f"| {r['valid']} / {r['audit_valid']} | {r['vertices']} | {r['model_to_cage_max']:.4f} | "
                          f"{r['model_to_cage_mean']:.4f} | {r['min_angle']:.1f} | {r['seconds']:.2f} |")
     else:
@@ -234,7 +243,8 @@ def write(out: Path, kind: str, payload: dict) -> None:
                   "|---|---|---|---|---|---|---|---|---|---|"]
         for r in payload["rows"]:
             w, p = r["warpcage"], r.get("lazy_cage", {})
-            lines.append(f"| {r['model']} | {r['faces']} | {r['cage_faces']} | {w.get('strategy', '-')} | {w['valid']} | "
+            lines.append(f"| {r['model']} | {r['faces']} | {r['cage_faces']} | {w.get('strategy', '-')} | "
+                         f"{w['valid']} | "
                          f"{w.get('max') or float('nan'):.4f} | {w['seconds']:.2f} | {p.get('valid', '-')} | "
                          f"{p.get('max') or float('nan'):.4f} | {p.get('seconds', float('nan')):.2f} |")
     (out / f"{kind}.md").write_text("\n".join(lines) + "\n")

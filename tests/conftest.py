@@ -24,7 +24,9 @@ import warp as wp
 
 from warpcage.device import init_warp
 
-MODELS_DIR = Path(os.environ.get("WARPCAGE_MODELS", Path(__file__).resolve().parents[1] / ".." / "shared" / "models")).resolve()
+MODELS_DIR = Path(
+    os.environ.get("WARPCAGE_MODELS", Path(__file__).resolve().parents[1] / ".." / "shared" / "models")
+).resolve()
 # The devices named by WARPCAGE_TEST_DEVICE, if any; the first is the end-to-end tests' device.
 REQUESTED_DEVICES = [name.strip() for name in os.environ.get("WARPCAGE_TEST_DEVICE", "").split(",") if name.strip()]
 # The Warp device the end-to-end tests run on: the CPU in CI; ``WARPCAGE_TEST_DEVICE=cuda:0`` runs them on a GPU.

@@ -83,7 +83,9 @@ def test_partition_of_unity_and_memory(spot, bindings):
         if method == "green":
             expected += len(V) * len(cage_F) * 8 + len(cage_F) * 32
         assert binding.nbytes == expected
-        assert (binding.num_points, binding.num_cage_vertices, binding.num_cage_faces) == (len(V), len(cage_V), len(cage_F))
+        assert (binding.num_points, binding.num_cage_vertices, binding.num_cage_faces) == (
+            len(V), len(cage_V), len(cage_F)
+        )
 
 
 @pytest.mark.every_device
@@ -195,7 +197,8 @@ def test_cli_deform(spot, tmp_path, capsys):
     warpcage.save_mesh(cage, cage_V, cage_F)
     R = rotation([0, 1, 0], 0.5)
     warpcage.save_mesh(moved, cage_V @ R.T, cage_F)
-    assert main(["deform", str(model), str(cage), str(moved), "-o", str(out), "--method", "green", "--device", TEST_DEVICE]) == 0
+    assert main(["deform", str(model), str(cage), str(moved), "-o", str(out), "--method", "green",
+                 "--device", TEST_DEVICE]) == 0
     out_V, _ = warpcage.load_mesh(out)
     np.testing.assert_allclose(out_V, V @ R.T, atol=1e-9)
     assert "wrote" in capsys.readouterr().out
@@ -221,7 +224,8 @@ def test_cli_deform_outside_model_exits_2(spot, tmp_path, capsys):
     warpcage.save_mesh(cage, cage_V, cage_F)
     assert main(["deform", str(model), str(cage), str(cage), "-o", str(out), "--device", TEST_DEVICE]) == 2
     assert "outside the cage" in capsys.readouterr().err
-    assert main(["deform", str(model), str(cage), str(cage), "-o", str(out), "--device", TEST_DEVICE, "--allow-outside"]) == 0
+    assert main(["deform", str(model), str(cage), str(cage), "-o", str(out), "--device", TEST_DEVICE,
+                 "--allow-outside"]) == 0
     assert out.exists()
 
 

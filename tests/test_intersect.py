@@ -24,9 +24,13 @@ pytestmark = pytest.mark.every_device
 
 
 @wp.kernel
-def _segment_triangle_kernel(seg: wp.array(dtype=wp.vec3d), tri: wp.array(dtype=wp.vec3d), out: wp.array(dtype=wp.int32)):
+def _segment_triangle_kernel(
+    seg: wp.array(dtype=wp.vec3d), tri: wp.array(dtype=wp.vec3d), out: wp.array(dtype=wp.int32)
+):
     i = wp.tid()
-    out[i] = wp.where(segment_hits_triangle(seg[2 * i], seg[2 * i + 1], tri[3 * i], tri[3 * i + 1], tri[3 * i + 2]), 1, 0)
+    out[i] = wp.where(
+        segment_hits_triangle(seg[2 * i], seg[2 * i + 1], tri[3 * i], tri[3 * i + 1], tri[3 * i + 2]), 1, 0
+    )
 
 
 @wp.kernel
@@ -34,7 +38,9 @@ def _triangle_triangle_kernel(a: wp.array(dtype=wp.vec3d), b: wp.array(dtype=wp.
     i = wp.tid()
     ids_a = wp.vec3i(0, 1, 2)
     ids_b = wp.vec3i(3, 4, 5)
-    hit = triangles_intersect(a[3 * i], a[3 * i + 1], a[3 * i + 2], ids_a, b[3 * i], b[3 * i + 1], b[3 * i + 2], ids_b, 0)
+    hit = triangles_intersect(
+        a[3 * i], a[3 * i + 1], a[3 * i + 2], ids_a, b[3 * i], b[3 * i + 1], b[3 * i + 2], ids_b, 0
+    )
     out[i] = wp.where(hit, 1, 0)
 
 
@@ -79,7 +85,8 @@ def exact_segment_hits(p, q, a, b, c) -> bool:
 
     def orient(w, x, y, z):
         u, v, t = sub(w, z), sub(x, z), sub(y, z)
-        return u[0] * (v[1] * t[2] - v[2] * t[1]) - u[1] * (v[0] * t[2] - v[2] * t[0]) + u[2] * (v[0] * t[1] - v[1] * t[0])
+        return (u[0] * (v[1] * t[2] - v[2] * t[1]) - u[1] * (v[0] * t[2] - v[2] * t[0])
+                + u[2] * (v[0] * t[1] - v[1] * t[0]))
 
     s1, s2 = orient(p, a, b, c), orient(q, a, b, c)
     if s1 * s2 > 0:
@@ -120,7 +127,8 @@ def _coplanar_2d(P, Q, A, B, C):
         s = [_o2(A, B, x), _o2(B, C, x), _o2(C, A, x)]
         return all(v >= 0 for v in s) or all(v <= 0 for v in s)
 
-    return inside(P) or inside(Q) or _segments_meet(P, Q, A, B) or _segments_meet(P, Q, B, C) or _segments_meet(P, Q, C, A)
+    return (inside(P) or inside(Q)
+            or _segments_meet(P, Q, A, B) or _segments_meet(P, Q, B, C) or _segments_meet(P, Q, C, A))
 
 
 # -- tests --------------------------------------------------------------------------------------
@@ -179,7 +187,8 @@ def test_vertex_order_does_not_change_answers():
     a = np.stack([np.repeat(centre[None], len(ring), 0), ring[:, 0], ring[:, 1]], 1)  # two fan triangles
     b = np.stack([np.repeat(centre[None], len(ring), 0), ring[:, 1] * 1.0, ring[:, 2]], 1)
     b[:, 0] = rng.normal(scale=1e-13, size=(len(ring), 3))  # not sharing the vertex exactly
-    answers = {tuple(kernel_triangle_hits(a[:, list(order)], b).tolist()) for order in ((0, 1, 2), (1, 2, 0), (2, 0, 1), (0, 2, 1))}
+    answers = {tuple(kernel_triangle_hits(a[:, list(order)], b).tolist())
+               for order in ((0, 1, 2), (1, 2, 0), (2, 0, 1), (0, 2, 1))}
     assert len(answers) == 1
 
 

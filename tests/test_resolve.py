@@ -131,7 +131,8 @@ def test_a_fold_already_there_does_not_block_the_fans_beside_it(sphere_model):
     assert normals[half.face_of([p], [m])[0]] @ normals[half.face_of([m], [p])[0]] < -0.95  # the fold
     fans = vertex_move_fans(cage_V, cage_F, np.array([r]))
     out = cage_V[r] / np.linalg.norm(cage_V[r])
-    hits, _, usable = resolve.test_candidates(device_cage(cage_V, cage_F), fans, fans.start, out[None] * 1e-3, np.ones(1), 1, model)
+    hits, _, usable = resolve.test_candidates(device_cage(cage_V, cage_F), fans, fans.start, out[None] * 1e-3,
+                                              np.ones(1), 1, model)
     assert not hits[0, 0] and usable[0, 0]
 
 

@@ -25,7 +25,8 @@ pytest.importorskip("pymeshlab")
         (False, False, 1, 10_000, ["envelope", "envelope", "envelope", "hull"]),  # open: the paper's start cannot work
         (True, False, 3, 10_000, ["envelope", "envelope", "envelope", "hull"]),  # several parts
         (True, True, 1, 10_000, ["envelope", "envelope", "envelope", "hull"]),
-        (True, False, 1, 5_000_000, ["envelope", "paper", "envelope", "envelope", "hull"]),  # decimating the model costs more
+        # decimating the model costs more
+        (True, False, 1, 5_000_000, ["envelope", "paper", "envelope", "envelope", "hull"]),
     ],
 )
 def test_auto_plan(closed, flat, components, faces, expected):

@@ -22,7 +22,8 @@ PREREDUCE_FACTOR = 4  # a pre-reduction stops at this many times the target's fa
 PREREDUCE_ABOVE = 5  # ... and runs only on meshes with more than this many times the target's faces
 PREREDUCE_GUARDED = 20_000  # faces left to pymeshlab at most, down to twice the target: its guarded collapses cost
 PREREDUCE_SIZE = 100.0  # bounding-box diagonal of the copy that is pre-reduced
-PREREDUCE_AGGRESSIVENESS = 7.0  # fast-simplification's ``agg`` (its default): lower keeps more but may stop short of the goal
+# fast-simplification's ``agg`` (its default): lower keeps more but may stop short of the goal
+PREREDUCE_AGGRESSIVENESS = 7.0
 
 
 def euler_characteristic(F: np.ndarray) -> int:
@@ -98,7 +99,8 @@ def decimate(V: np.ndarray, F: np.ndarray, target_face_count: int, shapely: bool
         selected=False,
     )
     out = ms.current_mesh()
-    return np.asarray(out.vertex_matrix(), dtype=np.float64) * scale + centre, np.asarray(out.face_matrix(), dtype=np.int64)
+    return (np.asarray(out.vertex_matrix(), dtype=np.float64) * scale + centre,
+            np.asarray(out.face_matrix(), dtype=np.int64))
 
 
 def prereduced(V: np.ndarray, F: np.ndarray, target_face_count: int) -> tuple[np.ndarray, np.ndarray]:

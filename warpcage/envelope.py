@@ -74,7 +74,8 @@ def envelope_scale(area: float, extent: np.ndarray, target_vertices: int, widen:
     return EnvelopeScale(float(cell), float(MIN_CLEARANCE_CELLS * cell * widen))
 
 
-def level_set(model: DeviceMesh, lower: np.ndarray, upper: np.ndarray, scale: EnvelopeScale) -> tuple[np.ndarray, np.ndarray]:
+def level_set(model: DeviceMesh, lower: np.ndarray, upper: np.ndarray,
+              scale: EnvelopeScale) -> tuple[np.ndarray, np.ndarray]:
     """Every sheet of ``{x : d(x, model) = clearance}`` in the box ``[lower, upper]``, as ``(V, F)``.
 
     ``lower``, ``upper`` : (3,) must lie further than the clearance from the model.
@@ -115,7 +116,7 @@ def outer_sheets(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray, 
     low = np.array([V[F[face_label == c]].reshape(-1, 3).min(axis=0) for c in ids])
     high = np.array([V[F[face_label == c]].reshape(-1, 3).max(axis=0) for c in ids])
     keep = np.ones(len(ids), dtype=bool)
-    for i, c in enumerate(ids):
+    for i in range(len(ids)):
         point = V[F[representative[i], 0]][None]
         for j, d in enumerate(ids):  # only a component whose box holds this one's can hold it
             if i == j or not (np.all(low[j] <= low[i]) and np.all(high[i] <= high[j])):

@@ -17,7 +17,8 @@ from concurrent.futures import ThreadPoolExecutor
 
 import warp as wp
 
-MIN_ROWS_PER_CHUNK = 32_768  # rows of a cheap kernel (one point query) below which a second thread costs more than it saves
+# rows of a cheap kernel (one point query) below which a second thread costs more than it saves
+MIN_ROWS_PER_CHUNK = 32_768
 MIN_COSTLY_ROWS_PER_CHUNK = 64  # the same for a kernel whose rows each test triangles against a BVH
 
 

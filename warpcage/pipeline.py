@@ -342,7 +342,8 @@ def _steps(run: Run, attempt: Attempt) -> None:
     if not attempt.last and len(F) >= HOPELESS_MIN_FACES:  # else step 3's own first test is the only one
         crossing = int((faces_hitting(run.model, V, F) >= 0).sum())
         if crossing > HOPELESS_CROSSING * len(F):
-            attempt.stopped = Stop(StopKind.HOPELESS, f"the offset cage crosses the model on {crossing} of {len(F)} faces")
+            attempt.stopped = Stop(StopKind.HOPELESS,
+                                   f"the offset cage crosses the model on {crossing} of {len(F)} faces")
             return
     with mine.stage("resolve"):
         run.say(f"resolving intersections of a {len(V)}-vertex cage")
@@ -459,5 +460,6 @@ def _locations(V, F, model_V, details) -> dict:
         idx = details[key][:MAX_REPORTED_LOCATIONS]
         out[key] = {"count": len(details[key]), "faces": idx, "centroids": V[F[idx]].mean(axis=1)}
     idx = details["outside_vertices"][:MAX_REPORTED_LOCATIONS]
-    out["model_vertices_outside"] = {"count": len(details["outside_vertices"]), "vertices": idx, "positions": model_V[idx]}
+    out["model_vertices_outside"] = {"count": len(details["outside_vertices"]), "vertices": idx,
+                                     "positions": model_V[idx]}
     return out

@@ -206,12 +206,14 @@ def resolve_intersections(V, F, model: DeviceMesh, options: ResolveOptions | Non
 
         tic = time.perf_counter()
         forced = rank != 1
-        apex, accepted, partial = _evaluate(cage, fans, model, options.max_steps, (face_hit >= 0) | (self_hit >= 0), forced)
+        apex, accepted, partial = _evaluate(cage, fans, model, options.max_steps, (face_hit >= 0) | (self_hit >= 0),
+                                            forced)
         record.seconds["evaluate"] += time.perf_counter() - tic
 
         tic = time.perf_counter()
         tried_faces = fans.replaced
-        fans, apex, partial, forced = fans.subset(np.flatnonzero(accepted)), apex[accepted], partial[accepted], forced[accepted]
+        fans, apex, partial, forced = (fans.subset(np.flatnonzero(accepted)), apex[accepted], partial[accepted],
+                                       forced[accepted])
         applied, new_cage, created = applicable_fans(cage, fans, apex, record)
         fans, partial, forced = fans.subset(applied), partial[applied] & ~forced[applied], forced[applied]
         keep = np.ones(len(cage.F), dtype=bool)
@@ -219,7 +221,8 @@ def resolve_intersections(V, F, model: DeviceMesh, options: ResolveOptions | Non
         # failures follow faces: kept faces keep theirs, faces of failed attempts count one more
         failed = np.zeros(len(cage.F), dtype=bool)
         failed[tried_faces] = True
-        failures = np.concatenate([(failures + failed)[keep], _inherited(fans, np.where(partial, 1, np.where(forced, -1, 0)), failures)])
+        failures = np.concatenate([(failures + failed)[keep],
+                                   _inherited(fans, np.where(partial, 1, np.where(forced, -1, 0)), failures)])
         depth = np.concatenate([depth[keep], _inherited(fans, forced.astype(np.int64), depth)])
         face_hit = np.concatenate([face_hit[keep], np.full(int(created.sum()), -1)])
         self_hit = np.concatenate([self_hit[keep], np.full(int(created.sum()), -1)])
@@ -286,7 +289,8 @@ def _propose(cage: DeviceCage, model_bad, self_bad, to_refine, inside, failures,
         # an edge with an end inside the model cannot be fixed by splitting it: move the end first
         crossing &= ~inside[edges].any(axis=1)
         edge_fans = edge_split_fans(V, F, cage.half, edges[crossing])
-        face_edges = np.sort(np.stack([F[to_split][:, [0, 1]], F[to_split][:, [1, 2]], F[to_split][:, [2, 0]]], 1), axis=2)
+        face_edges = np.sort(np.stack([F[to_split][:, [0, 1]], F[to_split][:, [1, 2]], F[to_split][:, [2, 0]]], 1),
+                             axis=2)
         has_crossing = _rows_in(face_edges.reshape(-1, 2), edges[crossing]).reshape(-1, 3).any(axis=1)
         has_inside = inside[F[to_split]].any(axis=1)
         face_fans = face_split_fans(V, F, to_split[~has_crossing & ~has_inside])
@@ -322,7 +326,8 @@ def _inherited(fans: Fans, increment: np.ndarray, counts: np.ndarray) -> np.ndar
     return np.repeat(per_fan, np.diff(fans.pair_offsets))
 
 
-def _inside_or_touching(model: DeviceMesh, points: np.ndarray, tolerance: float, on_device: wp.array | None = None) -> np.ndarray:
+def _inside_or_touching(model: DeviceMesh, points: np.ndarray, tolerance: float,
+                        on_device: wp.array | None = None) -> np.ndarray:
     """Cage vertices ``points`` (k, 3) inside the model, or on it: both need moving before any split
     can help. ``on_device`` is their copy on the device, if there is one."""
     nearest, _, inside = nearest_on(model, points if on_device is None else on_device, with_sign=True, normals=False)
@@ -391,7 +396,8 @@ def _evaluate(cage: DeviceCage, fans: Fans, model: DeviceMesh, num_steps: int, i
     step = np.bincount(fan_of_pair, weights=edge_len, minlength=s) / pair_count / 4.0
     # direction 3: towards the centre of the fan's ring, reached at the last step (untangles folds;
     # for splits the apex starts there, so this is the normal again)
-    ring_centre = np.stack([np.bincount(fan_of_pair, weights=V[fans.pairs[:, 0], j], minlength=s) for j in range(3)], 1) / pair_count[:, None]
+    ring_centre = np.stack([np.bincount(fan_of_pair, weights=V[fans.pairs[:, 0], j], minlength=s)
+                            for j in range(3)], 1) / pair_count[:, None]
     n3 = (ring_centre - fans.start) / (num_steps * step)[:, None]
     n3 = np.where((fans.apex_vertex >= 0)[:, None], n3, n0)
     starts = np.stack([fans.start, start1, start1, fans.start], axis=1).reshape(-1, 3)

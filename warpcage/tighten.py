@@ -3,7 +3,8 @@
 Three users: the shrink-wrap fallback shrinks a whole inflated hull onto the model; the main
 pipeline pulls in the few vertices of a finished cage that stand much further out than the rest
 (``tighten_outliers``); and an envelope cage, which stands at the envelope's clearance plus what
-step 3 added, is pulled in to the paper's distance (``tighten_envelope``). The paper's offset grows with the local edge length, so a decimated CAD
+step 3 added, is pulled in to the paper's distance (``tighten_envelope``). The paper's offset grows
+with the local edge length, so a decimated CAD
 part with large flat triangles gets bulges several times the cage's typical clearance; pulling those
 vertices in to the typical clearance keeps the cage's character (tight or loose) and removes the
 bulges.
@@ -72,8 +73,8 @@ def pull_in(V: np.ndarray, F: np.ndarray, model: DeviceMesh, clearance: float, m
     F : (m, 3) int64 array, the same faces (moves change positions only)
     moves : int
     """
-    cage, moves = pull_cage_in(device_cage(V, F, model.device), model, clearance, movable, rounds=rounds, steps=steps, rng=rng,
-                               min_fraction=min_fraction, deadline=deadline)
+    cage, moves = pull_cage_in(device_cage(V, F, model.device), model, clearance, movable, rounds=rounds, steps=steps,
+                               rng=rng, min_fraction=min_fraction, deadline=deadline)
     return cage.V, cage.F, moves
 
 
