@@ -81,6 +81,8 @@ def decimate(V: np.ndarray, F: np.ndarray, target_face_count: int, shapely: bool
     if prereduce:
         V, F = prereduced(V, F, target_face_count)
     centre, scale = unit_frame(V)
+    if not centre.any() and abs(scale - 1.0) <= 1e-12:  # already in the unit frame (the pipeline's): kept
+        centre, scale = np.zeros(3), 1.0  # as it is, not rescaled by a rounding of 1
     ms = pymeshlab.MeshSet()
     ms.add_mesh(pymeshlab.Mesh(vertex_matrix=(V - centre) / scale, face_matrix=np.asarray(F, dtype=np.int32)))
     ms.meshing_decimation_quadric_edge_collapse(
