@@ -234,10 +234,8 @@ def pull_together(cage: DeviceCage, model: DeviceMesh, clearance: float, movable
         movable, nearest, normal = movable[far], nearest[far], normal[far]
         if len(movable) == 0:
             break
-        offsets, incident = vertex_face_csr(cage.F, len(cage.V))
-        counts = offsets[movable + 1] - offsets[movable]
-        star_offsets = np.concatenate([[0], np.cumsum(counts)])  # the star of each movable vertex, in a row
-        star = incident[np.repeat(offsets[movable] - star_offsets[:-1], counts) + np.arange(star_offsets[-1])]
+        csr = vertex_face_csr(cage.F, len(cage.V))
+        star_offsets, star = _stars(*csr, movable)
         targets = nearest + clearance * normal
         furthest = _furthest_clear(cage, model, movable, star_offsets, star, targets, steps, extent)
         go = furthest > 0
@@ -245,7 +243,7 @@ def pull_together(cage: DeviceCage, model: DeviceMesh, clearance: float, movable
         position = start + (targets - start) * (furthest / steps)[:, None]
         still = np.setdiff1d(np.arange(len(cage.V)), movable[go])
         go[go] = ~coincident(position[go], cage.V[still], DUPLICATE_TOLERANCE * extent)
-        made, cage = _move_together(cage, model, movable[go], position[go])
+        made, cage = _move_together(cage, model, movable[go], position[go], csr)
         moves += made
         if log is not None:
             log.iteration()
@@ -269,17 +267,16 @@ def _furthest_clear(cage: DeviceCage, model: DeviceMesh, vertices, star_offsets,
     return download(out).astype(np.int64)
 
 
-def _move_together(cage: DeviceCage, model: DeviceMesh, vertices: np.ndarray, positions: np.ndarray):
+def _move_together(cage: DeviceCage, model: DeviceMesh, vertices: np.ndarray, positions: np.ndarray, csr):
     """Move ``vertices`` to ``positions`` at once. The moved corners of every face that then meets
     the model or the cage or is a sliver go back half their way, and the faces around them are
     tested again; after ``MAX_RETESTS`` halvings they go back to where they were. (A face that
     passed and kept its corners needs no new test: one it would now meet has a moved corner, and
     is tested against the whole cage.)
 
-    Returns ``(moves made, cage)``.
+    ``csr``: the cage's :func:`vertex_face_csr`. Returns ``(moves made, cage)``.
     """
     V = cage.V
-    offsets, incident = vertex_face_csr(cage.F, len(V))
     vertices = np.asarray(vertices, dtype=np.int64)
     way = np.ones(len(vertices))  # the part of its move each vertex makes
     changed = np.ones(len(vertices), dtype=bool)
@@ -288,7 +285,7 @@ def _move_together(cage: DeviceCage, model: DeviceMesh, vertices: np.ndarray, po
         V_new = V.copy()
         V_new[vertices] = V[vertices] + way[:, None] * (positions - V[vertices])
         trial = moved_cage(trial, V_new)
-        touched = _star_faces(offsets, incident, vertices[changed])
+        touched = np.unique(_stars(*csr, vertices[changed])[1])
         if len(touched) == 0:
             break
         bad = cage_self_hits(trial, touched) >= 0
@@ -303,10 +300,10 @@ def _move_together(cage: DeviceCage, model: DeviceMesh, vertices: np.ndarray, po
     return int((way > 0).sum()), trial
 
 
-def _star_faces(offsets: np.ndarray, incident: np.ndarray, vertices: np.ndarray) -> np.ndarray:
-    """The faces around ``vertices``, each once, from the CSR of :func:`vertex_face_csr`."""
-    if len(vertices) == 0:
-        return np.zeros(0, dtype=np.int64)
+def _stars(offsets: np.ndarray, incident: np.ndarray, vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The faces around each of ``vertices`` in a row, from the CSR of :func:`vertex_face_csr`:
+    ``star[star_offsets[i]:star_offsets[i + 1]]`` are those of ``vertices[i]``."""
     counts = offsets[vertices + 1] - offsets[vertices]
-    first = np.repeat(offsets[vertices] - np.concatenate([[0], np.cumsum(counts)[:-1]]), counts)
-    return np.unique(incident[first + np.arange(counts.sum())])
+    star_offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    rows = np.repeat(offsets[vertices] - star_offsets[:-1], counts) + np.arange(star_offsets[-1])
+    return star_offsets, incident[rows]
