@@ -105,7 +105,8 @@ def test_audit_and_verify_share_no_code():
 def test_render_needs_no_warp_and_only_cli_imports_it():
     for name in GRAPH:
         if name.startswith("warpcage.render"):
-            assert _uses(name) <= {"warpcage.mesh", "warpcage.render.png", "warpcage.render.raster"}, name
+            allowed = {"warpcage.mesh", "warpcage.geometry", "warpcage.render.png", "warpcage.render.raster"}
+            assert _uses(name) <= allowed, name
             assert "warp" not in GRAPH[name][2], name
         elif name != "warpcage.cli":
             assert not any(u.startswith("warpcage.render") for u in _uses(name)), name

@@ -25,7 +25,8 @@ from .report import Report, peak_memory
 from .resolve import ResolveOptions, Stop, StopKind, resolve_intersections
 from .shrinkwrap import shrinkwrap_cage
 from .envelope import cage_edge_length
-from .starts import THIN_AREA, THIN_EDGE_FRACTION, envelope_start, paper_start, plan
+from .roughness import folded_fraction
+from .starts import ROUGH_FOLDS, THIN_AREA, THIN_EDGE_FRACTION, envelope_start, paper_start, plan
 from .thickness import thin_fraction
 from .tighten import tighten_envelope, tighten_outliers
 from .verify import model_facts, verify_cage
@@ -236,12 +237,16 @@ class StartRecord:
 
 def _plan(run: Run, cleanup, report: Report) -> list[str]:
     """:func:`warpcage.starts.plan` for this model; where ``auto`` would try the paper's start
-    first, the model's thinness against the cage's edge length is measured first (recorded in
-    ``report.input["thin_fraction"]``)."""
+    first, the model's roughness and then its thinness against the cage's edge length are measured
+    first (recorded in ``report.input["folded_fraction"]`` and ``["thin_fraction"]``)."""
     strategy = run.options.strategy
     args = (strategy, cleanup.closed, cleanup.flat, run.facts.components, len(run.model_F))
     if plan(*args)[0] != "paper" or strategy != "auto":
         return plan(*args)
+    folds = folded_fraction(run.model_V, run.model_F)
+    report.input["folded_fraction"] = round(folds, 4)
+    if folds > ROUGH_FOLDS:
+        return plan(*args, rough=True)
     edge = cage_edge_length(cleanup.area, run.size)
     thin = thin_fraction(run.model, run.model_V, run.model_F, THIN_EDGE_FRACTION * edge)
     report.input["thin_fraction"] = round(thin, 4)

@@ -32,15 +32,18 @@ MAX_TANGLED = 0.05  # a decimated model with more of its faces crossing others i
 ENVELOPE_FIRST_FACES = 100_000  # above this many model faces decimating the model costs more than the envelope
 THIN_EDGE_FRACTION = 0.25  # a model is thin where it is thinner than this part of the cage's edge length ...
 THIN_AREA = 0.01  # ... and thin overall where more of its area is
+ROUGH_FOLDS = 0.2  # a model is rough (a noisy scan) where more of its edge length folds inwards
 
 
-def plan(strategy: str, closed: bool, flat: bool, components: int, faces: int, thin: bool = False) -> list[str]:
+def plan(strategy: str, closed: bool, flat: bool, components: int, faces: int, thin: bool = False,
+         rough: bool = False) -> list[str]:
     """The starts to try, in order, for a model with these properties.
 
     ``auto`` tries the paper's start only where it can work (one closed, non-flat component) and
-    where it is not the costlier or the likely failing one (large models, and models thin against
-    the cage's edges, :func:`warpcage.thickness.thin_fraction`, go to the envelope first), then the
-    envelope, then the hull. A named strategy is tried alone (the envelope in each of its tries).
+    where it is not the costlier or the likely failing one (large models, models thin against the
+    cage's edges, :func:`warpcage.thickness.thin_fraction`, and rough ones, noisy scans,
+    :func:`warpcage.roughness.folded_fraction`, go to the envelope first), then the envelope, then
+    the hull. A named strategy is tried alone (the envelope in each of its tries).
     """
     if strategy not in STRATEGIES:
         raise InputError(f"unknown strategy '{strategy}': use one of {', '.join(STRATEGIES)}")
@@ -49,7 +52,7 @@ def plan(strategy: str, closed: bool, flat: bool, components: int, faces: int, t
         return envelopes if strategy == "envelope" else [strategy]
     if not closed or flat or components > 1:
         return envelopes + ["hull"]
-    if faces > ENVELOPE_FIRST_FACES or thin:
+    if faces > ENVELOPE_FIRST_FACES or thin or rough:
         return envelopes[:1] + ["paper"] + envelopes[1:] + ["hull"]
     return ["paper"] + envelopes + ["hull"]
 
@@ -71,7 +74,7 @@ def paper_start(model_V, model_F, vertices, faces) -> tuple[np.ndarray, np.ndarr
         record["source"] = "quadric edge collapse of the model"
     record["usable"] = is_closed_manifold(F, len(V))
     if record["usable"]:  # a decimated model that crosses itself all over is no start (high-genus CAD)
-        record["tangled_faces"] = int((self_hits(V, F, np.arange(len(F))) >= 0).sum())
+        record["tangled_faces"] = _tangled(V, F)
         record["usable"] = record["tangled_faces"] <= MAX_TANGLED * len(F)
         if not record["usable"]:
             record["why_not"] = f"the decimated model crosses itself ({record['tangled_faces']} faces)"
@@ -101,14 +104,25 @@ def envelope_start(model, model_V, model_F, vertices, faces, attempt: int = 0) -
     shell_V, shell_F = V, F
     V, F = decimate(shell_V, shell_F, target, shapely=bool(for_shape), prereduce=True)
     record["decimated_for_shape"] = bool(for_shape)
-    slivers = _slivers(V, F) if for_shape is None else 0
-    if slivers:  # thin CAD plates: decimate again for shape, keep the one with fewer slivers left
+    flaws = _flaws(V, F) if for_shape is None else (0, 0)
+    if any(flaws):  # thin CAD plates and thin shells: decimate again for shape, keep the one with fewer flaws
         shaped_V, shaped_F = decimate(shell_V, shell_F, target, shapely=True, prereduce=True)
-        if _slivers(shaped_V, shaped_F) < slivers and is_closed_manifold(shaped_F, len(shaped_V)):
+        if _flaws(shaped_V, shaped_F) < flaws and is_closed_manifold(shaped_F, len(shaped_V)):
             V, F = shaped_V, shaped_F
             record["decimated_for_shape"] = True
     record["usable"] = is_closed_manifold(F, len(V))
     return V, F, record
+
+
+def _flaws(V: np.ndarray, F: np.ndarray) -> tuple[int, int]:
+    """What makes a decimated shell a poor start, worst first: faces crossing other faces (the two
+    sides of a thin part folded into each other, which steps 2-3 rarely undo) and slivers left."""
+    return _tangled(V, F), _slivers(V, F)
+
+
+def _tangled(V: np.ndarray, F: np.ndarray) -> int:
+    """Faces that cross another face of the mesh."""
+    return int((self_hits(V, F, np.arange(len(F))) >= 0).sum())
 
 
 def _slivers(V: np.ndarray, F: np.ndarray) -> int:

@@ -40,8 +40,8 @@ from .transfers import TransferLog, download, upload_together
 OUTLIER_FACTOR = 3.0  # a vertex this many times the median clearance away from the model is pulled in
 OUTLIER_ROUNDS = 1
 OUTLIER_STEPS = 8
-ENVELOPE_SLACK = 1.25  # an envelope cage's vertex further than this times the paper's distance is pulled in
-ENVELOPE_ROUNDS = 1
+ENVELOPE_SLACK = 1.0  # an envelope cage's vertex further than this times the paper's distance is pulled in
+ENVELOPE_ROUNDS = 2  # the second round pulls in the vertices whose neighbours held them back in the first
 ENVELOPE_STEPS = 6
 MAX_RETESTS = 6  # re-tests of the faces moved together before a round's moves are all undone
 

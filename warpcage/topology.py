@@ -13,13 +13,6 @@ from dataclasses import dataclass
 import numpy as np
 
 
-def face_normals(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Unit normals ``(m, 3)`` and areas ``(m,)`` of the faces."""
-    cross = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
-    double_area = np.linalg.norm(cross, axis=1)
-    return cross / np.maximum(double_area, 1e-300)[:, None], 0.5 * double_area
-
-
 def directed_edges(F: np.ndarray) -> np.ndarray:
     """The ``(3m, 2)`` directed edges, edge ``k`` of face ``f`` at row ``k * m + f``."""
     return np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])

@@ -15,6 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..geometry import face_cross
+
 #: Colours of the picture (RGB, 0..1).
 MODEL_COLOR = np.array([0.70, 0.80, 0.94])
 CAGE_COLOR = np.array([0.98, 0.58, 0.20])
@@ -336,10 +338,6 @@ def _lambert(normals: np.ndarray) -> np.ndarray:
     return light
 
 
-def _face_normals(V: np.ndarray, F: np.ndarray) -> np.ndarray:
-    return np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
-
-
 def _composite(pixel, inv_depth, rgb, alpha, npix):
     """Blend translucent fragments front to back in every pixel.
 
@@ -413,7 +411,7 @@ def render(model: tuple[np.ndarray, np.ndarray], cage: tuple[np.ndarray, np.ndar
     S = cam.project(MV)
     model_tris = _Triangles(S, MF, W)
     view_V = cam.view(MV)
-    raw = _face_normals(view_V, MF)
+    raw = face_cross(view_V, MF)
     facing = np.where(model_tris.area < 0, 1.0, -1.0)  # rows grow downwards: counter-clockwise is negative
     fn = _normalize(raw) * facing[:, None]  # towards the camera, also for open or flipped surfaces
     if smooth:
@@ -428,7 +426,7 @@ def render(model: tuple[np.ndarray, np.ndarray], cage: tuple[np.ndarray, np.ndar
         S = cam.project(CV)
         cage_tris = _Triangles(S, CF, W)
         front = cage_tris.area < 0
-        cn = _normalize(_face_normals(cam.view(CV), CF)) * np.where(front, 1.0, -1.0)[:, None]
+        cn = _normalize(face_cross(cam.view(CV), CF)) * np.where(front, 1.0, -1.0)[:, None]
         face_rgb = np.clip(CAGE_COLOR[None] * (0.35 + 0.75 * _lambert(cn)[:, None]), 0, 1)
         face_alpha = np.where(front, cage_alpha, cage_back_alpha)
         # edges: on the near side when a triangle beside them faces the camera
