@@ -158,3 +158,21 @@ def test_hull_shrinking_keeps_to_the_time_limit():
     assert free.valid and rushed.valid
     assert rushed.report.attempts[0]["stopped"] == "time limit" and free.report.attempts[0]["stopped"] == "done"
     assert rushed.report.initial_cage["moves"] == 0 < free.report.initial_cage["moves"]
+
+
+def test_the_envelope_start_of_a_thin_hook_does_not_cross_itself(models_dir):
+    """The hook's shell is thin (two sides of a plate a few cells apart): decimated for fidelity, its
+    two sides cross in places that steps 2-3 cannot undo; the start then decimates it for shape too
+    and keeps the one that does not cross itself."""
+    from warpcage.device import device_mesh
+    from warpcage.geometry import unit_frame
+    from warpcage.mesh import clean_mesh
+    from warpcage.starts import _tangled, envelope_start
+
+    V, F = warpcage.load_mesh(models_dir / "hook.ply")
+    V, F, _ = clean_mesh(V, F)
+    centre, scale = unit_frame(V)
+    V = (V - centre) / scale
+    cage_V, cage_F, record = envelope_start(device_mesh(V, F, winding=True), V, F, None, 1000)
+    assert record["usable"] and record["decimated_for_shape"]
+    assert _tangled(cage_V, cage_F) == 0
