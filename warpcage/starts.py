@@ -87,7 +87,8 @@ ENVELOPE_TRIES = ((1.0, None), (1.0, True), (2.0, None))  # (clearance factor, d
 def envelope_start(model, model_V, model_F, vertices, faces, attempt: int = 0) -> tuple[np.ndarray, np.ndarray, dict]:
     """The envelope of the model, decimated to the target, as the ``attempt``-th try of
     ``ENVELOPE_TRIES`` has it: the usual shell, decimated for fidelity (or for shape, where that
-    leaves fewer slivers); the same shell decimated for shape; a shell at twice the clearance.
+    crosses itself less or leaves fewer slivers), its slivers repaired; the same shell decimated
+    for shape; a shell at twice the clearance.
     Returns ``(V, F, record)``."""
     widen, for_shape = ENVELOPE_TRIES[min(attempt, len(ENVELOPE_TRIES) - 1)]
     size = vertices if vertices is not None else max(int(faces) // 2, 4)
@@ -104,20 +105,26 @@ def envelope_start(model, model_V, model_F, vertices, faces, attempt: int = 0) -
     shell_V, shell_F = V, F
     V, F = decimate(shell_V, shell_F, target, shapely=bool(for_shape), prereduce=True)
     record["decimated_for_shape"] = bool(for_shape)
-    flaws = _flaws(V, F) if for_shape is None else (0, 0)
-    if any(flaws):  # thin CAD plates and thin shells: decimate again for shape, keep the one with fewer flaws
-        shaped_V, shaped_F = decimate(shell_V, shell_F, target, shapely=True, prereduce=True)
-        if _flaws(shaped_V, shaped_F) < flaws and is_closed_manifold(shaped_F, len(shaped_V)):
-            V, F = shaped_V, shaped_F
-            record["decimated_for_shape"] = True
+    if for_shape is None:
+        flaws, V, F = _flaws(V, F)
+        if any(flaws):  # thin CAD plates and thin shells: decimate again for shape, keep the one with fewer flaws
+            shaped_flaws, shaped_V, shaped_F = _flaws(*decimate(shell_V, shell_F, target, shapely=True, prereduce=True))
+            if shaped_flaws < flaws and is_closed_manifold(shaped_F, len(shaped_V)):
+                V, F = shaped_V, shaped_F
+                record["decimated_for_shape"] = True
     record["usable"] = is_closed_manifold(F, len(V))
     return V, F, record
 
 
-def _flaws(V: np.ndarray, F: np.ndarray) -> tuple[int, int]:
+def _flaws(V: np.ndarray, F: np.ndarray) -> tuple[tuple[int, int], np.ndarray, np.ndarray]:
     """What makes a decimated shell a poor start, worst first: faces crossing other faces (the two
-    sides of a thin part folded into each other, which steps 2-3 rarely undo) and slivers left."""
-    return _tangled(V, F), _slivers(V, F)
+    sides of a thin part folded into each other, which steps 2-3 rarely undo) and the slivers that
+    the sliver repair (:func:`warpcage.flips.remove_slivers`) leaves; and the shell with that repair
+    made (``(V, F)`` itself where it has no sliver), so that it is not made twice."""
+    tangled = _tangled(V, F)
+    if (smallest_angles(V, F) < 2.0 * MIN_ANGLE_DEGREES).any():
+        V, F, _ = remove_slivers(V, F)
+    return (tangled, _slivers(V, F)), V, F
 
 
 def _tangled(V: np.ndarray, F: np.ndarray) -> int:
@@ -126,9 +133,5 @@ def _tangled(V: np.ndarray, F: np.ndarray) -> int:
 
 
 def _slivers(V: np.ndarray, F: np.ndarray) -> int:
-    """Faces with an angle under twice the minimum a valid cage allows, once the sliver repair
-    before step 3 (:func:`warpcage.flips.remove_slivers`) has done what it can."""
-    if not (smallest_angles(V, F) < 2.0 * MIN_ANGLE_DEGREES).any():  # nothing to repair: the common case, cheaply
-        return 0
-    V, F, _ = remove_slivers(V, F)
+    """Faces with an angle under twice the minimum a valid cage allows."""
     return int((smallest_angles(V, F) < 2.0 * MIN_ANGLE_DEGREES).sum())
