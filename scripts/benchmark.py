@@ -351,6 +351,7 @@ def evaluate_cage(cage_V, cage_F, model_V, model_F) -> dict:
         nearest_model, _, _ = nearest_on(device_mesh(model_V, model_F), cage_V, with_sign=False)
     to_cage = np.linalg.norm(used - nearest_cage, axis=1) / diagonal
     to_model = np.linalg.norm(cage_V - nearest_model, axis=1) / diagonal
+    exposed = ~_buried(model_V, model_F, np.unique(model_F), diagonal)
     model_volume = trimesh.Trimesh(model_V, model_F, process=False).volume
     cage_volume = trimesh.Trimesh(cage_V, cage_F, process=False).volume
     return {
@@ -358,10 +359,30 @@ def evaluate_cage(cage_V, cage_F, model_V, model_F) -> dict:
         "audit_seconds": round(audit_seconds, 3),
         "model_to_cage_max": float(to_cage.max()),
         "model_to_cage_mean": float(to_cage.mean()),
+        # the same over the vertices that lie inside no other part of the model (all of them, for
+        # a model of one closed part or an open one): any cage of the union stands far from the rest
+        "model_to_cage_max_exposed": float(to_cage[exposed].max()) if exposed.any() else None,
         "cage_to_model_max": float(to_model.max()),
         "cage_to_model_mean": float(to_model.mean()),
         "volume_ratio": float(cage_volume / model_volume) if model_volume else None,
     }
+
+
+def _buried(model_V, model_F, used, diagonal: float):
+    """Per vertex ``used`` of the model: whether it lies inside another part of a closed model (a
+    point just off the surface along the vertex normal is inside the model by its winding number)."""
+    import numpy as np
+    import trimesh
+    import warp as wp
+    from warpcage.device import device_mesh
+    from warpcage.queries import nearest_on
+
+    normals = trimesh.Trimesh(model_V, model_F, process=False).vertex_normals[used]
+    with wp.ScopedDevice("cpu"):
+        model = device_mesh(model_V, model_F, winding=True)
+        _, _, inside = nearest_on(model, np.asarray(model_V)[used] + 1e-4 * diagonal * normals, with_sign=True,
+                                  normals=False)
+    return inside
 
 
 def _cpu_seconds() -> float:

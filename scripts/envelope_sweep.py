@@ -111,6 +111,7 @@ def run_sweep(args) -> dict:
                 evaluation = evaluate_cage(cage_V, cage_F, V, F)
                 row[method] = {"seconds": round(seconds, 3), "valid": evaluation["audit"]["valid"],
                                "max": evaluation.get("model_to_cage_max"), "mean": evaluation.get("model_to_cage_mean"),
+                               "max_exposed": evaluation.get("model_to_cage_max_exposed"),
                                **({"strategy": extra["strategy"], "self_valid": extra["self_valid"],
                                    "stages": {k: round(v, 3) for k, v in extra["stages"].items()},
                                    "attempts": extra["attempts"]} if extra else {})}
@@ -182,20 +183,28 @@ def summarize_sweep(rows) -> dict:
             out[f"{start}_time_ratio"] = {"cases": len(ratios), "median": float(np.median(ratios)),
                                           "min": float(np.min(ratios)), "at_least_2x": int(sum(x >= 2 for x in ratios))}
         maxima = [o["max"] for o in valid if o.get("strategy") == start]
+        exposed = [o["max_exposed"] for o in valid if o.get("strategy") == start and o.get("max_exposed") is not None]
         if maxima:
             out[f"{start}_max_distance"] = {"median": float(np.median(maxima)),
-                                            "above_8_percent": int(sum(m > 0.08 for m in maxima))}
+                                            "above_8_percent": int(sum(m > 0.08 for m in maxima)),
+                                            "median_exposed": float(np.median(exposed)) if exposed else None,
+                                            "exposed_above_8_percent": int(sum(m > 0.08 for m in exposed))}
     ratios = [r["lazy_cage"]["seconds"] / r["warpcage"]["seconds"] for r in rows
               if r["warpcage"]["valid"] and "lazy_cage" in r]
     if ratios:
         out["time_ratio_all_valid"] = {"cases": len(ratios), "median": float(np.median(ratios))}
-    # an envelope cage after a failed attempt: the whole run against its envelope attempt alone
-    wasted = [sum(a["seconds"] for a in o["attempts"]) / o["attempts"][-1]["seconds"] for o in valid
-              if o.get("strategy") == "envelope" and len(o.get("attempts", [])) > 1]
-    if wasted:
-        out["envelope_after_a_failed_start"] = {"cases": len(wasted),
-                                                "median_cost_over_envelope_alone": float(np.median(wasted)),
-                                                "max": float(np.max(wasted))}
+    # an envelope cage after a failed attempt of another start: the whole run against its envelope
+    # attempts alone (what --strategy envelope costs: it makes the same tries); and how many
+    # envelope cages took more than one envelope try
+    envelope_cages = [o for o in valid if o.get("strategy") == "envelope"]
+    wasted = [sum(a["seconds"] for a in o["attempts"]) / sum(a["seconds"] for a in o["attempts"]
+                                                          if a["strategy"] == "envelope")
+              for o in envelope_cages if any(a["strategy"] != "envelope" for a in o.get("attempts", []))]
+    out["envelope_after_a_failed_start"] = {
+        "cases": len(wasted), "median_cost_over_envelope_alone": float(np.median(wasted)) if wasted else None,
+        "max": float(np.max(wasted)) if wasted else None}
+    out["envelope_cages_after_several_tries"] = sum(sum(a["strategy"] == "envelope" for a in o.get("attempts", [])) > 1
+                                                    for o in envelope_cages)
     stages = {}
     for o in valid:
         for k, v in o.get("stages", {}).items():
@@ -226,7 +235,8 @@ def write(out: Path, kind: str, payload: dict) -> None:
              "large": "Models of 24k-80k faces at 10000 cage faces, against lazy_cage"}[kind]
     lines = [f"# {title}", "",
              f"Machine: {payload['machine']}. Date: {payload['date']}. Distances: max/mean from the model's vertices "
-             "to the cage, of the bounding-box diagonal; `audit`: the independent check (`warpcage.audit`).", ""]
+             "to the cage, of the bounding-box diagonal (`exposed`: the max over the vertices inside no other part "
+             "of the model); `audit`: the independent check (`warpcage.audit`).", ""]
     if kind == "models":
         lines += ["| model | faces | target | weights | strategy (attempts) | valid / audit | vertices | max | mean "
                   "| min angle | s |",
@@ -239,13 +249,15 @@ def write(out: Path, kind: str, payload: dict) -> None:
     else:
         s = payload["summary"]
         lines += ["```", json.dumps(s, indent=1), "```", "",
-                  "| model | faces | cage faces | warpcage strategy | valid | max | s | lazy_cage valid | max | s |",
-                  "|---|---|---|---|---|---|---|---|---|---|"]
+                  "| model | faces | cage faces | warpcage strategy | valid | max | exposed | s | lazy_cage valid "
+                  "| max | s |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|"]
         for r in payload["rows"]:
             w, p = r["warpcage"], r.get("lazy_cage", {})
             lines.append(f"| {r['model']} | {r['faces']} | {r['cage_faces']} | {w.get('strategy', '-')} | "
                          f"{w['valid']} | "
-                         f"{w.get('max') or float('nan'):.4f} | {w['seconds']:.2f} | {p.get('valid', '-')} | "
+                         f"{w.get('max') or float('nan'):.4f} | {w.get('max_exposed') or float('nan'):.4f} | "
+                         f"{w['seconds']:.2f} | {p.get('valid', '-')} | "
                          f"{p.get('max') or float('nan'):.4f} | {p.get('seconds', float('nan')):.2f} |")
     (out / f"{kind}.md").write_text("\n".join(lines) + "\n")
 
