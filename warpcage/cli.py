@@ -115,7 +115,7 @@ def _add_generate_parser(sub) -> None:
     gen.add_argument("input", nargs="?", metavar="INPUT",
                      help="mesh file (OBJ, PLY, STL, OFF, GLB, ...); default: the bundled Spot model (CC0)")
     gen.add_argument("-o", "--output", required=True, metavar="CAGE",
-                     help="where to write the cage (.obj, .ply, .stl or .off)")
+                     help="where to write the cage (.obj, .ply, .stl, .off, or .usda/.usdc/.usd with usd-core)")
     _add_cage_options(gen)
     _add_device_option(gen)
     gen.add_argument("--report", metavar="REPORT.json", help="write the full report as JSON")
@@ -201,7 +201,7 @@ def _generate(args) -> int:
     V_out, F_out = result.numpy()
     try:
         if result.valid or args.keep_invalid:
-            save_mesh(args.output, V_out, F_out)
+            save_mesh(args.output, V_out, F_out, units_from=source)
             report.output = os.path.abspath(args.output)
         if args.report:
             report.write(args.report)
@@ -268,8 +268,13 @@ def _add_deform_parser(sub) -> None:
     )
     dfm.add_argument("model", metavar="MODEL", help="the model's mesh file")
     dfm.add_argument("cage", metavar="CAGE", help="its closed cage, at rest")
-    dfm.add_argument("deformed", metavar="DEFORMED_CAGE", help="the cage moved: same vertex count and faces as CAGE")
-    dfm.add_argument("-o", "--output", required=True, metavar="OUT", help="where to write the moved model")
+    dfm.add_argument("deformed", nargs="+", metavar="DEFORMED_CAGE",
+                     help="the cage moved: same vertex count and faces as CAGE; several poses (or one USD file "
+                          "with time samples) make an animation, written as USD")
+    dfm.add_argument("-o", "--output", required=True, metavar="OUT",
+                     help="where to write the moved model; .usda/.usdc/.usd: a time-sampled animation, a frame a pose")
+    dfm.add_argument("--fps", type=_positive_float, default=None, metavar="FPS",
+                     help="frames per second of a USD animation (default USD's 24)")
     dfm.add_argument("--method", choices=Choices(_methods), default="mvc", metavar="METHOD",
                      help="mean value (mvc, default) or Green coordinates: one of %(choices)s")
     dfm.add_argument("--allow-outside", action="store_true",
@@ -284,9 +289,17 @@ def _deform(args) -> int:
     try:
         _quiet_warp()
         from .deform import OUTSIDE_HINT, deform_files
+        from .mesh import USD_FORMATS
 
-        summary = deform_files(args.model, args.cage, args.deformed, args.output, method=args.method,
-                               device=args.device, outside="allow" if args.allow_outside else "raise")
+        outside = "allow" if args.allow_outside else "raise"
+        if len(args.deformed) > 1 or os.path.splitext(args.output)[1].lower() in USD_FORMATS:
+            from .animate import animate_files
+
+            summary = animate_files(args.model, args.cage, args.deformed, args.output, method=args.method,
+                                    device=args.device, outside=outside, fps=args.fps)
+        else:
+            summary = deform_files(args.model, args.cage, args.deformed[0], args.output, method=args.method,
+                                   device=args.device, outside=outside)
     except InputError as exc:  # bad input, or an unknown device
         message = str(exc).splitlines()[0].replace(OUTSIDE_HINT, "pass --allow-outside to bind them anyway")
         return _fail(message, EXIT_USAGE)

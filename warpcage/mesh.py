@@ -17,7 +17,8 @@ import numpy as np
 from .geometry import bbox_diagonal, face_cross, signed_volume
 from .topology import is_closed_oriented
 
-WRITE_FORMATS = (".obj", ".ply", ".stl", ".off")
+WRITE_FORMATS = (".obj", ".ply", ".stl", ".off", ".usda", ".usdc", ".usd")
+USD_FORMATS = (".usd", ".usda", ".usdc")  # read and written by warpcage.usd (usd-core, optional)
 
 
 class InputError(ValueError):
@@ -96,6 +97,8 @@ def load_mesh(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
         raise InputError(f"input file is not readable: {path}")
     if os.path.getsize(path) == 0:
         raise InputError(f"input file is empty: {path}")
+    if os.path.splitext(path)[1].lower() in USD_FORMATS:
+        return _load_usd(path)
     try:
         check_mesh_file(path)
     except FileProblem as problem:
@@ -123,6 +126,17 @@ def load_mesh(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
     if F.min() < 0 or F.max() >= len(V):
         raise InputError(f"could not read a mesh from {path}: face indices out of range: found "
                          f"{int(F.min())}..{int(F.max())} with {len(V)} vertices")
+    return V, F
+
+
+def _load_usd(path: str) -> tuple[np.ndarray, np.ndarray]:
+    """Every ``UsdGeom.Mesh`` of a USD file in world space (:func:`warpcage.usd.read_usd`)."""
+    from .usd import UsdProblem, read_usd
+
+    try:
+        V, F, _ = read_usd(path)
+    except UsdProblem as problem:
+        raise InputError(f"could not read a mesh from {path}: {problem}") from None
     return V, F
 
 
@@ -412,8 +426,12 @@ def distinct_rows(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return leaders[by_index].astype(np.int64), inverse
 
 
-def save_mesh(path: str | os.PathLike, V, F) -> None:
-    """Write ``(V, F)`` atomically, format chosen by the extension (.obj, .ply, .stl, .off).
+def save_mesh(path: str | os.PathLike, V, F, *, units_from: str | os.PathLike | None = None) -> None:
+    """Write ``(V, F)`` atomically, format chosen by the extension (.obj, .ply, .stl, .off, and
+    .usda, .usdc, .usd as one ``UsdGeom.Mesh`` when usd-core is installed).
+
+    ``units_from``: a USD file whose up axis and meters per unit a USD output copies (the model's,
+    say); other files, or None, author neither.
 
     The mesh goes to a temporary file in the target folder, which is then renamed over ``path``:
     a failure never leaves a partial file, and never clobbers an existing one.
@@ -434,6 +452,8 @@ def save_mesh(path: str | os.PathLike, V, F) -> None:
     F = np.asarray(F, dtype=np.int64)
 
     def encode() -> bytes:
+        if ext in USD_FORMATS:
+            return _usd_bytes(V, F, ext, units_from)
         if ext == ".ply":
             return _ply_bytes(V, F)  # trimesh's PLY writer rounds vertices to float32
         # digits=17 keeps OBJ/OFF coordinates exact, so the written cage is the verified one.
@@ -441,6 +461,16 @@ def save_mesh(path: str | os.PathLike, V, F) -> None:
         return _as_bytes(trimesh.Trimesh(V, F, process=False).export(file_type=ext[1:], **kwargs))
 
     atomic_write(path, encode)
+
+
+def _usd_bytes(V: np.ndarray, F: np.ndarray, ext: str, units_from) -> bytes:
+    from .usd import UsdProblem, stage_units, usd_bytes
+
+    try:
+        is_usd = units_from is not None and os.path.splitext(os.fspath(units_from))[1].lower() in USD_FORMATS
+        return usd_bytes(V, F, stage_units(units_from) if is_usd else None, ext)
+    except UsdProblem as problem:
+        raise InputError(str(problem)) from None
 
 
 def atomic_write(path: str | os.PathLike, encode) -> None:
@@ -475,6 +505,13 @@ def check_output_path(path: str | os.PathLike, input_path: str | os.PathLike | N
     ext = os.path.splitext(path)[1].lower()
     if ext not in WRITE_FORMATS:
         raise InputError(f"unknown output format '{ext or path}': use one of {', '.join(WRITE_FORMATS)}")
+    if ext in USD_FORMATS:
+        from .usd import UsdProblem, require
+
+        try:
+            require()
+        except UsdProblem as problem:
+            raise InputError(str(problem)) from None
     check_writable(path, [] if input_path is None else [input_path])
 
 
