@@ -15,9 +15,13 @@ run on the CPU, so on a machine without a GPU every test runs exactly once, on t
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import os
 from pathlib import Path
+
+if importlib.util.find_spec("bpy") is not None:  # Blender before pymeshlab (tests/blender_env.py says why)
+    import blender_env  # noqa: F401
 
 import pytest
 import warp as wp

@@ -6,18 +6,14 @@ virtual environment and runs ``pytest -k blender`` there)."""
 from __future__ import annotations
 
 import importlib.util
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-# Blender's user folders in a temporary place, set before bpy starts: the add-on is installed there.
-_USER = tempfile.mkdtemp(prefix="warpcage-blender-")
-os.environ.setdefault("BLENDER_USER_SCRIPTS", os.path.join(_USER, "scripts"))
-os.environ.setdefault("BLENDER_USER_RESOURCES", os.path.join(_USER, "resources"))
-bpy = pytest.importorskip("bpy", reason="bpy (Blender as a Python module) is not installed")
+pytest.importorskip("bpy", reason="bpy (Blender as a Python module) is not installed")
+import blender_env  # noqa: E402,F401  (Blender's user folders in a temporary place; see tests/conftest.py)
+import bpy  # noqa: E402
 
 import warpcage  # noqa: E402
 from warpcage.audit import audit_cage  # noqa: E402
