@@ -192,3 +192,34 @@ def test_blender_operator_defaults_come_from_warpcage_options(addon):
     assert properties["weights"].default == BY_NAME["weights"].default
     assert [item.identifier for item in properties["strategy"].enum_items] == list(BY_NAME["strategy"].choices)
     assert properties["strategy"].default == BY_NAME["strategy"].default
+
+
+def test_blender_readme_example_runs(spot):
+    import re
+
+    block = re.search(r"<!-- blender example -->\s*```python\n(.*?)```", (REPO / "README.md").read_text(), re.S)
+    assert block, "the README's Blender example is missing"
+    scope = {}
+    exec(compile(block.group(1), "README.md", "exec"), scope)
+    cage = scope["cage"]
+    assert cage.parent == spot[0] and len(cage.data.vertices) > 100
+    assert spot[0].data.shape_keys.key_blocks.keys() == ["Basis", "warpcage"]
+
+
+def test_blender_saved_file_binds_again_when_opened(spot, tmp_path):
+    obj, V, F = spot
+    assert bpy.ops.object.warpcage_cage(vertices=100, bind="WARPCAGE", parent=False) == {"FINISHED"}
+    rest_V, cage_F = _cage_arrays(bpy.data.objects["spot.cage"])
+    path = str(tmp_path / "bound.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    bpy.ops.wm.open_mainfile(filepath=path)  # the binding in memory is gone; the file keeps what rebinds it
+    obj, cage = bpy.data.objects["spot"], bpy.data.objects["spot.cage"]
+    k = int(np.argmin(rest_V[:, 0]))
+    cage.data.vertices[k].co.x -= 0.1
+    cage.data.update()
+    bpy.context.view_layer.update()
+    moved_V = rest_V.copy()
+    moved_V[k, 0] -= 0.1  # the cage is not parented: its object space is the world
+    expected = warpcage.deform(warpcage.bind(V, rest_V, cage_F), moved_V)
+    assert np.abs(_evaluated_world(obj) - expected).max() < 1e-4 * _diagonal(V)
+    assert np.abs(_evaluated_world(obj) - V).max() > 1e-3 * _diagonal(V)

@@ -223,3 +223,14 @@ def test_the_readme_usd_example_runs(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     exec(compile(block.group(1), "README.md", "exec"), {})
     assert (tmp_path / "cage.usda").exists()
+
+
+def test_usd_imports_no_other_module_and_pxr_only_when_used():
+    import ast
+
+    tree = ast.parse((REPO / "warpcage" / "usd.py").read_text())
+    top = [n for n in tree.body if isinstance(n, (ast.Import, ast.ImportFrom))]
+    names = {a.name for n in top for a in n.names} | {n.module for n in top if isinstance(n, ast.ImportFrom)}
+    assert not any(name and (name.startswith("pxr") or name.startswith("warpcage")) for name in names), names
+    inner = [n for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and (n.level or n.module == "warpcage")]
+    assert inner == []
