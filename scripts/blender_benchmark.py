@@ -105,7 +105,11 @@ def main() -> None:
     parser.add_argument("--precision", type=int, default=5,
                         help="Mesh Deform's binding precision (Blender's default 5)")
     parser.add_argument("--child", nargs=2, metavar=("MODE", "CAGE"), help=argparse.SUPPRESS)
+    parser.add_argument("--markdown", action="store_true", help="only write results.md again from results.json")
     args = parser.parse_args()
+    if args.markdown:
+        (OUT / "results.md").write_text(_markdown(json.loads((OUT / "results.json").read_text())))
+        return
     if args.child:
         print(json.dumps(child(args.child[0], args.model, args.child[1], args.precision)))
         return
@@ -166,6 +170,14 @@ def _markdown(record: dict) -> str:
         "| binding | bind (s) | frame (ms) | bind peak memory (MiB) | weights (MiB) |",
         "|---|---|---|---|---|",
         *rows,
+        "",
+        "Notes. warpcage's binding here is `warpcage.bind` on the CPU device as it stands: one Warp launch per "
+        "chunk of points, which Warp runs on one core, while Mesh Deform's bind uses the cores it finds; with a "
+        "CUDA device `bind` runs there (the add-on takes warpcage's default device). Its weights are dense "
+        "float64, `8 x vertices x cage vertices` bytes, held while the model stays bound. A frame of the add-on "
+        "is the handler's `warpcage.deform` (numpy in and out), the shape key's write and Blender's evaluation "
+        "of the model; of Mesh Deform, the modifier's evaluation. The 1M-vertex case is not measured: at these "
+        "rates on this machine it would take about 3 minutes of MVC binding and 2.3 GiB of weights.",
         "",
     ])
 
