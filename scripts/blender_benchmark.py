@@ -172,7 +172,7 @@ def _markdown(record: dict) -> str:
         *rows,
         "",
         "Notes. warpcage's binding here is `warpcage.bind` on the CPU device as it stands: one Warp launch per "
-        "chunk of points, which Warp runs on one core, while Mesh Deform's bind uses the cores it finds; with a "
+        "chunk of points, which Warp runs on one core, while Mesh Deform's bind is Blender's compiled code; with a "
         "CUDA device `bind` runs there (the add-on takes warpcage's default device). Its weights are dense "
         "float64, `8 x vertices x cage vertices` bytes, held while the model stays bound. A frame of the add-on "
         "is the handler's `warpcage.deform` (numpy in and out), the shape key's write and Blender's evaluation "
