@@ -6,6 +6,7 @@ virtual environment and runs ``pytest -k blender`` there)."""
 from __future__ import annotations
 
 import importlib.util
+import os
 from pathlib import Path
 
 import numpy as np
@@ -223,3 +224,24 @@ def test_blender_saved_file_binds_again_when_opened(spot, tmp_path):
     expected = warpcage.deform(warpcage.bind(V, rest_V, cage_F), moved_V)
     assert np.abs(_evaluated_world(obj) - expected).max() < 1e-4 * _diagonal(V)
     assert np.abs(_evaluated_world(obj) - V).max() > 1e-3 * _diagonal(V)
+
+
+def test_blender_zip_installs_as_an_extension_too(tmp_path):
+    """The same zip, installed as Blender 4.2+ installs extensions (blender_manifest.toml), in a fresh Blender."""
+    import subprocess
+    import sys
+
+    zip_path = _load_script("build_blender_addon").build(tmp_path / "warpcage_blender.zip")
+    script = (
+        "import bpy\n"
+        f"r = bpy.ops.extensions.package_install_files(filepath={str(zip_path)!r}, repo='user_default', "
+        "enable_on_install=True)\n"
+        "print(r, 'bl_ext.user_default.warpcage_blender' in bpy.context.preferences.addons.keys(), "
+        "hasattr(bpy.ops.object, 'warpcage_cage') and bpy.ops.object.warpcage_cage.poll())\n"
+    )
+    env = {**os.environ, "BLENDER_USER_RESOURCES": str(tmp_path / "resources"),
+           "BLENDER_USER_SCRIPTS": str(tmp_path / "scripts")}
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=env, cwd=tmp_path,
+                          timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip().splitlines()[-1] == "{'FINISHED'} True True", done.stdout
