@@ -245,3 +245,20 @@ def test_blender_zip_installs_as_an_extension_too(tmp_path):
                           timeout=300)
     assert done.returncode == 0, done.stderr
     assert done.stdout.strip().splitlines()[-1] == "{'FINISHED'} True True", done.stdout
+
+
+def test_blender_binding_goes_in_parts_with_progress(spot, monkeypatch):
+    """A model bound in parts (a small CHUNK here) moves exactly as when bound at once; progress is told."""
+    from warpcage_blender import binding
+
+    obj, V, F = spot
+    assert bpy.ops.object.warpcage_cage(vertices=100, bind="NONE", parent=False) == {"FINISHED"}
+    cage = bpy.data.objects["spot.cage"]
+    monkeypatch.setattr(binding, "CHUNK", 1000)
+    steps = []
+    bound = binding.bind_object(obj, cage, "mvc", progress=lambda done, total: steps.append((done, total)))
+    assert len(bound.parts) == 3 and steps == [(1000, len(V)), (2000, len(V)), (len(V), len(V))]
+    rest_V, cage_F = _cage_arrays(cage)
+    moved_V = rest_V * [1.0, 1.2, 0.9]
+    expected = warpcage.deform(warpcage.bind(V, rest_V, cage_F), moved_V)
+    assert np.abs(bound.deform(moved_V) - expected).max() < 1e-12 * _diagonal(V)

@@ -7,9 +7,9 @@ After every depsgraph update and frame change, :func:`update` reads the cage's e
 back in the model's space, into the shape key: the base mesh stays the rest pose, and no driver is
 involved.
 
-The bindings live in memory; the model keeps the cage's name and the coordinates in custom
-properties, and the cage its rest vertices, so that a saved file is bound again on first use after
-it is opened.
+Binding goes :data:`CHUNK` vertices at a time, for the progress shown. The bindings live in memory;
+the model keeps the cage's name and the coordinates in custom properties, and the cage its rest
+vertices, so that a saved file is bound again on first use after it is opened.
 """
 
 from __future__ import annotations
@@ -30,13 +30,30 @@ REST_PROP = "warpcage_rest"  # on the cage: its rest vertices in world space, fl
 
 @dataclass
 class Bound:
-    """One model bound to one cage."""
+    """One model bound to one cage, in parts of at most :data:`CHUNK` vertices (one
+    :class:`warpcage.Binding` each), so that binding can report its progress."""
 
-    binding: object  # warpcage.Binding
+    parts: list  # warpcage.Binding, in the order of the model's vertices
     cage_F: np.ndarray  # (m, 3) the cage's triangles as bound
     last: np.ndarray | None = None  # the cage's world vertices at the last update
 
+    @property
+    def num_cage_vertices(self) -> int:
+        return self.parts[0].num_cage_vertices
 
+    @property
+    def nbytes(self) -> int:
+        """Memory held by the weights, in bytes."""
+        return sum(part.nbytes for part in self.parts)
+
+    def deform(self, cage_V: np.ndarray) -> np.ndarray:
+        """The model's vertices (n, 3) moved by the cage's vertices ``cage_V`` (c, 3), world space."""
+        import warpcage
+
+        return np.concatenate([warpcage.deform(part, cage_V) for part in self.parts])
+
+
+CHUNK = 16384  # model vertices bound per call of warpcage.bind: the steps of the progress shown
 _BOUND: dict[str, Bound] = {}  # model object name -> its binding
 _updating = False
 
@@ -53,13 +70,15 @@ def cage_triangles(cage) -> np.ndarray:
     return loops.reshape(-1, 3).astype(np.int64)
 
 
-def bind_object(model, cage, method: str = "mvc", device: str | None = None):
+def bind_object(model, cage, method: str = "mvc", device: str | None = None, progress=None) -> Bound:
     """Bind ``model``'s vertices to ``cage`` by ``method`` (``"mvc"`` or ``"green"``) and add the
     shape key that carries the deformation.
 
+    ``progress(done, total)``, if given, is called after each part of :data:`CHUNK` vertices.
+
     Returns
     -------
-    warpcage.Binding
+    Bound
 
     Raises
     ------
@@ -67,7 +86,7 @@ def bind_object(model, cage, method: str = "mvc", device: str | None = None):
         An open cage, model vertices outside the cage, ...
     """
     rest_cage = to_world(mesh_vertices(cage.data), world_matrix(cage))
-    binding = _bind(model, rest_cage, cage_triangles(cage), method, device)
+    bound = _bind(model, rest_cage, cage_triangles(cage), method, device, progress)
     cage[REST_PROP] = rest_cage.ravel().tolist()
     model[CAGE_PROP] = cage.name
     model[METHOD_PROP] = method
@@ -75,10 +94,10 @@ def bind_object(model, cage, method: str = "mvc", device: str | None = None):
         model.shape_key_add(name="Basis", from_mix=False)
     key = model.data.shape_keys.key_blocks.get(KEY) or model.shape_key_add(name=KEY, from_mix=False)
     key.value = 1.0
-    return binding
+    return bound
 
 
-def _bind(model, rest_cage: np.ndarray, cage_F: np.ndarray, method: str, device) -> object:
+def _bind(model, rest_cage: np.ndarray, cage_F: np.ndarray, method: str, device, progress=None) -> Bound:
     import warpcage
 
     keys = model.data.shape_keys
@@ -86,9 +105,19 @@ def _bind(model, rest_cage: np.ndarray, cage_F: np.ndarray, method: str, device)
     co = np.empty(len(basis) * 3, dtype=np.float32)
     basis.foreach_get("co", co)
     rest_model = to_world(co.reshape(-1, 3).astype(np.float64), world_matrix(model))
-    binding = warpcage.bind(rest_model, rest_cage, cage_F, method=method, device=device)
-    _BOUND[model.name] = Bound(binding, cage_F, rest_cage)
-    return binding
+    parts, outside = [], 0
+    for start in range(0, len(rest_model), CHUNK):
+        part = warpcage.bind(rest_model[start:start + CHUNK], rest_cage, cage_F, method=method, device=device,
+                             outside="allow")
+        parts.append(part)
+        outside += len(part.outside)
+        if progress is not None:
+            progress(min(start + CHUNK, len(rest_model)), len(rest_model))
+    if outside:
+        raise warpcage.InputError(f"{outside} of {len(rest_model)} vertices of {model.name} lie outside the cage "
+                                  "(generalized winding number below 1/2)")
+    bound = _BOUND[model.name] = Bound(parts, cage_F, rest_cage)
+    return bound
 
 
 def unbind_object(model) -> None:
@@ -117,8 +146,6 @@ def update(scene, depsgraph=None) -> int:
     global _updating
     if _updating:
         return 0
-    import warpcage
-
     _updating = True
     moved = 0
     try:
@@ -131,9 +158,9 @@ def update(scene, depsgraph=None) -> int:
             P = evaluated_vertices(cage, depsgraph)
             if bound.last is not None and P.shape == bound.last.shape and np.array_equal(P, bound.last):
                 continue
-            if P.shape != (bound.binding.num_cage_vertices, 3):
+            if P.shape != (bound.num_cage_vertices, 3):
                 continue  # the cage's vertices were added or removed: no longer the bound cage
-            world = warpcage.deform(bound.binding, P)
+            world = bound.deform(P)
             local = to_local(world, world_matrix(model)).astype(np.float32)
             model.data.shape_keys.key_blocks[KEY].data.foreach_set("co", local.ravel())
             model.data.update()

@@ -140,10 +140,15 @@ class WARPCAGE_OT_cage(bpy.types.Operator):
         if self.bind == "WARPCAGE":
             import warpcage
 
+            wm = context.window_manager
+            wm.progress_begin(0, 100)
             try:
-                binding.bind_object(model, cage, self.coordinates)
+                binding.bind_object(model, cage, self.coordinates,
+                                    progress=lambda done, total: wm.progress_update(int(100 * done / total)))
             except (warpcage.InputError, ValueError) as exc:
                 return f"{model.name} not bound: {str(exc).splitlines()[0]}"
+            finally:
+                wm.progress_end()
         return None
 
 
