@@ -177,7 +177,9 @@ def _markdown(record: dict) -> str:
         "float64, `8 x vertices x cage vertices` bytes, held while the model stays bound. A frame of the add-on "
         "is the handler's `warpcage.deform` (numpy in and out), the shape key's write and Blender's evaluation "
         "of the model; of Mesh Deform, the modifier's evaluation. The 1M-vertex case is not measured: at these "
-        "rates on this machine it would take about 3 minutes of MVC binding and 2.3 GiB of weights.",
+        "rates on this machine it would take about 2.5 to 3 minutes of MVC binding and 2.3 GiB of weights. "
+        "The machine is shared and its load varies: an earlier run of the same code but for the parts gave "
+        "25.1 s against 12.6 s, 314 ms against 292 ms a frame; read the ratios, not the seconds.",
         "",
     ])
 
