@@ -15,6 +15,7 @@ as USD's ``point3f`` (float32), the schema's type: a cage's float64 vertices are
 from __future__ import annotations
 
 import os
+import re
 import tempfile
 from dataclasses import dataclass
 
@@ -72,15 +73,20 @@ def _open(path: str):
     try:
         stage = Usd.Stage.Open(os.fspath(path))
     except Exception as exc:  # pxr raises Tf.ErrorException with a multi-line message
-        raise UsdProblem(f"not a readable USD file ({_first_line(exc)})") from None
+        raise UsdProblem(f"not a readable USD file (USD: {_reason(exc)})") from None
     if stage is None:
         raise UsdProblem("not a readable USD file")
     return stage
 
 
-def _first_line(exc: Exception) -> str:
+def _reason(exc: Exception) -> str:
+    """USD's message of ``exc`` without its source location and file name: "Failed to open layer"."""
     lines = [line.strip() for line in str(exc).splitlines() if line.strip()]
-    return lines[-1] if lines else type(exc).__name__
+    if not lines:
+        return type(exc).__name__
+    quoted = re.search(r"'([^']*)'\s*$", lines[-1])
+    text = quoted.group(1) if quoted else lines[-1]
+    return re.sub(r"\s*@[^@]*@", "", text).strip() or type(exc).__name__
 
 
 def stage_units(path: str | os.PathLike) -> StageUnits:
