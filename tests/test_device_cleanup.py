@@ -186,3 +186,27 @@ def test_device_cleanup_errors_are_the_host_errors(case, message, device):
     with pytest.raises(InputError) as on:
         clean_device_mesh(*device_arrays(*on_device(V, F, device)))
     assert message in str(host.value) and str(on.value) == str(host.value)
+
+
+def test_generate_cage_from_device_arrays_is_the_numpy_run(device, models_dir, monkeypatch):
+    """``wp.array`` input is cleaned on its device and stays there; the cage and the report's input
+    are those of the host clean-up's run (numpy input, cleaned on the host below the size from which
+    the device cleans it too)."""
+    import warpcage.pipeline
+    from warpcage import generate_cage
+
+    monkeypatch.setattr(warpcage.pipeline, "DEVICE_CLEANUP_FACES", 10**9)
+    V, F = with_defects(*load_mesh(models_dir / "spot.ply"), seed=7, degenerate=False)
+    host = generate_cage(V, F, vertices=200, device=device)
+    dV, dF = on_device(V, F, device)
+    on = generate_cage(dV, dF, vertices=200, device=device)
+    assert isinstance(on.V, wp.array) and on.V.device == wp.get_device(device)
+    assert on.report.input == host.report.input and on.report.input["merged_vertices"] > 0
+    assert on.valid == host.valid
+    for a, b in zip(on.numpy(), host.numpy()):
+        np.testing.assert_array_equal(a, b)
+    monkeypatch.setattr(warpcage.pipeline, "DEVICE_CLEANUP_FACES", 0)  # numpy input, cleaned on the device
+    uploaded = generate_cage(V, F, vertices=200, device=device)
+    assert uploaded.report.input == host.report.input
+    for a, b in zip(uploaded.numpy(), host.numpy()):
+        np.testing.assert_array_equal(a, b)

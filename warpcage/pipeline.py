@@ -17,7 +17,8 @@ from .device import as_numpy_F, as_numpy_V, device_mesh, vec3d_array, vec3i_arra
 from .flips import remove_slivers
 from .geometry import bbox_diagonal, smallest_angles, unit_frame
 from .kernels.quality import MIN_ANGLE_DEGREES
-from .mesh import clean_mesh, closed_cage, mesh_arrays
+from .device_cleanup import clean_device_mesh, device_arrays, to_unit_frame
+from .mesh import check_arrays, clean_mesh, closed_cage, mesh_arrays
 from .offset import offset_cage, shorten_offsets, untangle
 from .options import DEFAULTS, OPTIONS, CageOptions, check_options
 from .queries import faces_hitting
@@ -28,12 +29,14 @@ from .envelope import cage_edge_length
 from .starts import THIN_AREA, THIN_EDGE_FRACTION, envelope_start, paper_start, plan
 from .thickness import thin_fraction
 from .tighten import tighten_envelope, tighten_outliers
+from .transfers import download
 from .verify import model_facts, verify_cage
 
 MAX_REPORTED_LOCATIONS = 200
 HOPELESS_CROSSING = 0.25  # an offset cage crossing the model on more of its faces is given up (if a start is left)
 HOPELESS_MIN_FACES = 1000  # ... when it has at least this many faces (small cages cross a lot and still finish)
 SHORT_PATIENCE = 5  # step 3 of a start with another after it stops after this many iterations without progress
+DEVICE_CLEANUP_FACES = 100_000  # numpy input of this many faces is cleaned on the run's device (uploaded once)
 HULL_SECONDS = 60.0  # the hull's shrinking stops after this long unless the user's time limit says otherwise
 
 
@@ -153,7 +156,7 @@ def generate_cage(
         V, F = mesh_arrays(V, F)  # a trimesh.Trimesh given as V holds both
         device_input = isinstance(V, wp.array)
         report = Report(options=o.report(), device=o.device, warp_version=wp.config.version)
-        model_V, model_F, cleanup = clean_mesh(as_numpy_V(V), as_numpy_F(F))
+        points, tris, model_V, model_F, cleanup = _clean(V, F, o.device)
         given = None if o.initial_cage is None else closed_cage(as_numpy_V(o.initial_cage[0]),
                                                                  as_numpy_F(o.initial_cage[1]))
         report.input = {"vertices": len(model_V), "faces": len(model_F), "bbox_diagonal": bbox_diagonal(model_V),
@@ -163,13 +166,15 @@ def generate_cage(
         # the origin); the cage goes back to the model's frame at the end
         input_V, (centre, scale) = model_V, unit_frame(model_V)
         model_V = (model_V - centre) / scale
+        if points is not None:  # cleaned on the device: its unit-frame copy made there, bit for bit the same
+            points = to_unit_frame(points, centre, scale)
         cleanup.volume, cleanup.area = cleanup.volume / scale ** 3, cleanup.area / scale ** 2
         if given is not None:
             given = ((given[0] - centre) / scale, given[1])
 
     with wp.ScopedDevice(o.device):
         with watch.stage("bvh"):
-            model = device_mesh(model_V, model_F, winding=True)
+            model = device_mesh(model_V if points is None else points, model_F if tris is None else tris, winding=True)
             model.signed = cleanup.closed  # an open model has no inside: only its distance counts
             facts = model_facts(model_V, model_F, closed=cleanup.closed, volume=cleanup.volume)
             report.input["components"] = facts.components
@@ -182,6 +187,24 @@ def generate_cage(
 
     _fill_report(report, kept, input_V, watch)
     return CageResult(out_V, out_F, kept.check.valid, report)
+
+
+def _clean(V, F, device: str):
+    """The model cleaned: on the run's device (:func:`warpcage.device_cleanup.clean_device_mesh`)
+    for ``wp.array`` input there and for numpy input of ``DEVICE_CLEANUP_FACES`` faces or more
+    (uploaded once; the same result, and faster from that size on the CPU too), else on the host
+    (:func:`warpcage.mesh.clean_mesh`). Returns the device's ``points`` and ``tris`` (None from the
+    host), the host's ``V`` and ``F`` (downloaded once each from the device), and the record."""
+    on = wp.get_device(device)
+    arrays = device_arrays(V, F) if isinstance(V, wp.array) and V.device == on else None
+    numpy_input = not isinstance(V, wp.array) and not isinstance(F, wp.array)
+    if arrays is None and numpy_input and np.size(F) >= 3 * DEVICE_CLEANUP_FACES:
+        V, F = check_arrays(V, F)
+        arrays = vec3d_array(V, on), vec3i_array(F.astype(np.int32), on)
+    if arrays is None:
+        return None, None, *clean_mesh(as_numpy_V(V), as_numpy_F(F))
+    points, tris, cleanup = clean_device_mesh(*arrays)
+    return points, tris, download(points), download(tris).astype(np.int64), cleanup
 
 
 @dataclass
