@@ -176,6 +176,9 @@ def count_unpaired_edges(keys: wp.array(dtype=wp.int64), count: int, base: wp.in
             return
     a = key / base
     b = key - a * base
+    if a == b:  # a face with a repeated vertex: its edge (a, a) is its own reverse
+        wp.atomic_add(out_count, 0, 1)
+        return
     reverse = b * base + a
     low = int(0)
     high = count

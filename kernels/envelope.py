@@ -1,4 +1,6 @@
-"""Kernels of the envelope start: the unsigned distance to the model at grid points.
+"""Kernels of the envelope start: the unsigned distance to the model at grid points, and the
+steps that make the marching-cubes level set a shell on the device: keys and run flags for welding
+coincident vertices, and the boxes and faces of its connected components for keeping the outer sheets.
 
 The distance is taken from the model's float32 BVH (``wp.Mesh``): the envelope is only a start,
 every decision of validity is made later, in float64, against the model itself.
@@ -29,3 +31,103 @@ def unsigned_distance(
         out_distance[i] = wp.min(wp.length(nearest - p), max_distance)
     else:
         out_distance[i] = max_distance
+
+
+@wp.func
+def byte_swapped(x: wp.uint64) -> wp.uint64:
+    """``x`` with its eight bytes in reverse order: the unsigned order of the result is the order
+    in which ``memcmp`` sorts ``x``'s little-endian bytes."""
+    out = wp.uint64(0)
+    for k in range(8):
+        out = (out << wp.uint64(8)) | ((x >> wp.uint64(8 * k)) & wp.uint64(255))
+    return out
+
+
+@wp.kernel
+def byte_order_keys(
+    bits: wp.array2d(dtype=wp.uint64),
+    order: wp.array(dtype=wp.int32),
+    axis: int,
+    out_keys: wp.array(dtype=wp.uint64),
+    out_values: wp.array(dtype=wp.int32),
+):
+    """One pass of the sort of float64 rows ``(n, 3)`` (seen as their bits) by their bytes, as
+    ``np.unique`` sorts rows viewed as raw bytes: the key of coordinate ``axis`` of row ``order[i]``."""
+    i = wp.tid()
+    out_keys[i] = byte_swapped(bits[order[i], axis])
+    out_values[i] = order[i]
+
+
+@wp.kernel
+def bit_run_starts(bits: wp.array2d(dtype=wp.uint64), order: wp.array(dtype=wp.int32),
+                   out_starts: wp.array(dtype=wp.int32)):
+    """1 where sorted row ``i`` differs in any bit from sorted row ``i - 1`` (and at 0), else 0."""
+    i = wp.tid()
+    start = 1
+    if i > 0:
+        a = order[i]
+        b = order[i - 1]
+        if bits[a, 0] == bits[b, 0] and bits[a, 1] == bits[b, 1] and bits[a, 2] == bits[b, 2]:
+            start = 0
+    out_starts[i] = start
+
+
+@wp.kernel
+def component_roots(parent: wp.array(dtype=wp.int32), used: wp.array(dtype=wp.int32),
+                    out_is_root: wp.array(dtype=wp.int32)):
+    """1 for a vertex that a face uses and that is its component's label (its least vertex), else 0."""
+    i = wp.tid()
+    out_is_root[i] = wp.where(parent[i] == i and used[i] == 1, 1, 0)
+
+
+@wp.kernel
+def component_boxes(
+    points: wp.array(dtype=wp.vec3d),
+    tris: wp.array(dtype=wp.vec3i),
+    parent: wp.array(dtype=wp.int32),
+    rank: wp.array(dtype=wp.int32),
+    out_low: wp.array2d(dtype=wp.float64),
+    out_high: wp.array2d(dtype=wp.float64),
+    out_first_face: wp.array(dtype=wp.int32),
+):
+    """Per component (``rank[label] - 1``: components in the order of their labels) the box of its
+    faces' corners (``out_low``/``out_high`` start at +inf/-inf) and its first face (``out_first_face``
+    starts at the int32 maximum); min and max do not depend on the order of the atomic updates."""
+    f = wp.tid()
+    t = tris[f]
+    c = rank[parent[t[0]]] - 1
+    wp.atomic_min(out_first_face, c, f)
+    for k in range(3):
+        p = points[t[k]]
+        for axis in range(3):
+            wp.atomic_min(out_low, c, axis, p[axis])
+            wp.atomic_max(out_high, c, axis, p[axis])
+
+
+@wp.kernel
+def first_corners(points: wp.array(dtype=wp.vec3d), tris: wp.array(dtype=wp.vec3i),
+                  faces: wp.array(dtype=wp.int32), out_points: wp.array(dtype=wp.vec3d)):
+    """The first corner of face ``faces[i]``."""
+    i = wp.tid()
+    out_points[i] = points[tris[faces[i]][0]]
+
+
+@wp.kernel
+def faces_of_component(tris: wp.array(dtype=wp.vec3i), parent: wp.array(dtype=wp.int32),
+                       rank: wp.array(dtype=wp.int32), component: int, out_keep: wp.array(dtype=wp.int32)):
+    """``out_keep[f]`` 1 for the faces of component ``component``, else 0."""
+    f = wp.tid()
+    out_keep[f] = wp.where(rank[parent[tris[f][0]]] - 1 == component, 1, 0)
+
+
+@wp.kernel
+def faces_in_components(
+    tris: wp.array(dtype=wp.vec3i),
+    parent: wp.array(dtype=wp.int32),
+    rank: wp.array(dtype=wp.int32),
+    chosen: wp.array(dtype=wp.int32),
+    out_keep: wp.array(dtype=wp.int32),
+):
+    """``out_keep[f]`` = ``chosen[c]`` for face ``f`` of component ``c``."""
+    f = wp.tid()
+    out_keep[f] = chosen[rank[parent[tris[f][0]]] - 1]

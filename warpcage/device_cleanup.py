@@ -86,7 +86,7 @@ def clean_device_mesh(V: wp.array, F: wp.array) -> tuple[wp.array, wp.array, Cle
     diag = float(np.linalg.norm(high - low))
     if diag == 0.0:
         raise InputError("all vertices coincide: the mesh has no extent")
-    tris = _renumbered(F, inverse)
+    tris = renumber_faces(F, inverse)
     topo_degenerate = F.shape[0] - tris.shape[0]
     unique = _distinct_faces(tris, points.shape[0])
     record.duplicate_faces = tris.shape[0] - unique.shape[0]
@@ -101,10 +101,10 @@ def clean_device_mesh(V: wp.array, F: wp.array) -> tuple[wp.array, wp.array, Cle
     record.degenerate_faces = topo_degenerate + zero_area
     if tris.shape[0] == 0:
         raise InputError("every face is degenerate (zero area)")
-    points, tris, record.unreferenced_vertices = _drop_unreferenced(points, tris)
+    points, tris, record.unreferenced_vertices = drop_unreferenced(points, tris)
     record.closed = is_closed_device(tris, points.shape[0]) if zero_area else closed
     if record.closed:
-        record.volume = volume if not zero_area else _signed_volume(points, tris)
+        record.volume = volume if not zero_area else device_signed_volume(points, tris)
     record.area = 0.5 * kept_area
     record.flat = _is_planar(points)
     return points, tris, record
@@ -118,14 +118,9 @@ def to_unit_frame(points: wp.array, centre: np.ndarray, scale: float) -> wp.arra
     return out
 
 
-def point_bounds(points: wp.array) -> tuple[np.ndarray, np.ndarray]:
-    """Per-axis minimum and maximum ``(3,), (3,)`` of ``wp.vec3d`` points (six numbers come back)."""
-    return _bounds(points)
-
-
 def is_closed_device(tris: wp.array, num_vertices: int) -> bool:
-    """:func:`warpcage.topology.is_closed_oriented` for ``wp.vec3i`` faces without a repeated vertex:
-    every directed edge once, and its reverse present."""
+    """:func:`warpcage.topology.is_closed_oriented` for ``wp.vec3i`` faces: no edge from a vertex to
+    itself, every directed edge once, and its reverse present."""
     device, count = tris.device, 3 * tris.shape[0]
     if count == 0:
         return True
@@ -153,8 +148,8 @@ def _check(V: wp.array, F: wp.array) -> None:
         raise InputError(f"face indices out of range: found {int(low)}..{int(high)} with {V.shape[0]} vertices")
 
 
-def _scan(flags: wp.array) -> tuple[wp.array, int]:
-    """Inclusive scan of ``int32`` flags, and their total."""
+def scan_flags(flags: wp.array) -> tuple[wp.array, int]:
+    """Inclusive scan of ``int32`` flags, and their total (one number comes back)."""
     positions = wp.empty_like(flags)
     wp.utils.array_scan(flags, positions, inclusive=True)
     return positions, int(download(positions[flags.shape[0] - 1:])[0]) if flags.shape[0] else 0
@@ -184,7 +179,7 @@ def _distinct_points(V: wp.array) -> tuple[wp.array, wp.array]:
         wp.copy(order, values, count=n)
     starts = wp.empty(n, dtype=wp.int32, device=device)
     wp.launch(point_run_starts, dim=n, inputs=[V, order], outputs=[starts], device=device)
-    runs, count = _scan(starts)
+    runs, count = scan_flags(starts)
     points = wp.empty(count, dtype=wp.vec3d, device=device)
     inverse = wp.empty(n, dtype=wp.int32, device=device)
     wp.launch(scatter_distinct_points, dim=n, inputs=[V, order, starts, runs], outputs=[points, inverse],
@@ -192,20 +187,20 @@ def _distinct_points(V: wp.array) -> tuple[wp.array, wp.array]:
     return points, inverse
 
 
-def _compact(tris: wp.array, keep: wp.array) -> wp.array:
+def compact_faces(tris: wp.array, keep: wp.array) -> wp.array:
     """The faces whose ``keep`` flag is 1, in order."""
-    positions, count = _scan(keep)
+    positions, count = scan_flags(keep)
     out = wp.empty(count, dtype=wp.vec3i, device=tris.device)
     wp.launch(compact_tris, dim=tris.shape[0], inputs=[tris, keep, positions], outputs=[out], device=tris.device)
     return out
 
 
-def _renumbered(F: wp.array, inverse: wp.array) -> wp.array:
+def renumber_faces(F: wp.array, inverse: wp.array) -> wp.array:
     """The faces on the distinct points, less those with a repeated vertex."""
     renumbered = wp.empty_like(F)
     keep = wp.empty(F.shape[0], dtype=wp.int32, device=F.device)
     wp.launch(renumber_corners, dim=F.shape[0], inputs=[F, inverse], outputs=[renumbered, keep], device=F.device)
-    return _compact(renumbered, keep)
+    return compact_faces(renumbered, keep)
 
 
 def _distinct_faces(tris: wp.array, num_vertices: int) -> wp.array:
@@ -224,7 +219,7 @@ def _distinct_faces(tris: wp.array, num_vertices: int) -> wp.array:
         wp.copy(order, values, count=m)
     keep = wp.empty(m, dtype=wp.int32, device=device)
     wp.launch(first_of_equal_faces, dim=m, inputs=[tris, order], outputs=[keep], device=device)
-    return _compact(tris, keep)
+    return compact_faces(tris, keep)
 
 
 def _measures(points: wp.array, tris: wp.array) -> tuple[wp.array, wp.array]:
@@ -244,15 +239,17 @@ def _nonzero_area(tris: wp.array, double_area: wp.array, threshold: float) -> tu
     keep = wp.empty(m, dtype=wp.int32, device=tris.device)
     kept_area = wp.empty(m, dtype=wp.float64, device=tris.device)
     wp.launch(nonzero_area, dim=m, inputs=[double_area, threshold], outputs=[keep, kept_area], device=tris.device)
-    kept = _compact(tris, keep)
+    kept = compact_faces(tris, keep)
     return kept, _sum(kept_area), m - kept.shape[0]
 
 
-def _drop_unreferenced(points: wp.array, tris: wp.array) -> tuple[wp.array, wp.array, int]:
+def drop_unreferenced(points: wp.array, tris: wp.array) -> tuple[wp.array, wp.array, int]:
+    """The points some face refers to, in order, the faces renumbered onto them (in place), and
+    how many points were dropped."""
     device = points.device
     used = wp.zeros(points.shape[0], dtype=wp.int32, device=device)
     wp.launch(mark_corners, dim=tris.shape[0], inputs=[tris], outputs=[used], device=device)
-    positions, count = _scan(used)
+    positions, count = scan_flags(used)
     if count == points.shape[0]:
         return points, tris, 0
     kept = wp.empty(count, dtype=wp.vec3d, device=device)
@@ -261,7 +258,8 @@ def _drop_unreferenced(points: wp.array, tris: wp.array) -> tuple[wp.array, wp.a
     return kept, tris, points.shape[0] - count
 
 
-def _signed_volume(points: wp.array, tris: wp.array) -> float:
+def device_signed_volume(points: wp.array, tris: wp.array) -> float:
+    """:func:`warpcage.geometry.signed_volume` of ``wp.vec3d`` points and ``wp.vec3i`` faces."""
     terms = wp.empty(tris.shape[0], dtype=wp.float64, device=tris.device)
     wp.launch(corner_volumes, dim=tris.shape[0], inputs=[points, tris], outputs=[terms], device=tris.device)
     return _sum(terms) / 6.0

@@ -28,12 +28,19 @@ import numpy as np
 import warp as wp
 import warp.geometry
 
-from .device import DeviceMesh
-from .kernels.envelope import unsigned_distance
+from .device import DeviceMesh, all_indices, vec3d_array, vec3i_array
+from .device_cleanup import (INT32_MAX, compact_faces, device_signed_volume, drop_unreferenced, renumber_faces,
+                             scan_flags)
+from .kernels.cleanup import mark_corners, reverse_tris, scatter_distinct_points
+from .kernels.components import hook_faces, jump_pointers
+from .kernels.envelope import (bit_run_starts, byte_order_keys, component_boxes, component_roots, faces_in_components,
+                               faces_of_component, first_corners, unsigned_distance)
+from .kernels.winding import winding_numbers
 from .launch import launch_rows
-from .geometry import bbox_diagonal, signed_volume, total_area
+from .geometry import bbox_diagonal, total_area
 from .mesh import is_closed
 from .queries import connected_components, exact_winding
+from .transfers import download, upload
 
 CELLS_PER_EDGE = 3.0  # grid cells per target cage edge length
 MIN_CLEARANCE_CELLS = 1.0  # clearance in grid cells: every model point is within sqrt(3)/2 cell of a grid
@@ -75,8 +82,9 @@ def envelope_scale(area: float, extent: np.ndarray, target_vertices: int, widen:
 
 
 def level_set(model: DeviceMesh, lower: np.ndarray, upper: np.ndarray,
-              scale: EnvelopeScale) -> tuple[np.ndarray, np.ndarray]:
-    """Every sheet of ``{x : d(x, model) = clearance}`` in the box ``[lower, upper]``, as ``(V, F)``.
+              scale: EnvelopeScale) -> tuple[wp.array, wp.array]:
+    """Every sheet of ``{x : d(x, model) = clearance}`` in the box ``[lower, upper]``, on the
+    model's device: ``(k,)`` ``wp.vec3`` points and ``(l,)`` ``wp.vec3i`` faces.
 
     ``lower``, ``upper`` : (3,) must lie further than the clearance from the model.
     """
@@ -95,9 +103,7 @@ def level_set(model: DeviceMesh, lower: np.ndarray, upper: np.ndarray,
         distance, int(n[0]), int(n[1]), int(n[2]), lower=wp.vec3(*lower.astype(np.float32)),
         upper=wp.vec3(*upper.astype(np.float32)), threshold=scale.clearance, lipschitz_bound=1.0,
         device=model.device)
-    V = verts.numpy().astype(np.float64)
-    F = indices.numpy().astype(np.int64).reshape(-1, 3)
-    return V, F
+    return verts, vec3i_array(indices)
 
 
 def outer_sheets(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
@@ -142,6 +148,120 @@ def weld_coincident(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarra
     return V[first][used], F.reshape(-1, 3)
 
 
+def shell(verts: wp.array, tris: wp.array) -> tuple[np.ndarray, np.ndarray, int]:
+    """The level set's outward shell, made on its device and downloaded once: coincident vertices
+    welded (:func:`weld_on_device`), the outer sheets kept (:func:`outer_sheets_on_device`), faces
+    flipped if the volume is negative. The same shell as :func:`weld_coincident`,
+    :func:`outer_sheets` and the flip on the host, vertex for vertex.
+
+    Parameters
+    ----------
+    verts : (k,) ``wp.vec3`` array
+    tris : (l,) ``wp.vec3i`` array, on the same device
+
+    Returns
+    -------
+    V : (k', 3) float64 array
+    F : (l', 3) int64 array
+    dropped : number of inner sheets dropped
+    """
+    points, tris = weld_on_device(vec3d_array(verts), tris)
+    points, tris, dropped = outer_sheets_on_device(points, tris)
+    if tris.shape[0] and device_signed_volume(points, tris) < 0:
+        wp.launch(reverse_tris, dim=tris.shape[0], inputs=[tris], device=tris.device)
+    return download(points).reshape(-1, 3), download(tris).reshape(-1, 3).astype(np.int64), dropped
+
+
+def weld_on_device(points: wp.array, tris: wp.array) -> tuple[wp.array, wp.array]:
+    """:func:`weld_coincident` on the device: ``wp.vec3d`` points and ``wp.vec3i`` faces.
+
+    The points are sorted by their bytes (three stable radix sorts of byte-swapped bits, as
+    ``np.unique`` sorts rows of raw bytes), so the welded points come in the host's order.
+    """
+    device, n = points.device, points.shape[0]
+    if n == 0 or tris.shape[0] == 0:
+        return points, tris
+    bits = points.view(wp.float64).view(wp.uint64)  # (n, 3)
+    keys = wp.empty(2 * n, dtype=wp.uint64, device=device)
+    values = wp.empty(2 * n, dtype=wp.int32, device=device)
+    order = all_indices(n, device)
+    for axis in (2, 1, 0):  # least significant first
+        wp.launch(byte_order_keys, dim=n, inputs=[bits, order, axis], outputs=[keys, values], device=device)
+        wp.utils.radix_sort_pairs(keys, values, n)
+        wp.copy(order, values, count=n)
+    starts = wp.empty(n, dtype=wp.int32, device=device)
+    wp.launch(bit_run_starts, dim=n, inputs=[bits, order], outputs=[starts], device=device)
+    runs, count = scan_flags(starts)
+    if count == n:
+        return points, tris
+    welded = wp.empty(count, dtype=wp.vec3d, device=device)
+    inverse = wp.empty(n, dtype=wp.int32, device=device)
+    wp.launch(scatter_distinct_points, dim=n, inputs=[points, order, starts, runs], outputs=[welded, inverse],
+              device=device)
+    welded, tris, _ = drop_unreferenced(welded, renumber_faces(tris, inverse))
+    return welded, tris
+
+
+def outer_sheets_on_device(points: wp.array, tris: wp.array) -> tuple[wp.array, wp.array, int]:
+    """:func:`outer_sheets` on the device: the components that lie inside no other one, tested in
+    the host's order with the host's winding numbers; only the components' boxes, first faces and
+    one winding number per tested pair come back."""
+    device, n, m = points.device, points.shape[0], tris.shape[0]
+    if m == 0:
+        return points, tris, 0
+    parent = _component_labels(tris, n)
+    used = wp.zeros(n, dtype=wp.int32, device=device)
+    wp.launch(mark_corners, dim=m, inputs=[tris], outputs=[used], device=device)
+    is_root = wp.empty(n, dtype=wp.int32, device=device)
+    wp.launch(component_roots, dim=n, inputs=[parent, used], outputs=[is_root], device=device)
+    rank, k = scan_flags(is_root)
+    if k == 1:
+        return points, tris, 0
+    low = wp.full((k, 3), np.inf, dtype=wp.float64, device=device)
+    high = wp.full((k, 3), -np.inf, dtype=wp.float64, device=device)
+    first = wp.full(k, INT32_MAX, dtype=wp.int32, device=device)
+    wp.launch(component_boxes, dim=m, inputs=[points, tris, parent, rank], outputs=[low, high, first], device=device)
+    representatives = wp.empty(k, dtype=wp.vec3d, device=device)
+    wp.launch(first_corners, dim=k, inputs=[points, tris, first], outputs=[representatives], device=device)
+    low, high = download(low), download(high)
+    keep = np.ones(k, dtype=np.int32)
+    flags = wp.empty(m, dtype=wp.int32, device=device)
+    winding = wp.empty(1, dtype=wp.float64, device=device)
+    for i in range(k):
+        for j in range(k):  # only a component whose box holds this one's can hold it
+            if i == j or not (np.all(low[j] <= low[i]) and np.all(high[i] <= high[j])):
+                continue
+            wp.launch(faces_of_component, dim=m, inputs=[tris, parent, rank, j], outputs=[flags], device=device)
+            faces = compact_faces(tris, flags)
+            wp.launch(winding_numbers, dim=1, inputs=[representatives[i:i + 1], points, faces], outputs=[winding],
+                      device=device)
+            if abs(float(download(winding)[0])) >= 0.5:
+                keep[i] = 0
+                break
+    wp.launch(faces_in_components, dim=m, inputs=[tris, parent, rank, upload(keep, wp.int32, device)],
+              outputs=[flags], device=device)
+    points, tris, _ = drop_unreferenced(points, compact_faces(tris, flags))
+    return points, tris, int(k - keep.sum())
+
+
+def _component_labels(tris: wp.array, num_vertices: int) -> wp.array:
+    """Per vertex the least vertex of its component (:func:`warpcage.queries.connected_components`'s
+    labels, from faces on the device)."""
+    device = tris.device
+    parent = all_indices(num_vertices, device)
+    changed = wp.zeros(1, dtype=wp.int32, device=device)
+    while True:
+        changed.zero_()
+        wp.launch(hook_faces, dim=tris.shape[0], inputs=[tris, parent, changed], device=device)
+        if not download(changed)[0]:
+            return parent
+        while True:  # jump until every vertex points at a root
+            changed.zero_()
+            wp.launch(jump_pointers, dim=num_vertices, inputs=[parent, changed], device=device)
+            if not download(changed)[0]:
+                break
+
+
 def envelope(model: DeviceMesh, model_V: np.ndarray, model_F: np.ndarray, target_vertices: int, widen: float = 1.0):
     """A closed, outward, manifold shell around the model, at a clearance set by the cage size.
 
@@ -171,11 +291,7 @@ def envelope(model: DeviceMesh, model_V: np.ndarray, model_F: np.ndarray, target
     # grid planes off the model's bounding planes: an axis-aligned face there would put samples
     # exactly at the clearance, where the level set touches a corner and the sheet pinches
     lower = low - margin - GRID_SHIFT * scale.cell
-    V, F = level_set(model, lower, high + margin, scale)
-    V, F = weld_coincident(V, F)
-    V, F, dropped = outer_sheets(V, F)
-    if signed_volume(V, F) < 0:
-        F = F[:, ::-1].copy()
+    V, F, dropped = shell(*level_set(model, lower, high + margin, scale))
     record = {
         "cell": scale.cell / diag,
         "clearance": scale.clearance / diag,
