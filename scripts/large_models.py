@@ -4,9 +4,17 @@ Each case runs in its own process (so that peak memory is the case's own): load 
 made in memory, not timed), every stage of the pipeline as the report times it, and the peak host
 memory of the process. Writes a JSON file and a Markdown table.
 
+``--input warp`` (the default on a GPU) gives ``generate_cage`` the model as ``wp.array``s already on
+the device (uploaded before the clock starts), as a GPU pipeline holds its data: the clean-up then
+runs on the device (``warpcage.device_cleanup``) and the model stays there. ``--input numpy`` (the
+default on the CPU) gives numpy arrays. Either way, one more process per model times the clean-up
+alone, on the host (``mesh.clean_mesh``) and on the device from ``wp.array``s
+(``device_cleanup.clean_device_mesh``, after one untimed call), and checks that both give the same
+mesh: the JSON's ``cleanup`` rows.
+
 Usage::
 
-    python scripts/large_models.py [--device cpu] [--out docs/benchmarks/large/cpu]
+    python scripts/large_models.py [--device cpu] [--input numpy|warp] [--out docs/benchmarks/large/cpu]
     python scripts/large_models.py --cli [--out docs/benchmarks/large/cli-cpu]
 
 ``--cli`` times ``warpcage generate`` as a user runs it instead: the model written once as binary
@@ -33,7 +41,7 @@ ROOT = Path(__file__).resolve().parents[1]
 CASES = [("igea_x4", 10_000), ("igea_x4", 20_000), ("igea_x16", 10_000), ("igea_x16", 20_000)]
 
 
-def run_case(name: str, vertices: int, device: str) -> dict:
+def run_case(name: str, vertices: int, device: str, given: str = "numpy") -> dict:
     import warp as wp
 
     wp.config.log_level = wp.LOG_WARNING
@@ -41,16 +49,55 @@ def run_case(name: str, vertices: int, device: str) -> dict:
     from common import load_model
 
     V, F = load_model(name)
+    faces = len(F)
+    if given == "warp":  # the model on the device before the clock starts, as a GPU pipeline holds it
+        import numpy as np
+
+        V = wp.array(V, dtype=wp.vec3d, device=device)
+        F = wp.array(F.astype(np.int32), dtype=wp.vec3i, device=device)
+        wp.synchronize_device(device)
     tic = time.perf_counter()
     result = warpcage.generate_cage(V, F, vertices=vertices, device=device)
     seconds = time.perf_counter() - tic
     report = result.report
-    return {"model": name, "faces": int(len(F)), "vertices": vertices, "valid": bool(result.valid),
+    return {"model": name, "faces": int(faces), "vertices": vertices, "input": given, "valid": bool(result.valid),
             "strategy": report.strategy, "attempts": [a["strategy"] for a in report.attempts],
             "cage_vertices": report.final_cage["vertices"], "seconds": round(seconds, 2),
             "stages": report.seconds, "model_to_cage_max": report.distances.get("model_to_cage_max"),
             "min_angle": report.quality.get("min_angle"),
             "peak_rss_mb": report.memory["peak_host_mb"], "peak_device_mb": report.memory["peak_device_mb"]}
+
+
+def run_cleanup_case(name: str, device: str) -> dict:
+    """The clean-up alone on one model: the host's and the device's from ``wp.array``s (warm), and
+    whether they give the same mesh and record."""
+    import numpy as np
+    import warp as wp
+
+    wp.config.log_level = wp.LOG_WARNING
+    from common import load_model
+    from warpcage.device_cleanup import clean_device_mesh, device_arrays
+    from warpcage.mesh import clean_mesh
+
+    V, F = load_model(name)
+    dV, dF = wp.array(V, dtype=wp.vec3d, device=device), wp.array(F.astype(np.int32), dtype=wp.vec3i, device=device)
+    tetrahedron = (np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]]), np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2],
+                                                                                    [1, 2, 3]], dtype=np.int32))
+    clean_device_mesh(*device_arrays(wp.array(tetrahedron[0], dtype=wp.vec3d, device=device),  # loads the kernels
+                                     wp.array(tetrahedron[1], dtype=wp.vec3i, device=device)))
+    wp.synchronize_device(device)
+    tic = time.perf_counter()
+    points, tris, record = clean_device_mesh(*device_arrays(dV, dF))
+    wp.synchronize_device(device)
+    seconds = time.perf_counter() - tic
+    tic = time.perf_counter()
+    host_V, host_F, host = clean_mesh(V, F)
+    host_seconds = time.perf_counter() - tic
+    same = bool(np.array_equal(points.numpy(), host_V) and np.array_equal(tris.numpy(), host_F)
+                and record.as_dict() == host.as_dict())
+    return {"model": name, "faces": int(len(F)), "vertices": int(len(V)), "valid": same, "seconds": round(seconds, 3),
+            "host_seconds": round(host_seconds, 3), "what": "clean-up alone: seconds on the device from wp.arrays, "
+            "host_seconds mesh.clean_mesh; valid: the same mesh and record"}
 
 
 def run_cli_case(name: str, vertices: int, device: str, folder: Path) -> dict:
@@ -86,14 +133,21 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--out", type=Path, default=ROOT / "docs" / "benchmarks" / "large" / "cpu")
+    parser.add_argument("--input", choices=("numpy", "warp"), default=None,
+                        help="the model as numpy arrays or as wp.arrays on the device (default: warp on a GPU)")
     parser.add_argument("--cli", action="store_true", help="time `warpcage generate` on PLY files, end to end")
     parser.add_argument("--case", default=None, help=argparse.SUPPRESS)  # one case, in a child process
     args = parser.parse_args()
     if args.cli and args.out == parser.get_default("out"):
         args.out = args.out.with_name("cli-" + args.out.name)
+    given = args.input or ("numpy" if args.device == "cpu" else "warp")
     if args.case:
         name, vertices = args.case.split(":")
-        print(json.dumps(run_case(name, int(vertices), args.device)))
+        if vertices == "cleanup":
+            row = run_cleanup_case(name, args.device)
+        else:
+            row = run_case(name, int(vertices), args.device, given)
+        print(json.dumps(row))
         return 0
     rows = []
     cases = list(CASES)
@@ -111,13 +165,26 @@ def main() -> int:
             if (name, vertices) in CASES:
                 rows.append(row)
             continue
-        done = subprocess.run([sys.executable, __file__, "--device", args.device, "--case", f"{name}:{vertices}"],
-                              capture_output=True, text=True)
-        row = json.loads(done.stdout.strip().splitlines()[-1]) if done.returncode == 0 else \
-            {"model": name, "vertices": vertices, "error": done.stderr.strip().splitlines()[-1:]}
+        row = _child(args.device, given, name, vertices)
         print(json.dumps(row), flush=True)
         if (name, vertices) in CASES:
             rows.append(row)
+    _write(args, given, rows, [])  # the cases' records, before the clean-up's
+    cleanup = []
+    if not args.cli:
+        for name in dict.fromkeys(name for name, _ in CASES):
+            cleanup.append(_child(args.device, given, name, "cleanup"))
+            print(json.dumps(cleanup[-1]), flush=True)
+        _write(args, given, rows, cleanup)
+    if folder is not None:
+        import shutil
+
+        shutil.rmtree(folder)
+    return 0
+
+
+def _write(args, given: str, rows: list, cleanup: list) -> None:
+    """The JSON record (``machine``, ``rows``, ``cleanup``) and the Markdown table."""
     args.out.parent.mkdir(parents=True, exist_ok=True)
     from common import machine_info
 
@@ -128,11 +195,13 @@ def main() -> int:
 
         gpu = wp.get_device(args.device)
         machine = f"{gpu.name} (sm_{gpu.arch}, {gpu.total_memory / 2**30:.0f} GiB), {machine}"
-    args.out.with_suffix(".json").write_text(json.dumps({"machine": machine, "rows": rows}, indent=1) + "\n")
+    record = {"machine": machine, "rows": rows, **({"cleanup": cleanup} if cleanup else {})}
+    args.out.with_suffix(".json").write_text(json.dumps(record, indent=1) + "\n")
     title = "`warpcage generate` on the large models as PLY files" if args.cli else "Large models end to end"
     note = ("s: wall clock of the `warpcage generate` process, start to exit (imports, reading the PLY, every "
             "stage, writing the cage and the report); stages: the report's." if args.cli else
-            "s: `generate_cage` from the arrays in memory; stages: the report's.")
+            f"s: `generate_cage` from the arrays in memory "
+            f"({'wp.arrays on the device' if given == 'warp' else 'numpy'}); stages: the report's.")
     lines = [f"# {title} ({machine})", "", note, "",
              "| model | faces | target | valid | strategy (attempts) | s | stages (s) | max distance | peak RSS (MB) "
              "| peak GPU pool (MB) |", "|---|---|---|---|---|---|---|---|---|---|"]
@@ -144,12 +213,21 @@ def main() -> int:
         lines.append(f"| {r['model']} | {r['faces']} | {r['vertices']} | {r['valid']} | {r['strategy']} "
                      f"({', '.join(r['attempts'])}) | {r['seconds']:.1f} | {stages} | {r['model_to_cage_max']:.4f} | "
                      f"{r['peak_rss_mb']:.0f} | {_gpu_pool(r)} |")
+    if cleanup:
+        lines += ["", "The clean-up alone (same mesh and record: `same`):", "",
+                  "| model | faces | device s (wp.array) | host s (numpy) | same |", "|---|---|---|---|---|"]
+        lines += [f"| {c['model']} | {c.get('faces', '')} | {c.get('seconds', c.get('error'))} | "
+                  f"{c.get('host_seconds', '')} | {c.get('valid', '')} |" for c in cleanup]
     args.out.with_suffix(".md").write_text("\n".join(lines) + "\n")
-    if folder is not None:
-        import shutil
 
-        shutil.rmtree(folder)
-    return 0
+
+def _child(device: str, given: str, name: str, vertices) -> dict:
+    """One case (or ``"cleanup"``) in a process of its own; its row, or the error it ended with."""
+    done = subprocess.run([sys.executable, __file__, "--device", device, "--input", given,
+                           "--case", f"{name}:{vertices}"], capture_output=True, text=True)
+    if done.returncode == 0:
+        return json.loads(done.stdout.strip().splitlines()[-1])
+    return {"model": name, "vertices": vertices, "error": done.stderr.strip().splitlines()[-1:]}
 
 
 def _gpu_pool(row: dict) -> str:

@@ -5,13 +5,15 @@
 #   2. with .device/gpu-b:   bash scripts/gpu/run.sh [tests|large|all]   (default all)
 # The second unpacks Warp, pymeshlab, trimesh and the models into $HOME, then runs
 #   tests: the whole pytest suite with WARPCAGE_TEST_DEVICE=$DEVICE (pytest-xdist workers if present);
-#   large: scripts/large_models.py on $DEVICE, if pymeshlab imports.
+#   large: scripts/large_models.py on $DEVICE, if pymeshlab imports: the model as wp.arrays on the device
+#          (cleaned there), then the clean-up alone per model, device against host (the JSON's cleanup rows;
+#          written after the cases' rows, so a run cut by LARGE_TIMEOUT keeps those). INPUT=numpy: numpy input.
 # It runs the commit that stage.sh packed (gpu-b/source.tar.gz), unpacked in $HOME, not the copied tree.
 # Everything goes under $OUT (default ./out):
 #   gpu.txt          nvidia-smi, Warp's devices, what was staged (commit, uncommitted files)
 #   tests.log        pytest's output;  cuda-tests.txt  its summary line, the device, the commit, the date
 #   large.log        large_models.py's output;  large/cuda.json, large/cuda.md  its records
-# Environment: DEVICE (cuda:0), WORKERS (8; 0: no xdist), TESTS_TIMEOUT (300 s), LARGE_TIMEOUT (220 s;
+# Environment: DEVICE (cuda:0), INPUT (warp), WORKERS (8; 0: no xdist), TESTS_TIMEOUT (300 s), LARGE_TIMEOUT (220 s;
 # pytest is interrupted as by Ctrl-C and still writes its summary), COMMIT (where the tree has no .git).
 set -u -o pipefail
 cd "$(dirname "$0")/../.."
@@ -112,7 +114,8 @@ if [ "$what" = all ] || [ "$what" = large ]; then
     if [ $have_pymeshlab = 1 ]; then
         echo "large models on $DEVICE ..."
         mkdir -p "$OUT/large"
-        timeout "${LARGE_TIMEOUT:-220}" python3 scripts/large_models.py --device "$DEVICE" --out "$OUT/large/cuda" > "$OUT/large.log" 2>&1
+        timeout "${LARGE_TIMEOUT:-220}" python3 scripts/large_models.py --device "$DEVICE" --input "${INPUT:-warp}" \
+            --out "$OUT/large/cuda" > "$OUT/large.log" 2>&1
         large=$?
         tail -8 "$OUT/large.log"
     else
