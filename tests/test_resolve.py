@@ -171,6 +171,8 @@ def test_each_iteration_sends_the_cage_once_and_builds_one_bvh(sphere_model):
     assert record.iterations >= 2 and len(per["uploads"]) == record.iterations
     assert max(per["bvh_builds"]) <= 1 + record.undone  # a rebuild only where an edit is undone
     assert max(per["uploads"]) <= 10 and max(per["downloads"]) <= 10
+    # the re-tests of the created faces (against the model, against the cage) read them on the device
+    assert max(per["uploads"]) <= 7 + 2 * record.undone
     start = record.transfers["start"]
     assert start["uploads"] == 2 and start["bvh_builds"] == 1  # V and F, once
 

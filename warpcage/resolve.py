@@ -27,7 +27,7 @@ from enum import Enum
 import numpy as np
 import warp as wp
 
-from .device import DeviceCage, DeviceMesh, device_cage
+from .device import DeviceCage, DeviceMesh, device_cage, vec3i_array
 from .geometry import bbox_diagonal
 from .kernels.intersect import APEX_INSIDE, FOLDS, HITS_CAGE, HITS_MODEL, ApexCandidates, FanArrays, evaluate_fans
 from .launch import MIN_COSTLY_ROWS_PER_CHUNK, launch_rows
@@ -262,7 +262,7 @@ def _detect_changed(cage: DeviceCage, created: np.ndarray, model: DeviceMesh, to
                     face_hit: np.ndarray, self_hit: np.ndarray, inside: np.ndarray) -> None:
     """Re-test, in place, what the applied fans changed: their faces against the model, the faces
     still marked as self-intersecting against the cage, and the vertices of the new faces."""
-    face_hit[created] = faces_hitting(model, None, None, created, points=cage.points, tris=cage.tris)
+    face_hit[created] = faces_hitting(model, None, None, points=cage.points, tris=_created_tris(cage, created))
     # created faces are clear of the cage (checked on apply), so only old pairs can be left
     still = np.flatnonzero(self_hit >= 0)
     self_hit[still] = cage_self_hits(cage, still)
@@ -324,6 +324,16 @@ def _inherited(fans: Fans, increment: np.ndarray, counts: np.ndarray) -> np.ndar
     np.maximum.at(worst, fan_of_replaced, counts[fans.replaced])
     per_fan = np.where(increment < 0, 0, np.where(increment > 0, worst + increment, 0))
     return np.repeat(per_fan, np.diff(fans.pair_offsets))
+
+
+def _created_tris(cage: DeviceCage, created: np.ndarray) -> wp.array:
+    """The device faces ``created`` (ascending indices) of ``cage``: the tail of its faces, where
+    :func:`~warpcage.topology.apply_fans` puts the faces it makes, as a view (nothing uploaded;
+    the queries that take it read faces by vertex, not by face index)."""
+    first = len(cage.F) - len(created)
+    if len(created) and created[0] != first:  # not the tail: a copy of the faces asked for
+        return vec3i_array(cage.F[created])
+    return cage.tris[first:]
 
 
 def _inside_or_touching(model: DeviceMesh, points: np.ndarray, tolerance: float,
@@ -500,7 +510,8 @@ def applicable_fans(cage: DeviceCage, fans: Fans, apex: np.ndarray, record: Reso
         sub = fans.subset(keep_fans)
         V_new, F_new, created = apply_fans(cage.V, cage.F, sub, apex[keep_fans])
         new_cage = device_cage(V_new, F_new, cage.device)
-        hits = cage_self_hits(new_cage, np.flatnonzero(created))
+        hits = faces_hitting(new_cage, None, None, skip_shared=True, points=new_cage.points,  # cage_self_hits's test
+                             tris=_created_tris(new_cage, np.flatnonzero(created)))
         if not np.any(hits >= 0):
             return keep_fans, new_cage, created
         fan_of_created = np.repeat(np.arange(len(sub)), np.diff(sub.pair_offsets))
