@@ -139,7 +139,8 @@ def _check(V: wp.array, F: wp.array) -> None:
     device = V.device
     bad = wp.zeros(1, dtype=wp.int32, device=device)
     wp.launch(count_non_finite, dim=V.shape[0], inputs=[V], outputs=[bad], device=device)
-    extremes = wp.array([INT32_MAX, -INT32_MAX - 1], dtype=wp.int32, device=device)
+    extremes = wp.full(2, INT32_MAX, dtype=wp.int32, device=device)
+    extremes[1:].fill_(-INT32_MAX - 1)
     wp.launch(index_bounds, dim=F.shape[0], inputs=[F], outputs=[extremes], device=device)
     non_finite, (low, high) = int(download(bad)[0]), download(extremes)
     if non_finite:
@@ -160,7 +161,8 @@ def _sum(values: wp.array) -> float:
 
 
 def _bounds(points: wp.array) -> tuple[np.ndarray, np.ndarray]:
-    box = wp.array(np.array([np.inf] * 3 + [-np.inf] * 3), dtype=wp.float64, device=points.device)
+    box = wp.full(6, np.inf, dtype=wp.float64, device=points.device)
+    box[3:].fill_(-np.inf)
     wp.launch(bounds, dim=points.shape[0], inputs=[points], outputs=[box], device=points.device)
     low, high = np.split(download(box), 2)
     return low, high
