@@ -210,3 +210,21 @@ def test_generate_cage_from_device_arrays_is_the_numpy_run(device, models_dir, m
     assert uploaded.report.input == host.report.input
     for a, b in zip(uploaded.numpy(), host.numpy()):
         np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_device_cleanup_of_random_triangle_soups(seed, device):
+    """Random faces on few lattice points: many coincident points, repeated and collinear corners,
+    faces in both orientations; the two clean-ups still agree (or fail with the same message)."""
+    rng = np.random.default_rng(seed)
+    V = rng.integers(-2, 3, size=(60, 3)).astype(np.float64) * 0.5
+    V[rng.random(60) < 0.2] *= -1.0  # some zeros become -0.0
+    F = rng.integers(0, 60, size=(200 + 40 * seed, 3))
+    try:
+        clean_mesh(V, F)
+    except InputError as error:
+        with pytest.raises(InputError, match=str(error)):
+            clean_device_mesh(*device_arrays(*on_device(V, F, device)))
+        return
+    record = assert_same_cleanup(V, F, device)
+    assert record.merged_vertices and record.degenerate_faces
