@@ -199,7 +199,7 @@ def _clean(V, F, device: str):
     arrays = device_arrays(V, F) if isinstance(V, wp.array) and V.device == on else None
     numpy_input = not isinstance(V, wp.array) and not isinstance(F, wp.array)
     if arrays is None and numpy_input and np.size(F) >= 3 * DEVICE_CLEANUP_FACES:
-        V, F = check_arrays(V, F)
+        V, F = check_arrays(as_numpy_V(V), as_numpy_F(F))  # flat F (3m,) read as (m, 3), as on the host
         arrays = vec3d_array(V, on), vec3i_array(F.astype(np.int32), on)
     if arrays is None:
         return None, None, *clean_mesh(as_numpy_V(V), as_numpy_F(F))
