@@ -8,18 +8,25 @@ a timeout) becomes a row and a report too, and the batch goes on.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import sys
 import time
 from dataclasses import dataclass, field
 
+from .inputs import REPORT_SUFFIX
 from .mesh import InputError, load_mesh, save_mesh
 from .options import resolved_options
 from .pipeline import generate_cage
 from .report import Report, file_sha256
 
 STATUSES = ("valid", "invalid", "error", "timeout", "crash")
+
+
+class OutputWriteError(RuntimeError):
+    """The output folder stopped taking files (full, gone read-only): the batch ends, what was
+    written before is complete."""
 
 
 @dataclass
@@ -42,7 +49,7 @@ def plan_jobs(inputs: list[str], names: list[str], outdir: str, options: dict, f
               keep_invalid: bool = False) -> list[Job]:
     """One job per input: cage ``OUTDIR/NAME.FMT``, report ``OUTDIR/NAME.report.json``."""
     outdir = os.path.abspath(outdir)
-    return [Job(name, path, os.path.join(outdir, f"{name}.{fmt}"), os.path.join(outdir, f"{name}.report.json"),
+    return [Job(name, path, os.path.join(outdir, f"{name}.{fmt}"), os.path.join(outdir, name + REPORT_SUFFIX),
                 dict(options), keep_invalid) for path, name in zip(inputs, names)]
 
 
@@ -76,10 +83,15 @@ def run_model(job: Job, device: str | None) -> dict:
     report = result.report
     report.record_input(job.input)
     report.request = dict(job.options)
-    if result.valid or job.keep_invalid:
-        save_mesh(job.cage, *result.numpy())
-        report.output = job.cage
-    report.write(job.report)
+    try:
+        if result.valid or job.keep_invalid:
+            save_mesh(job.cage, *result.numpy())
+            report.output = job.cage
+        report.write(job.report)
+    except BaseException:  # a full disk, or the worker stopped: no cage without its report
+        with contextlib.suppress(OSError):
+            os.unlink(job.cage)
+        raise
     return row_from_report(job, report.as_dict(), time.perf_counter() - tic)
 
 
@@ -153,13 +165,20 @@ def run_batch(jobs: list[Job], executor, *, timeout: float | None = None, resume
                     os.unlink(stale)
             todo.append(job)
     progress = Progress(len(todo), len(rows), quiet)
-    for job, outcome in executor.run(run_model, todo, timeout):
-        if isinstance(outcome, dict):
-            row = outcome
-        else:
-            row = write_failure(job, outcome.kind, outcome.message, outcome.seconds)
-        rows[job.name] = row
-        progress.update(row)
+    with contextlib.closing(executor.run(run_model, todo, timeout)) as outcomes:  # closing stops the workers
+        for job, outcome in outcomes:
+            if isinstance(outcome, dict):
+                row = outcome
+            else:
+                try:
+                    row = write_failure(job, outcome.kind, outcome.message, outcome.seconds)
+                except OSError as exc:
+                    folder = os.path.dirname(job.report)
+                    raise OutputWriteError(f"could not write to the output folder {folder} "
+                                           f"({exc.strerror or exc}); the models finished before are kept "
+                                           "(--resume goes on)") from None
+            rows[job.name] = row
+            progress.update(row)
     return [rows[job.name] for job in jobs]
 
 

@@ -399,6 +399,7 @@ def _batch(args) -> int:
     from .batch import STATUSES, plan_jobs, run_batch
     from .inputs import gather_inputs, output_names
     from .mesh import InputError
+    from .outdir import OutputLock, remove_leftovers
     from .summary import counts, write_summary
 
     _quiet_warp()
@@ -411,13 +412,22 @@ def _batch(args) -> int:
         return _fail(str(exc).splitlines()[0], EXIT_USAGE)
     jobs = plan_jobs(inputs, output_names(inputs), outdir, options, args.format, args.keep_invalid)
     try:
+        lock = OutputLock(outdir).acquire()  # one batch per folder; then what a killed one left goes
+    except InputError as exc:
+        return _fail(str(exc), EXIT_USAGE)
+    try:
+        remove_leftovers(outdir)
         rows = run_batch(jobs, executor, timeout=args.timeout_per_model, resume=args.resume, quiet=args.quiet)
+        _, md_path = write_summary(rows, outdir)
     except KeyboardInterrupt:
         return _fail("interrupted; the models finished so far are in the output folder (--resume goes on)",
                      EXIT_INVALID)
     except RuntimeError as exc:
         return _fail(str(exc).splitlines()[0], EXIT_INVALID)
-    _, md_path = write_summary(rows, outdir)
+    except OSError as exc:
+        return _fail(f"could not write the summary in {outdir}: {exc.strerror or exc}", EXIT_INVALID)
+    finally:
+        lock.release()
     tally = counts(rows)
     if not args.quiet:
         parts = ", ".join(f"{tally[s]} {s}" for s in STATUSES if tally.get(s))
@@ -436,6 +446,9 @@ def _batch_outdir(path: str) -> str:
         raise InputError(f"could not make the output folder {path}: {exc.strerror or exc}") from None
     if not os.access(path, os.W_OK):
         raise InputError(f"output folder is not writable: {path}")
+    from .outdir import probe_write
+
+    probe_write(path)  # read-only mounts and full disks, where permissions say yes
     return os.path.abspath(path)
 
 

@@ -25,6 +25,7 @@ from .launch import cpu_threads
 POLL_SECONDS = 0.5
 STOP_GRACE_SECONDS = 2.0
 STARTED_TOPIC = "warpcage-started"
+PR_SET_PDEATHSIG = 1  # linux/prctl.h
 
 
 @dataclass
@@ -149,6 +150,7 @@ class _LocalWorker:
 
 
 def _worker_main(conn, fn, setup, device, threads: int) -> None:
+    _die_with_parent()
     os.environ.setdefault("WARPCAGE_CPU_THREADS", str(threads))  # unless the user chose
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides what an interrupt stops
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(1))  # SystemExit: atomic writes clean up
@@ -168,6 +170,23 @@ def _worker_main(conn, fn, setup, device, threads: int) -> None:
             conn.send(("done", fn(job, device)))
         except Exception as exc:
             conn.send(("error", _one_line(exc)))
+
+
+def _die_with_parent() -> None:
+    """On Linux, have the kernel SIGKILL this worker when the batch's process dies (a SIGKILL to it
+    alone would otherwise leave the worker writing into the output folder of the batch resumed
+    after it). Elsewhere the worker ends at its next job, when the pipe is closed."""
+    if not sys.platform.startswith("linux"):
+        return
+    import ctypes
+
+    parent = os.getppid()
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+    except (OSError, AttributeError):
+        return
+    if os.getppid() != parent:  # the parent died before the call
+        os._exit(1)
 
 
 class DaskExecutor:

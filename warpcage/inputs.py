@@ -2,7 +2,8 @@
 
 Each argument is one of
 - a mesh file: taken whatever its extension;
-- a folder: every file with a mesh extension (``MESH_EXTENSIONS``) below it, recursively;
+- a folder: every file with a mesh extension (``MESH_EXTENSIONS``) below it, recursively, except the
+  cages of earlier batches (a mesh file beside a ``NAME.report.json`` naming it as its output);
 - a glob pattern (``models/*.ply``, ``scans/**/*.obj``), for when the shell did not expand it;
 - a text file (``.txt``): one path per line, relative to the list's folder; blank lines and lines
   starting with ``#`` are skipped. A listed path that does not exist is kept, so that the batch
@@ -12,6 +13,7 @@ Each argument is one of
 from __future__ import annotations
 
 import glob
+import json
 import os
 from collections import Counter
 
@@ -19,6 +21,7 @@ from .mesh import InputError
 
 MESH_EXTENSIONS = (".obj", ".ply", ".stl", ".off", ".glb", ".gltf")
 LIST_EXTENSION = ".txt"
+REPORT_SUFFIX = ".report.json"  # beside each cage of a batch (batch.plan_jobs)
 
 
 def gather_inputs(arguments: list[str], exclude: str | None = None) -> list[str]:
@@ -101,7 +104,20 @@ def _mesh_files(folder: str) -> list[str]:
         dirs[:] = sorted(d for d in dirs if not d.startswith("."))
         found.extend(os.path.join(root, f) for f in sorted(files)
                      if os.path.splitext(f)[1].lower() in MESH_EXTENSIONS and not f.startswith("."))
-    return [os.path.abspath(p) for p in found]
+    return [os.path.abspath(p) for p in found if not is_warpcage_output(p)]
+
+
+def is_warpcage_output(path: str) -> bool:
+    """Whether ``path`` is a cage an earlier batch wrote: the report beside it names it as its output."""
+    report = os.path.splitext(path)[0] + REPORT_SUFFIX
+    if not os.path.isfile(report):
+        return False
+    try:
+        with open(report, encoding="utf-8") as handle:
+            output = json.load(handle).get("output")
+    except (OSError, ValueError, AttributeError):
+        return False
+    return isinstance(output, str) and os.path.basename(output) == os.path.basename(path)  # moved folders too
 
 
 def _listed(list_file: str) -> list[str]:
