@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import warp as wp
 
+from .deadline import spent, time_stop, unverified
 from .device import as_numpy_F, as_numpy_V, device_mesh, vec3d_array, vec3i_array
 from .flips import remove_slivers
 from .geometry import bbox_diagonal, smallest_angles, unit_frame
@@ -291,6 +292,7 @@ class Attempt:
     stopped: Stop = field(default_factory=lambda: Stop(StopKind.DONE))
     check: object = None  # Verification
     watch: Stopwatch = field(default_factory=Stopwatch)
+    out_of_time: bool = False  # the time limit was found spent: the cage is left unverified
 
     def problem_count(self) -> int:
         return sum(v for v in self.check.counts.values()
@@ -311,11 +313,14 @@ def _attempt(run: Run, attempt: Attempt) -> None:
     stop = started.stop()
     if stop is not None:  # an unusable start, or the hull: a cage by construction, no steps 2-4
         attempt.stopped = stop
-    elif start != "hull":
+    elif start != "hull" and not _out_of_time(run, attempt, "step 2"):
         _steps(run, attempt)
-    with mine.stage("verify"):
-        run.say("verifying")
-        attempt.check = verify_cage(attempt.V, attempt.F, run.model_V, run.model_F, run.model, run.facts)
+    if attempt.out_of_time or _out_of_time(run, attempt, "verification"):
+        attempt.check = unverified(attempt.V, attempt.F, run.model_V)
+    else:
+        with mine.stage("verify"):
+            run.say("verifying")
+            attempt.check = verify_cage(attempt.V, attempt.F, run.model_V, run.model_F, run.model, run.facts)
     attempt.F = np.asarray(attempt.F, dtype=np.int64)
     if start == "envelope":  # the start is the shell, then its decimation
         mine.seconds["envelope"] = attempt.initial_cage["envelope"]["seconds"]
@@ -353,9 +358,10 @@ def _steps(run: Run, attempt: Attempt) -> None:
             options.patience = min(options.patience, SHORT_PATIENCE)
         V, F, resolved = resolve_intersections(V, F, run.model, options, progress=run.say)
     attempt.stopped, attempt.resolve = resolved.stopped, resolved.as_dict()
-    if o.tighten and resolved.stopped.done:
+    if o.tighten and resolved.stopped.done and not _out_of_time(run, attempt, "step 4"):
         V, F = _tighten(run, attempt, V, F)
-    if o.offset and resolved.stopped.done and (smallest_angles(V, F) < MIN_ANGLE_DEGREES).any():
+    if o.offset and attempt.stopped.done and (smallest_angles(V, F) < MIN_ANGLE_DEGREES).any() \
+            and not _out_of_time(run, attempt, "the second sliver repair"):
         with mine.stage("resolve"):  # slivers the first repair could not remove: repair, then step 3 again
             V, F, initial["sliver_repair_again"] = _repair_again(V, F, run.model, run.resolve)
     attempt.V, attempt.F = V, F
@@ -370,13 +376,26 @@ def _tighten(run: Run, attempt: Attempt, V, F):
     tightened["median_clearance"] /= run.diag
     if tightened["moved"]:
         run.say(f"pulled in {tightened['moved']} of {tightened['outliers']} outlying vertices")
-    if "clearance" in initial and run.options.offset:  # an envelope cage: its clearance is not paid twice
+    if "clearance" in initial and run.options.offset and not _out_of_time(run, attempt, "the envelope's pull"):
         with mine.stage("tighten"):
             V, F, tightened["envelope"] = tighten_envelope(V, F, run.model, initial["paper_distance"] * run.diag)
         tightened["envelope"]["distance"] /= run.diag
         run.say(f"pulled {tightened['envelope']['moved']} envelope cage vertices in to the paper's distance")
     attempt.tighten = tightened
     return V, F
+
+
+def _out_of_time(run: Run, attempt: Attempt, before: str) -> bool:
+    """Whether the run's time limit is spent (the run's seconds and this attempt's); if so the
+    attempt stops before the stage ``before`` (said in ``attempt.stopped``)."""
+    limit = run.options.time_limit
+    if not spent(limit, run.watch.total() + attempt.watch.total()):
+        return False
+    if attempt.stopped.done:
+        attempt.stopped = time_stop(limit, before)
+    attempt.out_of_time = True
+    run.say(f"time limit of {limit:g} s reached before {before}")
+    return True
 
 
 def _repair_again(V, F, model, options: ResolveOptions):
@@ -449,7 +468,8 @@ def _fill_report(report: Report, kept: Attempt, model_V, watch: Stopwatch) -> No
     else:
         tried = ", ".join(f"{a['strategy']} ({a['stopped']}: {', '.join(a['problems']) or 'no problems'})"
                           for a in report.attempts)
-        report.status = f"no start gave a valid cage; tried {tried}"
+        first = "time limit reached: no start gave a valid cage" if kept.out_of_time else "no start gave a valid cage"
+        report.status = f"{first}; tried {tried}"
         report.remaining = _locations(kept.V, kept.F, model_V, check.details)
 
 

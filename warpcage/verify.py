@@ -84,6 +84,8 @@ class Verification:
             "sliver_faces": f"faces with an angle under {MIN_ANGLE_DEGREES} degrees",
             "duplicate_vertices": "vertices at a duplicate position",
         }
+        if c.get("not_verified"):  # the time limit came first (warpcage.deadline)
+            return ["not verified: time limit reached"]
         if c.get("too_few_faces", 0) > 0:  # no cage: nothing else to judge
             return [f"{4 - c['too_few_faces']} cage faces, too few for a closed cage",
                     f"{c['model_vertices_outside']} model vertices outside the cage"]

@@ -1,0 +1,39 @@
+"""The run's time limit inside an attempt: where it is found spent, and the verdict on a cage left
+unverified because of it.
+
+:func:`warpcage.generate_cage` checks the limit at the boundaries of its stages (after the start,
+before step 3, before each pull of step 4, before the second sliver repair, before verification).
+Step 3 checks it at every iteration, the hull's shrinking at every round; the start itself (the
+decimation, the envelope's grid) and the verification run to their end once begun. An attempt
+that finds the limit spent stops there: its cage is not verified, so it is not valid.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .resolve import Stop, StopKind
+from .verify import Verification
+
+UNVERIFIED_RANK = 2**31  # an unverified cage counts as having this many problems: any verified one ranks before it
+
+
+def spent(limit: float | None, elapsed: float) -> bool:
+    """Whether ``elapsed`` seconds have used up ``limit`` (None: no limit)."""
+    return limit is not None and elapsed >= limit
+
+
+def time_stop(limit: float, before: str) -> Stop:
+    """The stop of an attempt that found the limit spent before the stage ``before``."""
+    return Stop(StopKind.TIME, f"time limit of {limit:g} s reached before {before}")
+
+
+def unverified(V: np.ndarray, F: np.ndarray, model_V: np.ndarray) -> Verification:
+    """The verdict on a cage the time limit left unchecked: not valid, nothing counted."""
+    counts = {"not_verified": UNVERIFIED_RANK, "model_vertices_outside": -1}
+    none = np.zeros(0, dtype=np.int64)
+    details = {"intersecting_faces": none, "self_intersecting_faces": none, "outside_vertices": none,
+               "winding_method": "not counted: time limit reached"}
+    distances = {key: None for key in ("model_to_cage_max", "model_to_cage_mean", "cage_to_model_max",
+                                       "cage_to_model_mean", "cage_volume_ratio")}
+    return Verification(False, counts, distances, {}, details)
