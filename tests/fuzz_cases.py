@@ -12,7 +12,7 @@ import numpy as np
 
 from synthetic import box, icosphere, torus
 
-KINDS = ("soup", "slivers", "coplanar", "duplicated", "overlapping", "nested", "jittered", "few")
+KINDS = ("soup", "slivers", "coplanar", "duplicated", "overlapping", "nested", "jittered", "few", "broken")
 
 
 def make_case(kind: str, seed: int, scale_exponent: float = 0.0, shift: float = 0.0,
@@ -111,6 +111,27 @@ def _few(rng):
     return V, np.array([[0, 1, 2], [0, 2, 3]])
 
 
+def _broken(rng):
+    """Arrays no mesh has: a NaN or infinite coordinate, an index out of range or negative, no faces,
+    a face using one vertex thrice, or fewer than three vertices."""
+    V, F = _closed(rng)
+    V, F = V.copy(), F.copy()
+    choice = rng.integers(6)
+    if choice == 0:
+        V[rng.integers(len(V)), rng.integers(3)] = rng.choice([np.nan, np.inf, -np.inf])
+    elif choice == 1:
+        F[rng.integers(len(F)), rng.integers(3)] = rng.choice([len(V), -1, 2**40])
+    elif choice == 2:
+        F = F[:0]
+    elif choice == 3:
+        F[rng.integers(len(F))] = rng.integers(len(V))
+    elif choice == 4:
+        V, F = V[:2], np.array([[0, 1, 1]])
+    else:
+        V = V * np.where(rng.random(V.shape) < 0.5, 1e300, 1.0)  # finite, but its extent overflows
+    return V, F
+
+
 def _closed(rng):
     choice = rng.integers(3)
     if choice == 0:
@@ -122,7 +143,8 @@ def _closed(rng):
 
 
 _KINDS = {"soup": _soup, "slivers": _slivers, "coplanar": _coplanar, "duplicated": _duplicated,
-          "overlapping": _overlapping, "nested": _nested, "jittered": _jittered, "few": _few}
+          "overlapping": _overlapping, "nested": _nested, "jittered": _jittered, "few": _few,
+          "broken": _broken}
 
 
 OUTCOMES = ("valid", "invalid", "refused", "false_valid", "crash")

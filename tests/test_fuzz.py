@@ -54,3 +54,14 @@ def test_every_kind_at_both_extreme_scales(kind):
         V, F = make_case(kind, 7, scale, 1.0, soup=10)
         outcome, detail = judge(V, F, **OPTIONS)
         assert outcome in ("valid", "invalid", "refused"), f"{kind} at 1e{scale:g}: {detail}"
+
+
+def test_found_coordinates_that_overflow_float64_are_refused():
+    """Found by the fuzzing: finite coordinates near 1e300 crashed the clean-up (its flatness test
+    overflowed to a LinAlgError); above 1e100 they are refused in one line."""
+    V, F = make_case("broken", 1, 0.0, 0.0)
+    assert np.abs(V).max() > 1e299
+    outcome, detail = judge(V, F, **OPTIONS)
+    assert outcome == "refused" and "beyond 1e+100" in detail
+    V, F = make_case("slivers", 1, 99.0, 0.0)  # 1e99: still a cage
+    assert judge(V, F, **OPTIONS)[0] == "valid"

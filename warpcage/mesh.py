@@ -18,6 +18,7 @@ from .geometry import bbox_diagonal, face_cross, signed_volume
 from .topology import is_closed_oriented
 
 WRITE_FORMATS = (".obj", ".ply", ".stl", ".off")
+MAX_COORDINATE = 1e100  # larger coordinates overflow float64 in volumes (cubes) and covariances (squares)
 
 
 class InputError(ValueError):
@@ -221,6 +222,10 @@ def check_arrays(V, F) -> tuple[np.ndarray, np.ndarray]:
         raise InputError(
             f"face indices out of range: found {int(F.min())}..{int(F.max())} with {len(V)} vertices"
         )
+    largest = float(np.abs(V).max())
+    if largest > MAX_COORDINATE:
+        raise InputError(f"coordinates up to {largest:.3g} in size: beyond {MAX_COORDINATE:g} the float64 "
+                         "arithmetic of the checks overflows; scale the model down")
     return V, F
 
 
