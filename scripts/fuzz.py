@@ -64,6 +64,7 @@ def main() -> None:
     from warpcage.batch import warm_up
     from warpcage.executors import ProcessExecutor
 
+    machine = machine_info()  # the commit the run loads, before it runs
     cases = plan_cases(args.cases, args.seed)
     results, tic = [], time.monotonic()
     executor = ProcessExecutor([args.device], setup=warm_up)
@@ -79,11 +80,10 @@ def main() -> None:
         if time.monotonic() - tic > args.minutes * 60:
             runner.close()
             break
-    write(results, args, time.monotonic() - tic)
+    write(results, args, time.monotonic() - tic, machine)
 
 
-def write(results: list[dict], args, wall: float) -> None:
-    machine = machine_info()
+def write(results: list[dict], args, wall: float, machine: dict) -> None:
     tally = Counter(r["outcome"] for r in results)
     by_kind = {k: dict(Counter(r["outcome"] for r in results if r["kind"] == k)) for k in KINDS}
     machine_line = (f"{machine['cpu']} ({machine['usable_cores']} cores), Warp {machine['warp']} on {args.device}, "

@@ -315,7 +315,8 @@ def _attempt(run: Run, attempt: Attempt) -> None:
         attempt.stopped = stop
     elif start != "hull" and not _out_of_time(run, attempt, "step 2"):
         _steps(run, attempt)
-    if attempt.out_of_time or _out_of_time(run, attempt, "verification"):
+    # the hull's shrinking keeps to the limit itself: its cage is verified however long that took
+    if attempt.out_of_time or (start != "hull" and _out_of_time(run, attempt, "verification")):
         attempt.check = unverified(attempt.V, attempt.F, run.model_V)
     else:
         with mine.stage("verify"):
