@@ -128,8 +128,6 @@ def test_sigkill_then_resume_finishes_every_model_once(models, tmp_path, point):
     workers = "2" if point == "two_done" else "1"
     process = start_batch(models, out, "--workers", workers, cwd=tmp_path)
     wait_for(lambda: kill_points()[point](out), process)
-    if point == "in_big":
-        time.sleep(0.5)
     kill_group(process)
     assert not (out / "summary.csv").exists()
     kept = {p.name for p in reports(out)}
