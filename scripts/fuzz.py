@@ -84,6 +84,8 @@ def main() -> None:
 
 
 def write(results: list[dict], args, wall: float, machine: dict) -> None:
+    import numpy as np
+
     tally = Counter(r["outcome"] for r in results)
     by_kind = {k: dict(Counter(r["outcome"] for r in results if r["kind"] == k)) for k in KINDS}
     machine_line = (f"{machine['cpu']} ({machine['usable_cores']} cores), Warp {machine['warp']} on {args.device}, "
@@ -92,7 +94,10 @@ def write(results: list[dict], args, wall: float, machine: dict) -> None:
     data = {"machine": machine_line, "machine_info": machine, "seed": args.seed, "cases_planned": args.cases,
             "cases": len(results), "options": OPTIONS, "wall_seconds": round(wall, 1),
             "tally": {k: tally.get(k, 0) for k in TALLY}, "by_kind": by_kind, "not_answered": bad,
-            "results": results}
+            "reasons": {o: dict(Counter(r["detail"][:90] for r in results if r["outcome"] == o).most_common(20))
+                        for o in ("invalid", "refused")},
+            "seconds": {"median": float(np.median([r["seconds"] for r in results])) if results else None,
+                        "max": max((r["seconds"] for r in results), default=None)}}  # the cases: plan_cases(seed)
     OUT.mkdir(parents=True, exist_ok=True)
     (OUT / "results.json").write_text(json.dumps(data, indent=1) + "\n")
     t = data["tally"]
