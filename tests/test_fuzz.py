@@ -56,6 +56,7 @@ def test_every_kind_at_both_extreme_scales(kind):
         assert outcome in ("valid", "invalid", "refused"), f"{kind} at 1e{scale:g}: {detail}"
 
 
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")  # the audit's trimesh volumes at 1e99 overflow, harmlessly
 def test_found_coordinates_that_overflow_float64_are_refused():
     """Found by the fuzzing: finite coordinates near 1e300 crashed the clean-up (its flatness test
     overflowed to a LinAlgError); above 1e100 they are refused in one line."""
