@@ -38,7 +38,7 @@ def _option_type(option):
     """The argparse type of an option of :data:`warpcage.options.OPTIONS` that the command line reads
     as a number: the text as ``option.text``, then the option's own check, worded as the API words
     it (argparse names the flag)."""
-    kind = "a whole number" if option.text is int else "a number"
+    kind = "a number" if option.text is float else "a whole number"
 
     def parse(text: str):
         from .mesh import InputError
@@ -175,7 +175,8 @@ def _generate(args) -> int:
     options = {**_cage_options(args), "device": args.device}
     try:
         # everything that can be wrong with the command is found before the model is read
-        check_output_path(args.output, source)
+        for path in _level_paths(args.output, options):
+            check_output_path(path, source)
         if args.report:
             _check_report_path(args.report, source, args.output)
         import warp as wp
@@ -196,6 +197,8 @@ def _generate(args) -> int:
     except Exception as exc:  # a bug: still one line, and nothing written
         return _fail(f"internal error ({_first_line(exc)}); nothing written", EXIT_INVALID)
 
+    if hasattr(result, "levels") or hasattr(result, "tries"):  # a hierarchy, or the search of a distance bound
+        return _write_several(args, result, source, _level_paths(args.output, options))
     report = result.report
     report.record_input(source)
     V_out, F_out = result.numpy()
@@ -215,6 +218,47 @@ def _generate(args) -> int:
         return EXIT_INVALID
     if not args.quiet:
         print(f"wrote {args.output}")
+    return EXIT_VALID
+
+
+def _level_paths(output: str, options: dict) -> list[str]:
+    """The cage files of ``generate``: ``output`` itself, or for a list of sizes one per level, with
+    ``{level}`` in ``output`` numbered from 1 (the finest)."""
+    from .mesh import InputError
+
+    sizes = options.get("vertices") if options.get("vertices") is not None else options.get("faces")
+    if not isinstance(sizes, list):
+        return [output]
+    if "{level}" not in output:
+        raise InputError(f"{len(sizes)} levels need one file each: put {{level}} in the output name, "
+                         f"such as DIR/cage_{{level}}.obj")
+    return [output.replace("{level}", str(level)) for level in range(1, len(sizes) + 1)]
+
+
+def _write_several(args, result, source: str, paths: list[str]) -> int:
+    """``generate``'s output for a hierarchy (one file per level) or a distance bound (the cage kept):
+    written when valid, or with ``--keep-invalid`` whatever was made; the JSON report; exit 0 or 1."""
+    from .mesh import save_mesh
+
+    result.record_input(source)
+    cages = result.numpy() if hasattr(result, "levels") else [result.numpy()]
+    try:
+        if result.valid or args.keep_invalid:
+            for path, (V, F) in zip(paths, cages):
+                save_mesh(path, V, F)
+        if args.report:
+            result.write(args.report)
+    except OSError as exc:
+        return _fail(f"could not write the output: {exc.strerror or exc}", EXIT_INVALID)
+    if not args.quiet:
+        print(result.summary())
+    written = paths[:len(cages)] if (result.valid or args.keep_invalid) else []
+    if not result.valid:
+        kept = f"written to {', '.join(written)}" if written else "nothing written"
+        print(f"warpcage: {result.status}; {kept}", file=sys.stderr)
+        return EXIT_INVALID
+    if not args.quiet:
+        print(f"wrote {', '.join(written)}")
     return EXIT_VALID
 
 
@@ -443,8 +487,13 @@ def _checked_options(args) -> dict:
     """The cage options, checked once here rather than failing on every model."""
     from .options import resolved_options
 
+    from .mesh import InputError
+
     options = _cage_options(args)
     resolved_options(options)
+    if options.get("max_distance") is not None or any(isinstance(options.get(k), list) for k in ("vertices", "faces")):
+        raise InputError("batch makes one cage of one size per model: a list of sizes and --max-distance are "
+                         "for 'warpcage generate'")
     return options
 
 

@@ -137,6 +137,71 @@ def _number(*, at_least: float | None = None, above: float | None = None, option
     return check
 
 
+def sizes_text(text: str):
+    """The command line's ``--vertices``/``--faces`` text: ``"500"`` -> 500, ``"1500,400,120"`` -> a list
+    (a hierarchy of cages, finest first); raises ValueError for anything else."""
+    parts = [part.strip() for part in text.split(",")]
+    if len(parts) == 1:
+        return int(parts[0])
+    return [int(part) for part in parts]
+
+
+def _sizes(minimum: int):
+    """A check: a size (:func:`_whole`), or a list of sizes, one per level of a hierarchy of cages,
+    finest first: strictly decreasing."""
+    whole = _whole(minimum, optional=True)
+
+    def check(name: str, value):
+        if not isinstance(value, (list, tuple)):
+            return whole(name, value)
+        if len(value) == 0:
+            raise _error(f"{name} must be a size or a list of sizes, one per level; got an empty list")
+        sizes = [whole(name, size) for size in value]
+        for level, (inner, outer) in enumerate(zip(sizes, sizes[1:]), start=2):
+            if outer >= inner:
+                raise _error(f"{name} must decrease strictly from level to level, the finest first: level {level} "
+                             f"asks {outer}, level {level - 1} {inner}")
+        return sizes
+
+    return check
+
+
+@dataclass(frozen=True)
+class Distance:
+    """A length the user asked for: ``value`` in model units, or, with ``percent``, in percent of
+    the model's bounding-box diagonal (``"2%"``)."""
+
+    value: float
+    percent: bool
+
+    def fraction(self, diagonal: float) -> float:
+        """The length as a fraction of a model's bounding-box ``diagonal`` (model units)."""
+        return self.value / 100.0 if self.percent else self.value / diagonal
+
+    def __str__(self) -> str:
+        return f"{self.value:g}%" if self.percent else f"{self.value:g}"
+
+
+def _distance(name: str, value) -> Distance | None:
+    """A check: None, a positive finite number (model units), or a text such as ``"2%"`` (of the
+    bounding-box diagonal) or ``"0.05"``."""
+    if value is None or isinstance(value, Distance):
+        return value
+    percent = isinstance(value, str) and value.strip().endswith("%")
+    number = value
+    if isinstance(value, str):
+        try:
+            number = float(value.strip().removesuffix("%"))
+        except ValueError:
+            raise _error(f"{name} must be a number in model units or a percentage of the bounding-box "
+                         f"diagonal such as 2%; got {_short(value)}") from None
+    if isinstance(number, bool) or not isinstance(number, numbers.Real) or not math.isfinite(number):
+        raise _error(f"{name} must be a finite number; got {_short(value)}")
+    if not number > 0:
+        raise _error(f"{name} must be more than 0; got {_short(value)}")
+    return Distance(float(number), percent)
+
+
 def _flag(name: str, value) -> bool:
     import numpy as np
 
@@ -192,11 +257,12 @@ STRATEGY_CHOICES = Choices(_strategies)
 
 #: The options of :func:`warpcage.generate_cage`, in the order of its signature.
 OPTIONS: tuple[Option, ...] = (
-    Option("vertices", None, _whole(MIN_CAGE_SIZE, optional=True), flag="--vertices", text=int, metavar="N",
+    Option("vertices", None, _sizes(MIN_CAGE_SIZE), flag="--vertices", text=sizes_text, metavar="N",
            group="size",
-           help=f"target vertex count of the initial cage (default {DEFAULT_VERTICES}, at least {MIN_CAGE_SIZE})"),
-    Option("faces", None, _whole(MIN_CAGE_SIZE, optional=True), flag="--faces", text=int, metavar="N",
-           group="size", help=f"target face count of the initial cage (at least {MIN_CAGE_SIZE})"),
+           help=f"target vertex count of the initial cage (default {DEFAULT_VERTICES}, at least {MIN_CAGE_SIZE}); "
+                "a list such as 1500,400,120 makes a hierarchy of nested cages, finest first"),
+    Option("faces", None, _sizes(MIN_CAGE_SIZE), flag="--faces", text=sizes_text, metavar="N",
+           group="size", help=f"target face count of the initial cage (at least {MIN_CAGE_SIZE}), or a list of them"),
     Option("weights", "tight", _weights, flag="--weights", metavar="W",
            help="face-point weights: 'tight' (1/4 each), 'loose' (0.02,0.02,0.95,0.01) or a,b,c,d summing to 1"),
     Option("strategy", "auto", _strategy, flag="--strategy", choices=STRATEGY_CHOICES, metavar="START",
@@ -222,6 +288,10 @@ OPTIONS: tuple[Option, ...] = (
     Option("tighten", True, _flag, flag="--no-tighten",
            help="keep the cage as step 3 left it (default: pull in vertices standing far out)"),
     Option("progress", None, _progress, report=False),
+    Option("max_distance", None, _distance, flag="--max-distance", metavar="X", report=False,
+           help="the coarsest cage (fewest faces, to within 10%%) whose largest distance from the model is at most "
+                "X: a number in model units, or a percentage of the bounding-box diagonal such as 2%%; a size given "
+                "too is the search's first guess"),
 )
 
 #: Each option by name.
@@ -239,8 +309,8 @@ class CageOptions:
     :func:`warpcage.generate_cage`.
     """
 
-    vertices: int | None
-    faces: int | None
+    vertices: int | list[int] | None  # a list: the levels of a hierarchy (warpcage.nested)
+    faces: int | list[int] | None
     weights: tuple[float, float, float, float]
     strategy: str
     max_steps: int
@@ -253,6 +323,7 @@ class CageOptions:
     fallback: bool
     tighten: bool
     progress: object
+    max_distance: Distance | None
 
     @property
     def target_vertices(self) -> int | None:
@@ -283,8 +354,10 @@ def check_options(**options) -> CageOptions:
     ------
     InputError
         The first bad option: both sizes, a size that is not a whole number or below 4, bad weights,
-        an unknown strategy, a budget that is not a positive number, an unknown device, an initial cage that is not a
-        ``(V, F)`` pair or a mesh, a flag that is not a bool, a ``progress`` that is not callable.
+        an unknown strategy, a budget that is not a positive number, an unknown device, sizes of a
+        hierarchy that do not decrease, a ``max_distance`` that is not a positive finite length (or
+        comes with a list of sizes), an initial cage that is not a ``(V, F)`` pair or a mesh, a flag
+        that is not a bool, a ``progress`` that is not callable.
     TypeError
         A name that is not an option.
     """
@@ -313,5 +386,7 @@ def _checked(options: dict, device: bool = True) -> CageOptions:
     values = {**DEFAULTS, **options}
     if values["vertices"] is not None and values["faces"] is not None:
         raise _error("give exactly one cage size, vertices or faces, not both")
+    if values["max_distance"] is not None and any(isinstance(values[k], (list, tuple)) for k in ("vertices", "faces")):
+        raise _error("max_distance takes one size, its search's first guess, not a list of levels")
     return CageOptions(**{option.name: option.check(option.name, values[option.name])
                           if device or option.name != "device" else values[option.name] for option in OPTIONS})

@@ -97,6 +97,7 @@ def generate_cage(
     fallback: bool = DEFAULTS["fallback"],
     tighten: bool = DEFAULTS["tighten"],
     progress=DEFAULTS["progress"],
+    max_distance=DEFAULTS["max_distance"],
 ) -> CageResult:
     """Build a cage around the triangle mesh ``(V, F)``.
 
@@ -106,8 +107,10 @@ def generate_cage(
         Model vertices.
     F : (m, 3) int array, or flat ``wp.array`` of ``wp.int32`` (length 3m)
         Model triangles.
-    vertices, faces : int, optional
+    vertices, faces : int, or list of int, optional
         Target size of the initial cage, in vertices or in faces (not both). Default 500 vertices.
+        A list, finest first and strictly decreasing, makes a hierarchy of nested cages, each a cage
+        of the level inside it: a :class:`warpcage.nested.NestedCages` is returned.
     weights : "tight", "loose" or four numbers
         Face-point weights ``(w1, w2, w3, w4)`` of step 2; they set how far the cage sits.
     strategy : "auto", "paper", "envelope" or "hull"
@@ -134,10 +137,14 @@ def generate_cage(
         paper's cage as step 3 left it.
     progress : callable(str), optional
         Told one line per stage and per iteration of step 3.
+    max_distance : float or str, optional
+        The coarsest cage whose largest distance from the model is at most this: a number in model
+        units, or a percentage of the bounding-box diagonal (``"2%"``); a size given too is the
+        first guess of the search. A :class:`warpcage.bound.BoundResult` is returned.
 
     Returns
     -------
-    CageResult
+    CageResult, or NestedCages for a list of sizes, or BoundResult with ``max_distance``
 
     Raises
     ------
@@ -146,7 +153,15 @@ def generate_cage(
     """
     given_options = dict(zip((option.name for option in OPTIONS), (
         vertices, faces, weights, strategy, max_steps, max_iterations, max_growth, time_limit, device, initial_cage,
-        offset, fallback, tighten, progress), strict=True))  # the declaration's order
+        offset, fallback, tighten, progress, max_distance), strict=True))  # the declaration's order
+    if max_distance is not None:  # several runs of this function: the search of a size
+        from .bound import cage_within
+
+        return cage_within(generate_cage, V, F, given_options)
+    if isinstance(vertices, (list, tuple)) or isinstance(faces, (list, tuple)):  # one run per level
+        from .nested import nested_cages
+
+        return nested_cages(generate_cage, V, F, given_options)
     watch = Stopwatch()
     with watch.stage("load"):
         o = check_options(**given_options)
