@@ -59,7 +59,10 @@ class NestedCages:
     tightness : list of Tightness
         One per level made.
     seconds : list of float
-        Wall-clock seconds of each level made (its run and its tightness).
+        Wall-clock seconds of each level made (its runs and its tightness).
+    retries : list of dict or None
+        Per level, where ``auto`` kept another start than the paper's, the paper's start tried
+        alone (:func:`_paper_alone`): whether it was valid and kept, and its distance.
     input : dict
         The model's counts and, from the command line, its path and SHA-256.
     """
@@ -69,6 +72,7 @@ class NestedCages:
     kind: str
     tightness: list = field(default_factory=list)
     seconds: list = field(default_factory=list)
+    retries: list = field(default_factory=list)
     input: dict = field(default_factory=dict)
 
     @property
@@ -101,9 +105,9 @@ class NestedCages:
             "valid": self.valid, "status": self.status, "kind": self.kind, "sizes": list(self.sizes),
             "input": self.input, "seconds": round(sum(self.seconds), 4),
             "levels": [{"level": k, "asked": self.sizes[k - 1], "seconds": round(seconds, 4),
-                        "tightness": asdict(tight), "report": level.report.to_dict()}
-                       for k, (level, tight, seconds) in enumerate(zip(self.levels, self.tightness, self.seconds),
-                                                                     start=1)],
+                        "tightness": asdict(tight), "paper_alone": retry, "report": level.report.to_dict()}
+                       for k, (level, tight, seconds, retry) in enumerate(
+                           zip(self.levels, self.tightness, self.seconds, self.retries), start=1)],
             "units": {"tightness": "fractions of the model's bounding-box diagonal; each level's report "
                                    "measures against the level inside it, in fractions of that level's diagonal"},
         })
@@ -171,9 +175,14 @@ def nested_cages(generate, V, F, options: dict) -> NestedCages:
             _check_smaller(size, *result.levels[-1].numpy(), kind, f"the cage of level {k - 1}")
         left = None if o.time_limit is None else max(o.time_limit - (time.perf_counter() - tic), 1e-3)
         start = time.perf_counter()
-        level = generate(*inner, **{**options, "vertices": None, "faces": None, kind: size, "time_limit": left,
-                                    "progress": lambda message, k=k: say(f"level {k}: {message}")})
+        level_options = {**options, "vertices": None, "faces": None, kind: size, "time_limit": left,
+                         "progress": lambda message, k=k: say(f"level {k}: {message}")}
+        level = generate(*inner, **level_options)
+        retry = None
+        if k > 1 and o.strategy == "auto" and o.fallback and level.report.strategy != "paper":
+            level, retry = _paper_alone(generate, inner, level, level_options)
         result.levels.append(level)
+        result.retries.append(retry)
         result.tightness.append(measure.tightness(level, inner_is_model=k == 1))
         result.seconds.append(time.perf_counter() - start)
         if not level.valid:
@@ -181,6 +190,25 @@ def nested_cages(generate, V, F, options: dict) -> NestedCages:
             break
         inner = level.V, level.F
     return result
+
+
+def _paper_alone(generate, inner, level, options: dict):
+    """The paper's start alone, with step 3's full patience, on a level where ``auto`` kept another.
+
+    ``auto`` gives up the paper's start after a few iterations without progress when the envelope
+    can still be tried; a level's input is a small, smooth cage, where more iterations are cheap
+    and often finish, and the decimated level stands closer to it than the envelope's cage (spot
+    at 2000, 600, 200 faces: 7.2% of the diagonal against 8.8% at level 3). The tighter valid cage
+    of the two is kept.
+
+    Returns the level kept and a record of the retry (``valid``, ``kept``, ``distance``).
+    """
+    again = generate(*inner, **{**options, "strategy": "paper", "fallback": False})
+    def far(r):
+        return r.report.distances["model_to_cage_max"]
+
+    kept = again.valid and (not level.valid or far(again) < far(level))
+    return (again if kept else level), {"valid": again.valid, "kept": bool(kept), "distance": far(again)}
 
 
 def _check_smaller(size: int, V: np.ndarray, F: np.ndarray, kind: str, what: str) -> None:
