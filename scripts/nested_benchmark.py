@@ -236,6 +236,9 @@ def markdown(record: dict) -> str:
         f"- machine: {m['cpu']}, {m['usable_cores']} usable cores, {m['ram_gib']} GiB; {m['os']}; Python "
         f"{m['python']}; Warp {m['warp']}; nested-cages {m['packages'].get('nested-cages')}; commit "
         f"{(m['git_commit'] or '')[:10]}{' (modified)' if m['git_dirty'] else ''}; {m['date']}",
+        *[f"- {part} measured in an earlier run: {record[f'machine_{part}']['date']}, commit "
+          f"{(record[f'machine_{part}']['git_commit'] or '')[:10]}" for part in ("hierarchies", "bounds")
+          if f"machine_{part}" in record],
         "- a shared 2-core CPU, loaded by other work: compare ratios within a row, not seconds across runs",
         "",
         "## Hierarchies, level by level",
@@ -304,6 +307,8 @@ def main() -> int:
     parser.add_argument("--timeout", type=float, default=300.0, help="seconds for Nested Cages per case")
     parser.add_argument("--no-peer", action="store_true", help="skip Nested Cages")
     parser.add_argument("--scan-ratio", type=float, default=1.1)
+    parser.add_argument("--keep-other", action="store_true",
+                        help="keep the part of --out/results.json that this run skips ('none'), with its machine")
     parser.add_argument("--peer-worker", nargs=3, metavar=("MODEL", "OUT", "FACES"), help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.peer_worker:
@@ -315,6 +320,12 @@ def main() -> int:
     pick = lambda table, names: [c for c in table if names is None or c[0] in names.split(",")]  # noqa: E731
     record = {"machine": machine_info(), "hierarchies": [], "bounds": []}
     args.out.mkdir(parents=True, exist_ok=True)
+    if args.keep_other and (args.out / "results.json").exists():
+        old = json.loads((args.out / "results.json").read_text())
+        for part, names in (("hierarchies", args.cases), ("bounds", args.bounds)):
+            if names == "none":
+                record[part] = old[part]
+                record[f"machine_{part}"] = old.get(f"machine_{part}", old["machine"])
     for case in pick(CASES, args.cases):
         record["hierarchies"].append(hierarchy_case(*case, args.timeout, not args.no_peer))
         print(json.dumps({k: v for k, v in record["hierarchies"][-1].items() if k != "single"})[:400], flush=True)

@@ -236,3 +236,11 @@ def test_batch_refuses_a_bound(capsys, tmp_path, blob):
     code, _, err = run_command(capsys, "batch", blob, "-o", str(tmp_path / "out"), "--max-distance", "2%", "-q")
     assert code == cli.EXIT_USAGE and "for 'warpcage generate'" in err
     assert not os.path.exists(tmp_path / "out") or not os.listdir(tmp_path / "out")
+
+
+def test_the_search_finds_a_passing_size_below_a_failing_stretch():
+    # passes from 400 on, except on 430..620 (one feature of the model followed at some sizes only)
+    law = lambda n: 0.03 if 430 <= n <= 620 else 0.4 * n ** -0.5  # noqa: E731
+    tries = _search(law, 500, 0.02)
+    passing = [t.size for t in tries if t.distance <= 0.02]
+    assert min(passing) <= CLOSE_ENOUGH * 400 + 1

@@ -11,7 +11,9 @@ falls about as the square root of its size (the cage's edge length, and the pape
 it), so the first tries step by that law from the starting guess (the size given, else the default
 500 vertices), at most :data:`MAX_STEP` times at once, until one passes and one fails; then the
 bracket is narrowed by interpolating log distance against log size, until the smallest passing
-size is within 10% of the largest failing one. A size given with the bound is the first guess. The
+size is within 10% of the largest failing one. The distance is not monotonic in the size, so the
+sizes below are then tried on a ladder a tenth apart, a few steps down (:func:`_probe_below`). A
+size given with the bound is the first guess. The
 largest size tried is the model's own (the pipeline then offsets the model itself, its tightest
 cage); where even that is too far, the bound cannot be met and the closest cage is returned with
 ``met`` False.
@@ -36,7 +38,9 @@ CLOSE_ENOUGH = 1.1  # the search ends when the smallest passing size is within t
 MAX_STEP = 8.0  # no try is more than this many times larger (or smaller) than the one it follows
 MIN_STEP = 1.5  # ... nor, before the bound is bracketed, closer than this factor
 EXPONENT = 0.5  # distance ~ size ** -EXPONENT, the law of the first steps
-MAX_TRIES = 12
+PROBES = 6  # sizes tried below the smallest passing one, a tenth apart, once the bracket is closed
+FAR = 2.0  # ... down to a try this many times the bound from the model
+MAX_TRIES = 20
 
 
 @dataclass
@@ -230,8 +234,8 @@ def next_size(tries: list[Try], bound: float, largest: int) -> int | None:
     """The next size to try after ``tries``, or None when the search is done.
 
     Done: the smallest passing size is within :data:`CLOSE_ENOUGH` of the largest failing size
-    below it (or is the smallest size there is), or the largest size (``largest``, the model's)
-    fails.
+    below it (or is the smallest size there is) and the ladder below it is done
+    (:func:`_probe_below`), or the largest size (``largest``, the model's) fails.
     """
     passing = [t for t in tries if t.passes(bound)]
     hi = min(passing, key=lambda t: t.size) if passing else None
@@ -248,14 +252,36 @@ def next_size(tries: list[Try], bound: float, largest: int) -> int | None:
             return None
         guess = hi.size * _ratio(hi, bound, 0.9)
         size = max(min(guess, hi.size / MIN_STEP), hi.size / MAX_STEP, MIN_CAGE_SIZE)
+    elif hi.size <= CLOSE_ENOUGH * lo.size:  # bracketed to within 10%: look below it
+        return _probe_below(tries, hi, bound)
     else:  # bracketed: narrow it
-        if hi.size <= CLOSE_ENOUGH * lo.size:
-            return None
         size = _between(lo, hi, bound)
     size = int(round(size))
     if size in tried:  # rounding met an earlier try: halve the bracket instead
         size = int(round(math.sqrt(lo.size * hi.size))) if lo and hi else None
     return None if size is None or size in tried else size
+
+
+def _probe_below(tries: list[Try], hi: Try, bound: float) -> int | None:
+    """The next untried size of the ladder ``hi.size / CLOSE_ENOUGH**j``, ``j = 1..PROBES``, or None.
+
+    A cage's distance is not monotonic in its size: one feature of the model decides the largest
+    distance, and the decimation follows it at some sizes and not at others (spot at 2%: 398
+    vertices pass, 438 fail, 482 pass). So a closed bracket is checked below on a ladder a tenth
+    apart; a size that passes there becomes the new ``hi`` and the ladder starts again from it. It
+    stops at a try ``FAR`` times the bound away (smaller cages stand further out) or after
+    ``PROBES`` steps; a ladder size already covered by a try within half a step counts as tried.
+    """
+    half_step = math.log(CLOSE_ENOUGH) / 2
+    for j in range(1, PROBES + 1):
+        size = int(round(hi.size / CLOSE_ENOUGH ** j))
+        if size < MIN_CAGE_SIZE:
+            return None
+        if any(t.valid and t.distance > FAR * bound and size <= t.size < hi.size for t in tries):
+            return None
+        if not any(abs(math.log(t.size / size)) < half_step for t in tries):
+            return size
+    return None
 
 
 def _ratio(t: Try, bound: float, margin: float) -> float:
