@@ -213,7 +213,7 @@ def bound_case(name, model, bound, ratio) -> dict:
     record = {"case": name, "model": model, "model_faces": len(F), "bound": bound, "seconds": seconds,
               "met": result.met, "distance": result.distance, "faces": result.report.final_cage["faces"],
               "tried": [{"size": t.size, "faces": t.faces, "valid": t.valid, "distance": t.distance,
-                         "seconds": t.seconds} for t in result.tries]}
+                         "seconds": t.seconds, "setup_seconds": t.setup_seconds} for t in result.tries]}
     fraction = Distance(float(bound.rstrip("%")), True).fraction(1.0)
     sizes, size = [], 8.0
     while size <= min(len(V), SCAN_MAX):
@@ -285,15 +285,17 @@ def markdown(record: dict) -> str:
         "every vertex target of a geometric ladder, each cage measured as the search measures it (the model's "
         "vertices and face centroids to the cage); fewest faces: the smallest valid scanned cage within the bound.",
         "",
-        "| model | bound | search: sizes tried (distance %) | search s | search faces | distance % | scan: fewest "
-        "faces (at size) | scan runs | scan s |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| model | bound | search: sizes tried (distance %) | search s | of which load + BVH s | search faces "
+        "| distance % | scan: fewest faces (at size) | scan runs | scan s |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for case in record["bounds"]:
         tried = ", ".join(f"{t['size']} ({100 * t['distance']:.2f})" if t["valid"] else f"{t['size']} (invalid)"
                           for t in case["tried"])
         scan = case["scan"]
-        lines.append(f"| {case['model']} | {case['bound']} | {tried} | {case['seconds']:.2f} | {case['faces']} | "
+        setup = sum(t.get("setup_seconds", 0.0) for t in case["tried"])
+        lines.append(f"| {case['model']} | {case['bound']} | {tried} | {case['seconds']:.2f} | {setup:.2f} | "
+                     f"{case['faces']} | "
                      f"{100 * case['distance']:.2f} | {scan['fewest_faces']} ({scan['at_size']}) | "
                      f"{len(scan['runs'])} | {scan['seconds']:.1f} |")
     return "\n".join(lines) + "\n"

@@ -47,7 +47,9 @@ MAX_TRIES = 20
 class Try:
     """One size tried: the size asked (in the search's ``kind``), the cage's final counts, whether
     it is a valid cage, its largest distance from the model (a fraction of the bounding-box
-    diagonal, at vertices and face centroids; infinite for no valid cage) and its seconds."""
+    diagonal, at vertices and face centroids; infinite for no valid cage), its seconds, and of them
+    ``setup_seconds``, its pipeline's ``load`` and ``bvh`` stages (cleaning the model and building
+    its BVH again: what keeping them between tries would save)."""
 
     size: int
     vertices: int
@@ -55,6 +57,7 @@ class Try:
     valid: bool
     distance: float
     seconds: float
+    setup_seconds: float = 0.0
 
     def passes(self, bound: float) -> bool:
         return self.valid and self.distance <= bound
@@ -138,7 +141,8 @@ class BoundResult:
             "distance": self.distance if math.isfinite(self.distance) else None,
             "kind": self.kind, "seconds": round(self.seconds, 4),
             "tried": [{**asdict(t), "distance": t.distance if math.isfinite(t.distance) else None,
-                       "seconds": round(t.seconds, 4)} for t in self.tries],
+                       "seconds": round(t.seconds, 4), "setup_seconds": round(t.setup_seconds, 4)}
+                      for t in self.tries],
         }
         return out
 
@@ -227,7 +231,8 @@ def _measure(result, size: int, points: np.ndarray, diag: float, device, seconds
     if result.valid:
         nearest = nearest_on(device_mesh(cage_V, cage_F, device=device), points, with_sign=False, normals=False)[0]
         distance = float(np.linalg.norm(nearest - points, axis=1).max() / diag)
-    return Try(size, len(cage_V), len(cage_F), bool(result.valid), distance, seconds)
+    setup = sum(result.report.seconds.get(stage, 0.0) for stage in ("load", "bvh"))
+    return Try(size, len(cage_V), len(cage_F), bool(result.valid), distance, seconds, setup)
 
 
 def next_size(tries: list[Try], bound: float, largest: int) -> int | None:

@@ -115,7 +115,8 @@ def _add_generate_parser(sub) -> None:
     gen.add_argument("input", nargs="?", metavar="INPUT",
                      help="mesh file (OBJ, PLY, STL, OFF, GLB, ...); default: the bundled Spot model (CC0)")
     gen.add_argument("-o", "--output", required=True, metavar="CAGE",
-                     help="where to write the cage (.obj, .ply, .stl or .off)")
+                     help="where to write the cage (.obj, .ply, .stl or .off); for a list of sizes, a name with "
+                          "{level} (1: the finest), one file per level")
     _add_cage_options(gen)
     _add_device_option(gen)
     gen.add_argument("--report", metavar="REPORT.json", help="write the full report as JSON")
