@@ -39,7 +39,6 @@ MAX_STEP = 8.0  # no try is more than this many times larger (or smaller) than t
 MIN_STEP = 1.5  # ... nor, before the bound is bracketed, closer than this factor
 EXPONENT = 0.5  # distance ~ size ** -EXPONENT, the law of the first steps
 PROBES = 6  # sizes tried below the smallest passing one, a tenth apart, once the bracket is closed
-FAR = 2.0  # ... down to a try this many times the bound from the model
 MAX_TRIES = 20
 
 
@@ -274,15 +273,14 @@ def _probe_below(tries: list[Try], hi: Try, bound: float) -> int | None:
     distance, and the decimation follows it at some sizes and not at others (spot at 2%: 398
     vertices pass, 438 fail, 482 pass). So a closed bracket is checked below on a ladder a tenth
     apart; a size that passes there becomes the new ``hi`` and the ladder starts again from it. It
-    stops at a try ``FAR`` times the bound away (smaller cages stand further out) or after
-    ``PROBES`` steps; a ladder size already covered by a try within half a step counts as tried.
+    stops after ``PROBES`` steps without a pass (a single far try is no reason to stop: fandisk at
+    1.5% is 3.4% from the model at 2338 vertices and within the bound at 2214 down to 1830); a
+    ladder size already covered by a try within half a step counts as tried.
     """
     half_step = math.log(CLOSE_ENOUGH) / 2
     for j in range(1, PROBES + 1):
         size = int(round(hi.size / CLOSE_ENOUGH ** j))
         if size < MIN_CAGE_SIZE:
-            return None
-        if any(t.valid and t.distance > FAR * bound and size <= t.size < hi.size for t in tries):
             return None
         if not any(abs(math.log(t.size / size)) < half_step for t in tries):
             return size
