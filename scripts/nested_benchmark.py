@@ -3,7 +3,7 @@
 Usage::
 
     python scripts/nested_benchmark.py [--out docs/benchmarks/nested] [--cases NAME,...] [--bounds NAME,...]
-                                       [--timeout S] [--no-peer] [--scan-ratio R]
+                                       [--timeout S] [--no-peer] [--scan-ratio R] [--keep-other] [--render]
 
 Two parts, written to ``--out/results.json`` and ``--out/results.md`` with the machine:
 
@@ -250,8 +250,8 @@ def markdown(record: dict) -> str:
         "on the model.",
         "",
         "| case | level | faces asked | method | valid (inner / model) | faces | s | to inner max | to inner mean "
-        "| vol. | to model max | single run: to model max | single s |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| vol. | to model max | single run: to model max | to inner max / single's | single s |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for case in record["hierarchies"]:
         methods = [("warpcage", case["warpcage"])]
@@ -259,7 +259,7 @@ def markdown(record: dict) -> str:
             methods.append(("Nested Cages", case["nested_cages"]))
         for label, run in methods:
             if "levels" not in run:
-                lines.append(f"| {case['case']} | - | {case['faces']} | {label} | {run['status']} | | | | | | | | |")
+                lines.append(f"| {case['case']} | - | {case['faces']} | {label} | {run['status']} | | | | | | | | | |")
                 continue
             for k, level in enumerate(run["levels"]):
                 seconds = run["level_seconds"][k] if "level_seconds" in run else (run["seconds"] if k == 0 else None)
@@ -273,10 +273,10 @@ def markdown(record: dict) -> str:
                     f"{when} | "
                     f"{100 * level['to_inner_max']:.2f} | {100 * level['to_inner_mean']:.2f} | {vol} | "
                     f"{100 * level['to_model_max']:.2f} | {100 * single['to_model_max']:.2f} | "
-                    f"{single['seconds']:.2f} |")
+                    f"{level['to_inner_max'] / single['to_model_max']:.2f} | {single['seconds']:.2f} |")
         if "nested_cages" in case and "seconds" in case["nested_cages"]:
             ratio = case["nested_cages"]["seconds"] / case["warpcage"]["seconds"]
-            lines.append(f"| {case['case']} | all | | Nested Cages / warpcage time | | | {ratio:.1f} | | | | | | |")
+            lines.append(f"| {case['case']} | all | | Nested Cages / warpcage time | | | {ratio:.1f} | | | | | | | |")
     lines += [
         "",
         "## The distance bound: the search against a brute-force scan of sizes",
@@ -311,10 +311,14 @@ def main() -> int:
     parser.add_argument("--scan-ratio", type=float, default=1.1)
     parser.add_argument("--keep-other", action="store_true",
                         help="keep the part of --out/results.json that this run skips ('none'), with its machine")
+    parser.add_argument("--render", action="store_true", help="only rewrite --out/results.md from results.json")
     parser.add_argument("--peer-worker", nargs=3, metavar=("MODEL", "OUT", "FACES"), help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.peer_worker:
         return peer_worker(*args.peer_worker)
+    if args.render:
+        (args.out / "results.md").write_text(markdown(json.loads((args.out / "results.json").read_text())))
+        return 0
 
     import warp as wp
 
