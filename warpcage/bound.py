@@ -28,7 +28,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from .device import as_numpy_F, as_numpy_V, device_mesh
+from .device import as_numpy_F, as_numpy_V, device_mesh, vec3d_array
 from .geometry import bbox_diagonal
 from .mesh import InputError, atomic_write, clean_mesh, mesh_arrays
 from .options import DEFAULT_VERTICES, MIN_CAGE_SIZE, check_options
@@ -197,6 +197,7 @@ def cage_within(generate, V, F, options: dict) -> BoundResult:
     largest = len(model_F) if kind == "faces" else len(model_V)
     size = min(max(o.faces or o.vertices or DEFAULT_VERTICES, MIN_CAGE_SIZE), largest)
     points = surface_points(model_V, model_F)
+    points = (points, vec3d_array(points, o.device))  # on the device once, for every try's distance
     say = o.progress or (lambda message: None)
     tries, results = [], {}
     while size is not None:
@@ -224,12 +225,16 @@ def surface_points(V: np.ndarray, F: np.ndarray) -> np.ndarray:
     return np.concatenate([V, V[F].mean(axis=1)])
 
 
-def _measure(result, size: int, points: np.ndarray, diag: float, device, seconds: float) -> Try:
+def _measure(result, size: int, points: tuple, diag: float, device, seconds: float) -> Try:
+    """The :class:`Try` of one run; ``points``: the model's :func:`surface_points`, on the host and
+    on ``device``."""
     cage_V, cage_F = result.numpy()
     distance = math.inf
     if result.valid:
-        nearest = nearest_on(device_mesh(cage_V, cage_F, device=device), points, with_sign=False, normals=False)[0]
-        distance = float(np.linalg.norm(nearest - points, axis=1).max() / diag)
+        host, on_device = points
+        nearest = nearest_on(device_mesh(cage_V, cage_F, device=device), on_device, with_sign=False,
+                             normals=False)[0]
+        distance = float(np.linalg.norm(nearest - host, axis=1).max() / diag)
     setup = sum(result.report.seconds.get(stage, 0.0) for stage in ("load", "bvh"))
     return Try(size, len(cage_V), len(cage_F), bool(result.valid), distance, seconds, setup)
 

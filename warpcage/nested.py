@@ -15,6 +15,7 @@ the first cost little; each gets the start ``auto`` chooses for it.
 from __future__ import annotations
 
 import json
+import os
 import time
 from dataclasses import asdict, dataclass, field
 
@@ -93,8 +94,6 @@ class NestedCages:
 
     def record_input(self, path) -> None:
         """Note the input file (path and SHA-256), in this record and in level 1's report."""
-        import os
-
         self.input.update(path=os.path.abspath(path), sha256=file_sha256(path))
         if self.levels:
             self.levels[0].report.record_input(path)
@@ -201,14 +200,13 @@ def _paper_alone(generate, inner, level, options: dict):
     at 2000, 600, 200 faces: 7.2% of the diagonal against 8.8% at level 3). The tighter valid cage
     of the two is kept.
 
-    Returns the level kept and a record of the retry (``valid``, ``kept``, ``distance``).
+    Returns the level kept and a record of the retry: ``valid``, ``kept`` and ``distance`` (its
+    largest distance from the level inside, a fraction of that level's diagonal).
     """
     again = generate(*inner, **{**options, "strategy": "paper", "fallback": False})
-    def far(r):
-        return r.report.distances["model_to_cage_max"]
-
-    kept = again.valid and (not level.valid or far(again) < far(level))
-    return (again if kept else level), {"valid": again.valid, "kept": bool(kept), "distance": far(again)}
+    distance, before = (r.report.distances["model_to_cage_max"] for r in (again, level))
+    kept = again.valid and (not level.valid or distance < before)
+    return (again if kept else level), {"valid": again.valid, "kept": bool(kept), "distance": distance}
 
 
 def _check_smaller(size: int, V: np.ndarray, F: np.ndarray, kind: str, what: str) -> None:
