@@ -30,7 +30,7 @@ def _commands() -> list[str]:
         else:
             prose.append(line)
     lines = [" ".join(s.split()) for s in re.findall(r"`([^`]+)`", "\n".join(prose))]
-    lines += "\n".join(sum(blocks, [])).replace("\\\n", " ").splitlines()
+    lines += [line.split(" #")[0] for line in "\n".join(sum(blocks, [])).replace("\\\n", " ").splitlines()]
     spans = []
     for line in lines:
         for part in re.split(r"&&|\|\||;", line):

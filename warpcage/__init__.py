@@ -28,9 +28,14 @@ _EXPORTS = {
     "InputError": "mesh",
     "bind": "deform",
     "Binding": "deform",  # and ``deform``: see _Package
+    "NestedCages": "nested",
+    "BoundResult": "bound",
+    "bind_hierarchy": "hierarchy",
+    "deform_hierarchy": "hierarchy",
 }
 
-__all__ = ["generate_cage", "CageResult", "load_mesh", "save_mesh", "InputError", "bind", "deform", "Binding"]
+__all__ = ["generate_cage", "CageResult", "load_mesh", "save_mesh", "InputError", "bind", "deform", "Binding",
+           "NestedCages", "BoundResult", "bind_hierarchy", "deform_hierarchy"]
 
 
 def __getattr__(name: str):
