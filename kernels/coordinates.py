@@ -114,9 +114,9 @@ def _face_case(x: wp.vec3d, a: wp.vec3d, b: wp.vec3d, c: wp.vec3d, eps: wp.float
 
 
 @wp.func
-def _clear_row(out: wp.array2d(dtype=wp.float64), row: int):
+def _clear_row(out: wp.array2d(dtype=Any), row: int):
     for j in range(out.shape[1]):
-        out[row, j] = wp.float64(0.0)
+        out[row, j] = out.dtype(0.0)
 
 
 @wp.func
@@ -276,13 +276,14 @@ def green_coordinates(
     cage_tris: wp.array(dtype=wp.vec3i),
     eps: wp.float64,
     row0: int,
-    out_phi: wp.array2d(dtype=wp.float64),
-    out_psi: wp.array2d(dtype=wp.float64),
+    out_phi: wp.array2d(dtype=Any),
+    out_psi: wp.array2d(dtype=Any),
     out_status: wp.array(dtype=wp.int32),
 ):
     """Green coordinates of ``points[i]``: vertex coordinates into row ``row0 + i`` of ``out_phi``
     (#points, #cage vertices), which must hold zeros, and face coordinates into ``out_psi``
-    (#points, #cage faces); the cage must be outward oriented."""
+    (#points, #cage faces), float32 or float64 (the sums in float64); the cage must be outward
+    oriented."""
     i = wp.tid()
     row = row0 + i
     x = points[i]
@@ -301,20 +302,66 @@ def green_coordinates(
         omega = solid_angle(x, a, b, c)
         solid += omega
         psi, phi = _green_face(a - x, b - x, c - x, wp.normalize(wp.cross(b - a, c - a)), omega)
-        out_psi[row, f] = psi
+        out_psi[row, f] = out_psi.dtype(psi)
         if case != 1:  # faces seen edge-on are accurate in this form: no need to skip them
             for k in range(3):
-                out_phi[row, t[k]] = out_phi[row, t[k]] + phi[k]
+                out_phi[row, t[k]] = out_phi[row, t[k]] + out_phi.dtype(phi[k])
     if on_face >= 0:  # the limit from inside: add the jump of the double layer
         total = wp.float64(0.0)
         for j in range(out_phi.shape[1]):
-            total += out_phi[row, j]
+            total += wp.float64(out_phi[row, j])
         t = cage_tris[on_face]
         for k in range(3):
-            out_phi[row, t[k]] = out_phi[row, t[k]] + (wp.float64(1.0) - total) * on_bary[k]
+            out_phi[row, t[k]] = out_phi[row, t[k]] + out_phi.dtype((wp.float64(1.0) - total) * on_bary[k])
         out_status[i] = ON_CAGE
     else:
         out_status[i] = _side(solid)
+
+
+@wp.kernel
+def green_exterior(
+    points: wp.array(dtype=wp.vec3d),
+    rows: wp.array(dtype=wp.int32),
+    cage_points: wp.array(dtype=wp.vec3d),
+    cage_tris: wp.array(dtype=wp.vec3i),
+    out_phi: wp.array2d(dtype=Any),
+    out_psi: wp.array2d(dtype=Any),
+):
+    """Green coordinates of ``points[i]``, outside the cage, continued across the cage face
+    nearest to it (Lipman et al. 2008, section 4): row ``rows[i]`` of ``out_phi`` / ``out_psi``
+    gets ``φ += α`` on the face's corners and ``ψ += α_4`` on the face, where
+    ``x = Σ α_k v_k + α_4 n`` (``α_k`` the barycentric coordinates of the point's projection on
+    the face's plane, ``α_4`` its height). Outside, ``Σ φ v + Σ ψ n = 0`` for any similarity of
+    the cage, so the sum follows the similarity exactly."""
+    i = wp.tid()
+    x = points[i]
+    row = rows[i]
+    best = int(0)
+    best_d = wp.float64(1.0e300)
+    for f in range(cage_tris.shape[0]):
+        t = cage_tris[f]
+        a = cage_points[t[0]]
+        b = cage_points[t[1]]
+        c = cage_points[t[2]]
+        bary = _closest_barycentric(x, a, b, c)
+        d = wp.length_sq(x - (bary[0] * a + bary[1] * b + bary[2] * c))
+        if d < best_d:
+            best_d = d
+            best = f
+    t = cage_tris[best]
+    a = cage_points[t[0]]
+    b = cage_points[t[1]]
+    c = cage_points[t[2]]
+    normal = wp.cross(b - a, c - a)
+    double_area = wp.length(normal)
+    n = normal / double_area
+    h = wp.dot(x - a, n)
+    q = x - h * n
+    alpha = wp.vec3d(wp.dot(wp.cross(b - q, c - q), n), wp.dot(wp.cross(c - q, a - q), n), wp.float64(0.0)) / double_area
+    alpha[2] = wp.float64(1.0) - alpha[0] - alpha[1]
+    for k in range(3):
+        out_phi[row, t[k]] = out_phi[row, t[k]] + out_phi.dtype(alpha[k])
+    out_psi[row, best] = out_psi[row, best] + out_psi.dtype(h)
 
 
 # Deformation
@@ -328,12 +375,12 @@ def as_vec3d(p: Any) -> wp.vec3d:
 
 
 @wp.func
-def deform_point_mvc(weights: wp.array2d(dtype=wp.float64), i: int, cage: wp.array(dtype=Any)) -> wp.vec3d:
+def deform_point_mvc(weights: wp.array2d(dtype=Any), i: int, cage: wp.array(dtype=Any)) -> wp.vec3d:
     """Position of model point ``i``: the cage vertices weighted by row ``i`` of ``weights``
     (#points, #cage vertices), e.g. mean value coordinates."""
     x = wp.vec3d()
     for j in range(cage.shape[0]):
-        x += weights[i, j] * as_vec3d(cage[j])
+        x += wp.float64(weights[i, j]) * as_vec3d(cage[j])
     return x
 
 
@@ -356,8 +403,8 @@ def green_face_vector(cage: wp.array(dtype=Any), tri: wp.vec3i, rest: wp.vec4d) 
 
 @wp.func
 def deform_point_green(
-    phi: wp.array2d(dtype=wp.float64),
-    psi: wp.array2d(dtype=wp.float64),
+    phi: wp.array2d(dtype=Any),
+    psi: wp.array2d(dtype=Any),
     i: int,
     cage: wp.array(dtype=Any),
     tris: wp.array(dtype=wp.vec3i),
@@ -366,12 +413,12 @@ def deform_point_green(
     """Position of model point ``i`` by Green coordinates: ``Σ φ_ij v_j + Σ ψ_ik s_k n_k``."""
     x = deform_point_mvc(phi, i, cage)
     for k in range(tris.shape[0]):
-        x += psi[i, k] * green_face_vector(cage, tris[k], rest[k])
+        x += wp.float64(psi[i, k]) * green_face_vector(cage, tris[k], rest[k])
     return x
 
 
 @wp.kernel
-def deform_mvc(weights: wp.array2d(dtype=wp.float64), cage: wp.array(dtype=Any), out: wp.array(dtype=Any)):
+def deform_mvc(weights: wp.array2d(dtype=Any), cage: wp.array(dtype=Any), out: wp.array(dtype=Any)):
     """``out[i]`` = row ``i`` of ``weights`` applied to the deformed ``cage``."""
     i = wp.tid()
     out[i] = out.dtype(deform_point_mvc(weights, i, cage))
@@ -379,8 +426,8 @@ def deform_mvc(weights: wp.array2d(dtype=wp.float64), cage: wp.array(dtype=Any),
 
 @wp.kernel
 def deform_green(
-    phi: wp.array2d(dtype=wp.float64),
-    psi: wp.array2d(dtype=wp.float64),
+    phi: wp.array2d(dtype=Any),
+    psi: wp.array2d(dtype=Any),
     cage: wp.array(dtype=Any),
     tris: wp.array(dtype=wp.vec3i),
     rest: wp.array(dtype=wp.vec4d),
@@ -391,8 +438,13 @@ def deform_green(
     out[i] = out.dtype(deform_point_green(phi, psi, i, cage, tris, rest))
 
 
-# compile every combination of float32 / float64 cage and output at once, with the module
-for _cage in (wp.vec3, wp.vec3d):
-    for _out in (wp.vec3, wp.vec3d):
-        wp.overload(deform_mvc, {"cage": wp.array(dtype=_cage), "out": wp.array(dtype=_out)})
-        wp.overload(deform_green, {"cage": wp.array(dtype=_cage), "out": wp.array(dtype=_out)})
+# compile every combination of float32 / float64 weights, cage and output at once, with the module
+for _w in (wp.float32, wp.float64):
+    _weights = wp.array2d(dtype=_w)
+    wp.overload(green_coordinates, {"out_phi": _weights, "out_psi": _weights})
+    wp.overload(green_exterior, {"out_phi": _weights, "out_psi": _weights})
+    for _cage in (wp.vec3, wp.vec3d):
+        for _out in (wp.vec3, wp.vec3d):
+            _io = {"cage": wp.array(dtype=_cage), "out": wp.array(dtype=_out)}
+            wp.overload(deform_mvc, {"weights": _weights, **_io})
+            wp.overload(deform_green, {"phi": _weights, "psi": _weights, **_io})

@@ -58,8 +58,8 @@ def inside_points(count: int, radius: float, seed: int = 0) -> np.ndarray:
     return P / np.linalg.norm(P, axis=1)[:, None] * rng.uniform(0.0, radius, size=(count, 1)) ** (1 / 3)
 
 
-def coordinates(points, V, F, method, device):
-    binding = warpcage.bind(points, V, F, method=method, device=device, outside="allow")
+def coordinates(points, V, F, method, device, precision="float64"):
+    binding = warpcage.bind(points, V, F, method=method, device=device, outside="allow", precision=precision)
     psi = binding.face_weights.numpy() if binding.face_weights is not None else None
     return binding, binding.weights.numpy(), psi
 
@@ -195,7 +195,7 @@ def test_points_on_the_cage_interpolate_linearly(sphere, method, device):
     # continuity: a point just inside gets nearly the same position under a deformation
     new_V = V + 0.1 * np.sin(3 * V)
     just_inside = points * (1 - 1e-8)
-    near = warpcage.deform(warpcage.bind(just_inside, V, F, method=method, device=device), new_V)
+    near = warpcage.deform(warpcage.bind(just_inside, V, F, method=method, device=device, precision="float64"), new_V)
     np.testing.assert_allclose(warpcage.deform(binding, new_V), near, atol=1e-6)
 
 

@@ -33,7 +33,7 @@ def spot():
 @pytest.fixture(scope="module")
 def bindings(spot, device):
     V, _, cage_V, cage_F = spot
-    return {m: warpcage.bind(V, cage_V, cage_F, method=m, device=device) for m in METHODS}
+    return {m: warpcage.bind(V, cage_V, cage_F, method=m, device=device, precision="float64") for m in METHODS}
 
 
 def diagonal(V):
@@ -92,7 +92,7 @@ def test_partition_of_unity_and_memory(spot, bindings):
 @pytest.mark.parametrize("method", METHODS)
 def test_chunked_bind_equals_one_chunk(spot, bindings, method, device):
     V, _, cage_V, cage_F = spot
-    chunked = warpcage.bind(V[:700], cage_V, cage_F, method=method, device=device, chunk_size=97)
+    chunked = warpcage.bind(V[:700], cage_V, cage_F, method=method, device=device, chunk_size=97, precision="float64")
     whole = bindings[method]
     np.testing.assert_array_equal(chunked.weights.numpy(), whole.weights.numpy()[:700])
     if method == "green":
@@ -137,7 +137,7 @@ def test_outside_points_raise_unless_allowed(spot, device):
     points = np.concatenate([V[:50], V[:3] * 1.5])  # Spot is about centred at the origin
     with pytest.raises(warpcage.InputError, match="3 of 53 model points lie outside"):
         warpcage.bind(points, cage_V, cage_F, device=device)
-    binding = warpcage.bind(points, cage_V, cage_F, device=device, outside="allow")
+    binding = warpcage.bind(points, cage_V, cage_F, device=device, outside="allow", precision="float64")
     assert binding.outside.tolist() == [50, 51, 52]
     moved = warpcage.deform(binding, cage_V + 1.0)  # mvc extends outside, with linear precision
     np.testing.assert_allclose(moved, points + 1.0, atol=1e-8 * diagonal(V))
@@ -152,7 +152,7 @@ def test_bad_cages_and_options(spot, device):
         warpcage.bind(V, cage_V, cage_F, method="harmonic", device=device)
     with pytest.raises(warpcage.InputError, match="chunk_size"):
         warpcage.bind(V, cage_V, cage_F, chunk_size=0, device=device)
-    inward = warpcage.bind(V[:100], cage_V, cage_F[:, ::-1], method="green", device=device)
+    inward = warpcage.bind(V[:100], cage_V, cage_F[:, ::-1], method="green", device=device, precision="float64")
     np.testing.assert_allclose(warpcage.deform(inward, cage_V * 2), V[:100] * 2, atol=1e-9)
 
 
@@ -200,7 +200,7 @@ def test_cli_deform(spot, tmp_path, capsys):
     assert main(["deform", str(model), str(cage), str(moved), "-o", str(out), "--method", "green",
                  "--device", TEST_DEVICE]) == 0
     out_V, _ = warpcage.load_mesh(out)
-    np.testing.assert_allclose(out_V, V @ R.T, atol=1e-9)
+    np.testing.assert_allclose(out_V, V @ R.T, atol=1e-6 * diagonal(V))  # float32 weights by default
     assert "wrote" in capsys.readouterr().out
 
 

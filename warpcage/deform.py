@@ -2,23 +2,32 @@
 
 >>> binding = warpcage.bind(model_V, cage_V, cage_F, method="mvc")     # weights on the device
 >>> moved_V = warpcage.deform(binding, new_cage_V)                     # one kernel launch
+>>> binding.save("model.binding.npz")                                  # bound once, loaded later
+>>> check_deformed_cage(binding, new_cage_V).ok                        # no inverted face, no crossing
 
-Two kinds of coordinates (kernels in :mod:`warpcage.kernels.coordinates`):
+Two kinds of coordinates (kernels in :mod:`warpcage.kernels.coordinates` and
+:mod:`warpcage.kernels.fast_mvc`):
 
 - ``"mvc"``: mean value coordinates (Ju, Schaefer and Warren 2005); the model point is a weighted
-  average of the cage vertices, which reproduces affine maps of the cage exactly.
+  average of the cage vertices, which reproduces affine maps of the cage exactly, inside the cage
+  and outside it.
 - ``"green"``: Green coordinates (Lipman, Levin and Cohen-Or 2008); vertex coordinates plus face
   coordinates times the deformed faces' scaled normals, a conformal map in 3D: details keep their
   shape, and similarities of the cage (rotation, uniform scale, translation) are reproduced.
+  Points outside the cage (``outside="allow"``) get the paper's exterior extension, continued
+  across the cage face nearest to each: they follow similarities exactly too, and other
+  deformations continuously within each face's region, not across the regions' borders.
 
-The weights are dense: ``(#model, #cage vertices)`` float64, plus ``(#model, #cage faces)`` for
-Green; :attr:`Binding.nbytes` tells their size.
+The weights are dense (mean value weights do not vanish anywhere inside a closed cage): ``(#model,
+#cage vertices)``, plus ``(#model, #cage faces)`` for Green, float32 by default (``precision``;
+see :mod:`warpcage.weights`); :attr:`Binding.nbytes` tells their size. Binding spreads over every
+CPU core or the GPU (:mod:`warpcage.weights`) and reports progress past a couple of seconds.
 """
 
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import warp as wp
@@ -26,16 +35,16 @@ import warp as wp
 from .device import as_numpy_F, as_numpy_V, resolve_device, vec3d_array, vec3i_array
 from .kernels import coordinates as kc
 from .geometry import bbox_diagonal, face_areas, signed_volume
+from .launch import launch_rows
 from .mesh import InputError, check_arrays, check_output_path, load_mesh, save_mesh
 from .topology import edge_counts
+from .weights import CPU_CHUNK, ON_CAGE_TOLERANCE, PRECISIONS, coordinates
 
 METHODS = ("mvc", "green")
-#: Points closer to the cage than this (relative to the cage's bounding-box diagonal) are taken
-#: to lie on it and get the linear interpolation of its closest face.
-ON_CAGE_TOLERANCE = 1e-10
-DEFAULT_CHUNK = 16384
+DEFAULT_CHUNK = CPU_CHUNK
 #: The end of the message of model points outside the cage; the command line names its own option instead.
 OUTSIDE_HINT = "pass outside='allow' to bind them anyway"
+__all__ = ["METHODS", "ON_CAGE_TOLERANCE", "PRECISIONS", "Binding", "bind", "deform", "deform_files"]
 
 
 @dataclass
@@ -48,18 +57,23 @@ class Binding:
         ``"mvc"`` or ``"green"``.
     device : str
         The Warp device holding the arrays.
-    weights : wp.array2d of float64, shape (#model, #cage vertices)
+    weights : wp.array2d of float32 or float64, shape (#model, #cage vertices)
         Mean value coordinates, or Green's vertex coordinates φ.
-    face_weights : wp.array2d of float64, shape (#model, #cage faces), or None
+    face_weights : wp.array2d of float32 or float64, shape (#model, #cage faces), or None
         Green's face coordinates ψ (None for ``"mvc"``).
     cage_F : wp.array of wp.vec3i, shape (#cage faces,)
         The cage's faces, oriented outward (reversed from the input if it was inward).
     face_rest : wp.array of wp.vec4d, shape (#cage faces,), or None
         Green only: per rest face ``(|u|², |v|², u·v, sqrt(8) area)`` for the stretch factors.
     outside : (k,) int array
-        Model points outside the cage (bound anyway with ``outside="allow"``).
+        Model points outside the cage (bound anyway with ``outside="allow"``: mean value
+        coordinates extend outside, Green coordinates by the exterior extension).
     on_cage : int
         Model points lying on the cage (they get the linear interpolation of their face).
+    cage_V : (c, 3) float64 numpy array, or None
+        The rest cage's vertices (for :meth:`save`, and checking a cage against the binding).
+    faces : (m, 3) int64 numpy array, or None
+        The rest cage's faces as given to :func:`bind` (before any reorientation).
     """
 
     method: str
@@ -70,6 +84,8 @@ class Binding:
     face_rest: wp.array | None
     outside: np.ndarray
     on_cage: int
+    cage_V: np.ndarray | None = field(default=None, repr=False)
+    faces: np.ndarray | None = field(default=None, repr=False)
 
     @property
     def num_points(self) -> int:
@@ -84,14 +100,34 @@ class Binding:
         return self.cage_F.shape[0]
 
     @property
+    def precision(self) -> str:
+        """``"float32"`` or ``"float64"``: the weights' type."""
+        return "float32" if self.weights.dtype == wp.float32 else "float64"
+
+    @property
     def nbytes(self) -> int:
         """Device memory held by the binding, in bytes."""
         arrays = (self.weights, self.face_weights, self.cage_F, self.face_rest)
         return sum(a.capacity for a in arrays if a is not None)
 
+    def save(self, path) -> None:
+        """Write the binding to ``path`` (``.npz``), atomically: weights, method, rest cage."""
+        from .binding_file import save_binding
+
+        save_binding(self, path)
+
+    @staticmethod
+    def load(path, cage_V=None, cage_F=None, device: str | None = None) -> Binding:
+        """Read a binding written by :meth:`save` onto ``device``; with ``cage_V, cage_F``, check
+        that it was bound to that cage (:class:`InputError` in one line if not)."""
+        from .binding_file import load_binding
+
+        return load_binding(path, cage_V, cage_F, device)
+
 
 def bind(model_V, cage_V, cage_F, method: str = "mvc", *, device: str | None = None,
-         chunk_size: int = DEFAULT_CHUNK, outside: str = "raise") -> Binding:
+         chunk_size: int | None = None, outside: str = "raise", precision: str = "float32",
+         progress=None) -> Binding:
     """Compute the coordinates of the model's points with respect to a closed cage.
 
     Parameters
@@ -106,13 +142,20 @@ def bind(model_V, cage_V, cage_F, method: str = "mvc", *, device: str | None = N
         Mean value or Green coordinates.
     device : str, optional
         Warp device; default CUDA when present, else the CPU.
-    chunk_size : int
-        Model points per kernel launch: bounds the temporaries (each chunk's points and
-        statuses) and the length of one launch. The result does not depend on it.
+    chunk_size : int, optional
+        Model points per launch (default 16384 on the CPU, 131072 on CUDA): bounds the
+        temporaries and sets the steps of progress. The result does not depend on it.
     outside : {"raise", "allow"}
         What to do with model points outside the cage (generalized winding number below 1/2):
-        raise :class:`InputError` saying how many, or bind them anyway. Mean value coordinates
-        extend smoothly outside; Green coordinates do not reproduce points outside the cage.
+        raise :class:`InputError` saying how many, or bind them anyway (listed in
+        :attr:`Binding.outside`): mean value coordinates extend outside with linear precision,
+        Green coordinates by their exterior extension (similarities reproduced).
+    precision : {"float32", "float64"}
+        The weights' type and the math behind them (:mod:`warpcage.weights`): float32 halves the
+        memory and, for mean value coordinates, binds several times faster; the deformation
+        differs by about 1e-7 of the cage's size.
+    progress : callable(str), optional
+        Called with a line per chunk once binding has taken a couple of seconds.
 
     Returns
     -------
@@ -122,13 +165,19 @@ def bind(model_V, cage_V, cage_F, method: str = "mvc", *, device: str | None = N
         raise InputError(f"unknown method '{method}': use one of {', '.join(METHODS)}")
     if outside not in ("raise", "allow"):
         raise InputError(f"outside must be 'raise' or 'allow', got '{outside}'")
-    if not isinstance(chunk_size, (int, np.integer)) or chunk_size < 1:
+    if precision not in PRECISIONS:
+        raise InputError(f"precision must be one of {', '.join(PRECISIONS)}, got {precision!r}")
+    if chunk_size is not None and (not isinstance(chunk_size, (int, np.integer)) or chunk_size < 1):
         raise InputError(f"chunk_size must be a positive whole number, got {chunk_size!r}")
+    if progress is not None and not callable(progress):
+        raise InputError(f"progress must be a function taking one str, or None; got {type(progress).__name__}")
     points = _model_points(model_V)
+    given_F = check_arrays(as_numpy_V(cage_V), as_numpy_F(cage_F))[1]
     cage_V, cage_F = check_cage(cage_V, cage_F)
     device = resolve_device(device)
     with wp.ScopedDevice(device):
-        weights, face_weights, status = _coordinates(points, cage_V, cage_F, method, chunk_size, device)
+        weights, face_weights, status = coordinates(points, cage_V, cage_F, method, precision, chunk_size, device,
+                                                    progress)
         tris = vec3i_array(cage_F, device)
         face_rest = (wp.array(green_rest_frames(cage_V, cage_F), dtype=wp.vec4d, device=device)
                      if method == "green" else None)
@@ -137,37 +186,12 @@ def bind(model_V, cage_V, cage_F, method: str = "mvc", *, device: str | None = N
         raise InputError(f"{len(outside_points)} of {len(points)} model points lie outside the cage (generalized "
                          f"winding number below 1/2); {OUTSIDE_HINT}")
     return Binding(method, device, weights, face_weights, tris, face_rest, outside_points,
-                   int(np.count_nonzero(status == int(kc.ON_CAGE))))
-
-
-def _coordinates(points: np.ndarray, cage_V: np.ndarray, cage_F: np.ndarray, method: str, chunk_size: int,
-                 device=None):
-    """Coordinates of ``points`` (n, 3) on ``device`` (default the current one), ``chunk_size``
-    points per launch: ``weights`` (n, #cage V), Green's ``face_weights`` (n, #cage F) or None, and
-    the points' statuses (n,) (inside, on the cage, outside)."""
-    device = wp.get_device(device)
-    n, green = len(points), method == "green"
-    eps = ON_CAGE_TOLERANCE * bbox_diagonal(cage_V)
-    cage_points, tris = vec3d_array(cage_V, device), vec3i_array(cage_F, device)
-    weights = wp.zeros((n, len(cage_V)), dtype=wp.float64, device=device)
-    face_weights = wp.zeros((n, len(cage_F)), dtype=wp.float64, device=device) if green else None
-    status = np.empty(n, dtype=np.int32)
-    for start in range(0, n, chunk_size):
-        chunk = vec3d_array(points[start:start + chunk_size], device)
-        chunk_status = wp.empty(chunk.shape[0], dtype=wp.int32, device=device)
-        inputs = [chunk, cage_points, tris, eps, start]
-        if green:
-            wp.launch(kc.green_coordinates, dim=chunk.shape[0], inputs=inputs,
-                      outputs=[weights, face_weights, chunk_status], device=device)
-        else:
-            wp.launch(kc.mean_value_coordinates, dim=chunk.shape[0], inputs=inputs, outputs=[weights, chunk_status],
-                      device=device)
-        status[start:start + chunk.shape[0]] = chunk_status.numpy()
-    return weights, face_weights, status
+                   int(np.count_nonzero(status == int(kc.ON_CAGE))), cage_V, given_F)
 
 
 def deform(binding: Binding, new_cage_V, out: wp.array | None = None, dtype=None):
-    """Move the bound model with the cage's new vertex positions, in one kernel launch.
+    """Move the bound model with the cage's new vertex positions, in one kernel launch (on the
+    CPU split over the cores).
 
     Parameters
     ----------
@@ -192,12 +216,12 @@ def deform(binding: Binding, new_cage_V, out: wp.array | None = None, dtype=None
         cage = _host_cage(binding, new_cage_V) if on_host else _device_cage(binding, new_cage_V)
         out = _output(binding, out, dtype, wp.vec3d if on_host else cage.dtype)
         if binding.method == "green":
-            wp.launch(kc.deform_green, dim=binding.num_points,
-                      inputs=[binding.weights, binding.face_weights, cage, binding.cage_F, binding.face_rest],
-                      outputs=[out], device=binding.device)
+            launch_rows(kc.deform_green, binding.num_points,
+                        [binding.weights, binding.face_weights, cage, binding.cage_F, binding.face_rest], [out],
+                        rows=("phi", "psi", "out"), device=binding.device)
         else:
-            wp.launch(kc.deform_mvc, dim=binding.num_points, inputs=[binding.weights, cage], outputs=[out],
-                      device=binding.device)
+            launch_rows(kc.deform_mvc, binding.num_points, [binding.weights, cage], [out], rows=("weights", "out"),
+                        device=binding.device)
     return out.numpy() if on_host else out
 
 
