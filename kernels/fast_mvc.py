@@ -221,12 +221,20 @@ def fast_mean_value_coordinates(
             out_weights[row, t[k]] = wp.float32(on_bary[k])
         out_status[i] = ON_CAGE
         return
+    side = _side(solid)
+    if side == OUTSIDE:  # the weights' total cancels outside: float32 is not enough, start again in float64
+        _clear_row(out_weights, row)
+        for f in range(nf):
+            t = cage_tris[f]
+            case, bary, omega, w = _exact_face(x, cage_points[t[0]], cage_points[t[1]], cage_points[t[2]], eps)
+            for k in range(3):
+                out_weights[row, t[k]] = out_weights[row, t[k]] + wp.float32(w[k])
     total = wp.float64(0.0)
     for j in range(out_weights.shape[1]):
         total += wp.float64(out_weights[row, j])
     for j in range(out_weights.shape[1]):
         out_weights[row, j] = wp.float32(wp.float64(out_weights[row, j]) / total)
-    out_status[i] = _side(solid)
+    out_status[i] = side
 
 
 __all__ = ["BLOCK", "FACE_ROWS", "INSIDE", "ON_CAGE", "OUTSIDE", "fast_mean_value_coordinates"]

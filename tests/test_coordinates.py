@@ -226,3 +226,112 @@ def test_status_inside_on_outside(sphere, method, device):
     binding, _, _ = coordinates(points, V, F, method, device)
     assert binding.on_cage == 1
     assert binding.outside.tolist() == [2, 3]
+
+
+# float32 binding, points outside the cage, threads
+# --------------------------------------------------------------------------------------------
+
+
+def test_float32_mvc_matches_the_reference(sphere, step_cage, device):
+    """The vectorized float32 kernel against the numpy float64 reference, inside and near the cage
+    (where it falls back to float64), in a convex and a non-convex cage."""
+    V, F = sphere
+    cases = [(V, F, np.concatenate([inside_points(40, 0.9, seed=4), near_cage_points(V, F, [1e-2, 1e-4, 1e-7])]))]
+    rng = np.random.default_rng(5)
+    L, G = step_cage
+    cases.append((L, G, np.concatenate([rng.uniform(0.05, 0.95, size=(40, 3)), [[0.5, 1.0 + 1e-6, 0.5]]])))
+    for V, F, points in cases:
+        points = points[warpcage.verify.exact_winding(points, V, F) > 0.5]
+        binding, W, _ = coordinates(points, V, F, "mvc", device, precision="float32")
+        assert W.dtype == np.float32 and len(binding.outside) == 0
+        reference = np.array([mvc_reference(x, V, F) for x in points])
+        np.testing.assert_allclose(W, reference, rtol=0, atol=2e-6)
+        np.testing.assert_allclose(warpcage.deform(binding, V), points, rtol=0, atol=1e-6)
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_float32_deforms_as_float64(sphere, method, device):
+    V, F = sphere
+    points = np.concatenate([inside_points(200, 0.95, seed=6), near_cage_points(V, F, [1e-3, 1e-6, 1e-9])])
+    new_V = V @ np.array([[1.2, 0.3, 0.0], [0.0, 0.9, 0.2], [0.1, 0.0, 1.1]]).T + 0.2 * np.sin(3 * V)
+    b32, _, _ = coordinates(points, V, F, method, device, precision="float32")
+    b64, _, _ = coordinates(points, V, F, method, device, precision="float64")
+    assert b32.nbytes < b64.nbytes
+    assert np.abs(warpcage.deform(b32, new_V) - warpcage.deform(b64, new_V)).max() < 1e-6  # diagonal 3.3
+
+
+def outside_points(V, F, count=60, seed=7):
+    """Points outside the cage: beyond its faces (0.01 to 1 times the radius), near it and far."""
+    rng = np.random.default_rng(seed)
+    P = rng.normal(size=(count, 3))
+    P = P / np.linalg.norm(P, axis=1)[:, None] * rng.uniform(1.05, 2.0, size=(count, 1))
+    return P[warpcage.verify.exact_winding(P, V, F) < 0.5]
+
+
+@pytest.mark.parametrize("precision", ["float32", "float64"])
+def test_mvc_outside_reproduces_affine_maps(sphere, precision, device):
+    V, F = sphere
+    points = outside_points(V, F)
+    binding, _, _ = coordinates(points, V, F, "mvc", device, precision=precision)
+    assert len(binding.outside) == len(points)
+    A, t = np.array([[1.3, 0.4, 0.0], [-0.2, 0.7, 0.5], [0.1, 0.0, 1.6]]), np.array([1.0, 2.0, 3.0])
+    tolerance = 1e-9 if precision == "float64" else 2e-5
+    np.testing.assert_allclose(warpcage.deform(binding, V @ A.T + t), points @ A.T + t, rtol=0, atol=tolerance)
+
+
+@pytest.mark.parametrize("precision", ["float32", "float64"])
+def test_green_outside_reproduces_similarities(sphere, step_cage, precision, device):
+    """The exterior extension: outside the cage, Green coordinates still reproduce the rest pose
+    and every similarity of the cage (inside they do by construction)."""
+    R, t = 1.7 * rotation([1, 2, 3], 0.8), np.array([0.3, -2.0, 5.0])
+    rng = np.random.default_rng(8)
+    L, G = step_cage
+    beyond = rng.uniform(-1.0, 3.0, size=(200, 3))
+    for V, F, points in ((*sphere, outside_points(*sphere)),
+                         (L, G, beyond[warpcage.verify.exact_winding(beyond, L, G) < 0.5])):
+        binding, _, _ = coordinates(points, V, F, "green", device, precision=precision)
+        assert len(binding.outside) == len(points)
+        tolerance = 1e-9 if precision == "float64" else 1e-5
+        np.testing.assert_allclose(warpcage.deform(binding, V), points, rtol=0, atol=tolerance)
+        np.testing.assert_allclose(warpcage.deform(binding, V @ R.T + t), points @ R.T + t, rtol=0,
+                                   atol=10 * tolerance)
+
+
+def test_green_exterior_is_continuous_across_a_face(sphere, device):
+    """The extension continues the inside coordinates across the face the point leaves by: just
+    inside and just outside the middle of a face, a non-affine deformation moves the points alike."""
+    V, F = sphere
+    a, b, c = V[F[0]]
+    n = np.cross(b - a, c - a)
+    n /= np.linalg.norm(n)
+    centre = (a + b + c) / 3
+    points = np.array([centre - 1e-6 * n, centre + 1e-6 * n])
+    binding, _, _ = coordinates(points, V, F, "green", device)
+    assert binding.outside.tolist() == [1]
+    moved = warpcage.deform(binding, V + 0.2 * np.sin(3 * V))
+    assert np.abs(moved[0] - moved[1]).max() < 1e-4
+    free = warpcage.bind(points, V, F, method="green", device=device, outside="allow", precision="float64")
+    assert np.abs(free.weights.numpy()[1].sum()) > 0.9  # the extension is what makes Σφ 1 outside
+
+
+def rotation(axis, angle):
+    axis = np.asarray(axis, dtype=np.float64) / np.linalg.norm(axis)
+    K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    return np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * K @ K
+
+
+@pytest.mark.parametrize("method,precision", [("mvc", "float32"), ("mvc", "float64"), ("green", "float32")])
+def test_threads_give_the_single_thread_result_bit_for_bit(sphere, method, precision, device, monkeypatch):
+    if not device.startswith("cpu"):
+        pytest.skip("threads split CPU launches only")
+    V, F = sphere
+    points = np.concatenate([inside_points(500, 0.95, seed=9), near_cage_points(V, F, [1e-4, 1e-8])])
+    results = []
+    for threads in ("1", "2", "3"):
+        monkeypatch.setenv("WARPCAGE_CPU_THREADS", threads)
+        binding = warpcage.bind(points, V, F, method=method, device=device, precision=precision, chunk_size=200,
+                                outside="allow")
+        results.append([binding.weights.numpy()] + ([binding.face_weights.numpy()] if method == "green" else []))
+    for other in results[1:]:
+        for x, y in zip(results[0], other):
+            np.testing.assert_array_equal(x, y)

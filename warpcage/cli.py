@@ -270,10 +270,15 @@ def _add_deform_parser(sub) -> None:
     dfm.add_argument("cage", metavar="CAGE", help="its closed cage, at rest")
     dfm.add_argument("deformed", metavar="DEFORMED_CAGE", help="the cage moved: same vertex count and faces as CAGE")
     dfm.add_argument("-o", "--output", required=True, metavar="OUT", help="where to write the moved model")
-    dfm.add_argument("--method", choices=Choices(_methods), default="mvc", metavar="METHOD",
-                     help="mean value (mvc, default) or Green coordinates: one of %(choices)s")
+    dfm.add_argument("--method", choices=Choices(_methods), default=None, metavar="METHOD",
+                     help="mean value (mvc, default, or the --binding file's) or Green coordinates: one of %(choices)s")
     dfm.add_argument("--allow-outside", action="store_true",
                      help="bind model vertices outside the cage too (default: refuse, exit 2)")
+    dfm.add_argument("--binding", metavar="FILE.npz",
+                     help="read the binding from FILE.npz if it exists (same cage and model), else bind and save it there")
+    dfm.add_argument("--precision", choices=("float32", "float64"), default="float32",
+                     help="weights in float32 (default: half the memory, mean value binding several times faster) "
+                          "or float64")
     _add_device_option(dfm)
     dfm.set_defaults(run=_deform)
 
@@ -286,7 +291,9 @@ def _deform(args) -> int:
         from .deform import OUTSIDE_HINT, deform_files
 
         summary = deform_files(args.model, args.cage, args.deformed, args.output, method=args.method,
-                               device=args.device, outside="allow" if args.allow_outside else "raise")
+                               device=args.device, outside="allow" if args.allow_outside else "raise",
+                               binding_path=args.binding, precision=args.precision,
+                               progress=lambda message: print(f"  {message}", file=sys.stderr, flush=True))
     except InputError as exc:  # bad input, or an unknown device
         message = str(exc).splitlines()[0].replace(OUTSIDE_HINT, "pass --allow-outside to bind them anyway")
         return _fail(message, EXIT_USAGE)

@@ -32,6 +32,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import warp as wp
 
+from .binding_file import read_binding, save_binding
+from .cage_check import CageCheck, check_deformed_cage
 from .device import as_numpy_F, as_numpy_V, resolve_device, vec3d_array, vec3i_array
 from .kernels import coordinates as kc
 from .geometry import bbox_diagonal, face_areas, signed_volume
@@ -44,7 +46,8 @@ METHODS = ("mvc", "green")
 DEFAULT_CHUNK = CPU_CHUNK
 #: The end of the message of model points outside the cage; the command line names its own option instead.
 OUTSIDE_HINT = "pass outside='allow' to bind them anyway"
-__all__ = ["METHODS", "ON_CAGE_TOLERANCE", "PRECISIONS", "Binding", "bind", "deform", "deform_files"]
+__all__ = ["METHODS", "ON_CAGE_TOLERANCE", "PRECISIONS", "Binding", "CageCheck", "bind", "check_deformed_cage",
+           "deform", "deform_files"]
 
 
 @dataclass
@@ -112,17 +115,23 @@ class Binding:
 
     def save(self, path) -> None:
         """Write the binding to ``path`` (``.npz``), atomically: weights, method, rest cage."""
-        from .binding_file import save_binding
-
         save_binding(self, path)
 
     @staticmethod
     def load(path, cage_V=None, cage_F=None, device: str | None = None) -> Binding:
-        """Read a binding written by :meth:`save` onto ``device``; with ``cage_V, cage_F``, check
-        that it was bound to that cage (:class:`InputError` in one line if not)."""
-        from .binding_file import load_binding
-
-        return load_binding(path, cage_V, cage_F, device)
+        """Read a binding written by :meth:`save` onto ``device`` (default CUDA when present, else
+        the CPU); with ``cage_V, cage_F``, check that it was bound to that cage
+        (:class:`InputError` in one line if not)."""
+        stored = read_binding(path, cage_V, cage_F)
+        rest_V, rest_F = check_cage(stored.cage_V, stored.cage_F)
+        device = resolve_device(device)
+        with wp.ScopedDevice(device):
+            weights = wp.array(stored.weights, device=device)
+            face_weights = None if stored.face_weights is None else wp.array(stored.face_weights, device=device)
+            face_rest = (wp.array(green_rest_frames(rest_V, rest_F), dtype=wp.vec4d, device=device)
+                         if stored.method == "green" else None)
+            return Binding(stored.method, device, weights, face_weights, vec3i_array(rest_F, device), face_rest,
+                           stored.outside, stored.on_cage, rest_V, stored.cage_F)
 
 
 def bind(model_V, cage_V, cage_F, method: str = "mvc", *, device: str | None = None,
@@ -267,12 +276,19 @@ def _cage_mismatch(cage_V, cage_F, new_V, new_F) -> str:
             f"(both have {len(cage_V)} vertices and {len(cage_F)} faces)")
 
 
-def deform_files(model_path, cage_path, deformed_cage_path, output_path, method: str = "mvc",
-                 device: str | None = None, outside: str = "raise") -> str:
+def deform_files(model_path, cage_path, deformed_cage_path, output_path, method: str | None = "mvc",
+                 device: str | None = None, outside: str = "raise", *, binding_path=None,
+                 precision: str = "float32", progress=None) -> str:
     """Read a model, its cage and the cage moved, write the model moved by the cage (atomically).
 
+    With ``binding_path`` (``.npz``), the binding is read from there when the file exists (it must
+    belong to the cage and the model), else bound and saved there. ``method`` None: ``"mvc"``, or
+    the binding file's. The deformed cage is checked (:func:`check_deformed_cage`) and its
+    problems named in the summary.
+
     Returns a one-line summary. Raises :class:`InputError` for bad files, a deformed cage whose
-    vertex count or faces differ from the cage's, or model points outside the cage.
+    vertex count or faces differ from the cage's, model points outside the cage, or a binding
+    file of another cage, model or method.
     """
     check_output_path(output_path, model_path)
     V, F = load_mesh(model_path)
@@ -281,10 +297,25 @@ def deform_files(model_path, cage_path, deformed_cage_path, output_path, method:
     if len(new_V) != len(cage_V) or new_F.shape != cage_F.shape or np.any(new_F != cage_F):
         raise InputError(f"{_cage_mismatch(cage_V, cage_F, new_V, new_F)}: the deformed cage must have the vertices "
                          "and faces of the cage, in the same order")
-    binding = bind(V, cage_V, cage_F, method=method, device=device, outside=outside)
+    loaded = binding_path is not None and os.path.exists(binding_path)
+    if loaded:
+        binding = Binding.load(binding_path, cage_V, cage_F, device=device)
+        name = os.path.basename(os.fspath(binding_path))
+        if binding.num_points != len(V):
+            raise InputError(f"{name} binds {binding.num_points} points, the model has {len(V)} vertices")
+        if method is not None and method != binding.method:
+            raise InputError(f"{name} holds {binding.method} coordinates, not {method}")
+    else:
+        binding = bind(V, cage_V, cage_F, method=method or "mvc", device=device, outside=outside, precision=precision,
+                       progress=progress)
+        if binding_path is not None:
+            binding.save(binding_path)
     save_mesh(output_path, deform(binding, new_V), F)
-    return (f"moved {len(V)} vertices of {os.path.basename(os.fspath(model_path))} by {method} coordinates "
-            f"({binding.nbytes / 2**20:.1f} MiB of weights on {binding.device})")
+    check = check_deformed_cage(binding, new_V)
+    how = f"loaded from {os.path.basename(os.fspath(binding_path))}" if loaded else "on " + binding.device
+    return (f"moved {len(V)} vertices of {os.path.basename(os.fspath(model_path))} by {binding.method} coordinates "
+            f"({binding.nbytes / 2**20:.1f} MiB of {binding.precision} weights {how})"
+            + (f"; the deformed cage has {check.problems}" if not check.ok else ""))
 
 
 def _model_points(model_V) -> np.ndarray:
