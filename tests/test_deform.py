@@ -239,3 +239,122 @@ def test_simulation_example_writes_frames(tmp_path):
     assert len(frames) == 3 and sheet.exists()
     for path in frames + [sheet]:
         assert Path(path).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+# float32 by default, progress, saved bindings, the deformed cage's check
+# --------------------------------------------------------------------------------------------
+
+
+@pytest.mark.every_device
+@pytest.mark.parametrize("method", METHODS)
+def test_float32_default_halves_memory_and_deforms_alike(spot, bindings, method, device):
+    V, _, cage_V, _ = spot
+    binding = warpcage.bind(V, cage_V, spot[3], method=method, device=device)
+    assert binding.precision == "float32" and binding.weights.dtype == wp.float32
+    assert binding.nbytes < 0.55 * bindings[method].nbytes
+    moved = cage_V + 0.05 * diagonal(V) * np.sin(3 * cage_V / diagonal(V))
+    error = np.abs(warpcage.deform(binding, moved) - warpcage.deform(bindings[method], moved)).max()
+    assert error < 1e-6 * diagonal(V)
+
+
+def test_progress_is_reported_per_chunk(spot, monkeypatch):
+    V, _, cage_V, cage_F = spot
+    monkeypatch.setattr(warpcage.weights, "PROGRESS_AFTER", 0.0)
+    lines = []
+    warpcage.bind(V, cage_V, cage_F, chunk_size=1000, progress=lines.append, device=TEST_DEVICE)
+    assert lines == [f"bind: {k} of {len(V)} points ({100 * k // len(V)}%)" + line.split(")", 1)[1]
+                     for k, line in zip((1000, 2000, len(V)), lines)]
+    with pytest.raises(warpcage.InputError, match="progress"):
+        warpcage.bind(V, cage_V, cage_F, progress="yes", device=TEST_DEVICE)
+
+
+@pytest.mark.parametrize("method,precision", [("mvc", "float32"), ("green", "float64")])
+def test_binding_saved_and_loaded(spot, tmp_path, method, precision):
+    V, _, cage_V, cage_F = spot
+    binding = warpcage.bind(V, cage_V, cage_F, method=method, precision=precision, device=TEST_DEVICE)
+    path = tmp_path / "spot.npz"
+    binding.save(path)
+    loaded = warpcage.Binding.load(path, cage_V, cage_F, device=TEST_DEVICE)
+    assert (loaded.method, loaded.precision, loaded.on_cage) == (method, precision, binding.on_cage)
+    np.testing.assert_array_equal(loaded.weights.numpy(), binding.weights.numpy())
+    moved = cage_V @ rotation([1, 0, 1], 0.3).T * 1.2
+    np.testing.assert_array_equal(warpcage.deform(loaded, moved), warpcage.deform(binding, moved))
+    assert [p.name for p in tmp_path.iterdir()] == ["spot.npz"]  # no temporary left
+
+
+def test_loading_a_binding_of_another_cage_is_one_line(spot, tmp_path):
+    V, F, cage_V, cage_F = spot
+    path = tmp_path / "spot.npz"
+    warpcage.bind(V[:100], cage_V, cage_F, device=TEST_DEVICE).save(path)
+    for other_V, other_F, words in ((cage_V, cage_F[:-2], "was bound to a cage of"),
+                                    (cage_V * 1.01, cage_F, "another rest pose"),
+                                    (cage_V, cage_F[:, [1, 2, 0]], "other faces")):
+        with pytest.raises(warpcage.InputError, match=words) as error:
+            warpcage.Binding.load(path, other_V, other_F)
+        assert len(str(error.value).splitlines()) == 1
+    (tmp_path / "junk.npz").write_bytes(b"not a zip")
+    with pytest.raises(warpcage.InputError, match="not a readable"):
+        warpcage.Binding.load(tmp_path / "junk.npz")
+    np.savez(tmp_path / "other.npz", weights=np.zeros(3))
+    with pytest.raises(warpcage.InputError, match="not a warpcage binding"):
+        warpcage.Binding.load(tmp_path / "other.npz")
+    with pytest.raises(warpcage.InputError, match="no binding file"):
+        warpcage.Binding.load(tmp_path / "missing.npz")
+    with pytest.raises(warpcage.InputError, match=".npz"):
+        warpcage.bind(V[:10], cage_V, cage_F, device=TEST_DEVICE).save(tmp_path / "spot.bin")
+
+
+def test_check_of_deformed_cages(spot):
+    from warpcage.deform import check_deformed_cage
+
+    V, _, cage_V, cage_F = spot
+    binding = warpcage.bind(V[:10], cage_V, cage_F, device=TEST_DEVICE)
+    for similar in (cage_V, cage_V @ rotation([1, 2, 3], 2.0).T * 3.0 + 1.0):
+        check = check_deformed_cage(binding, similar)
+        assert check.ok and check.problems == "" and check.volume_ratio > 0
+    mirrored = check_deformed_cage(binding, cage_V * [-1.0, 1.0, 1.0])  # inside out
+    assert len(mirrored.inverted_faces) == len(cage_F) and mirrored.volume_ratio < 0
+    assert len(mirrored.self_intersecting_faces) == 0
+    # drag one vertex through the cage and out of the other side
+    centre = cage_V.mean(0)
+    folded = cage_V.copy()
+    k = int(np.argmax(cage_V[:, 0]))
+    folded[k] = centre + 2.5 * (centre - cage_V[k])
+    check = check_deformed_cage(binding, folded)
+    around = np.flatnonzero((binding.cage_F.numpy() == k).any(1))
+    assert not check.ok and set(around) & set(check.self_intersecting_faces)  # the spike crosses the far side
+    assert 0 < len(check.inverted_faces) < len(cage_F) // 4  # faces the spike overlaps, not the whole cage
+    assert "inverted face" in check.problems and "self-intersecting faces" in check.problems
+    with pytest.raises(warpcage.InputError, match="deformed cage"):
+        check_deformed_cage(binding, cage_V[:-1])
+
+
+def test_cli_deform_saves_then_loads_the_binding(spot, tmp_path, capsys):
+    V, F, cage_V, cage_F = spot
+    model, cage, moved, out, again = (tmp_path / n for n in ("model.ply", "cage.ply", "moved.ply", "out.ply", "again.ply"))
+    binding = tmp_path / "model.npz"
+    warpcage.save_mesh(model, V, F)
+    warpcage.save_mesh(cage, cage_V, cage_F)
+    warpcage.save_mesh(moved, cage_V * 1.5, cage_F)
+    args = ["deform", str(model), str(cage), str(moved), "--binding", str(binding), "--device", TEST_DEVICE]
+    assert main([*args, "-o", str(out), "--method", "green"]) == 0
+    assert binding.exists() and "float32 weights on" in capsys.readouterr().out
+    assert main([*args, "-o", str(again)]) == 0  # the method comes from the file
+    assert "loaded from model.npz" in capsys.readouterr().out
+    np.testing.assert_array_equal(warpcage.load_mesh(again)[0], warpcage.load_mesh(out)[0])
+    assert main([*args, "-o", str(again), "--method", "mvc"]) == 2
+    assert "holds green coordinates, not mvc" in capsys.readouterr().err
+    warpcage.save_mesh(cage, cage_V * 1.1, cage_F)  # another rest cage
+    assert main([*args, "-o", str(tmp_path / "x.ply")]) == 2
+    error = capsys.readouterr().err.strip()
+    assert len(error.splitlines()) == 1 and "another rest pose" in error and not (tmp_path / "x.ply").exists()
+
+
+def test_cli_deform_names_a_folded_cage(spot, tmp_path, capsys):
+    V, F, cage_V, cage_F = spot
+    model, cage, moved, out = (tmp_path / n for n in ("model.ply", "cage.ply", "moved.ply", "out.ply"))
+    warpcage.save_mesh(model, V, F)
+    warpcage.save_mesh(cage, cage_V, cage_F)
+    warpcage.save_mesh(moved, cage_V * [-1.0, 1.0, 1.0], cage_F)
+    assert main(["deform", str(model), str(cage), str(moved), "-o", str(out), "--device", TEST_DEVICE]) == 0
+    assert f"the deformed cage has {len(cage_F)} inverted faces" in capsys.readouterr().out

@@ -8,7 +8,8 @@ and prints nothing:
 - **inverted faces**: a face whose normal (its corners in the rest cage's outward order) points
   into the deformed cage: a point just off the face's centroid along that normal has a generalized
   winding number of magnitude 1/2 or more in the deformed cage (exact, float64), where an outward
-  face has 0. A whole cage turned inside out (a reflection) has every face inverted.
+  face has 0. A whole cage turned inside out (a reflection) has every face inverted; a cage folded
+  over itself has the faces that another part of it now covers.
 - **self-intersecting faces**: faces crossing another face that is not a neighbour
   (:func:`warpcage.queries.self_hits`, the BVH query the cage verification uses).
 - **degenerate faces**: faces of zero area in the deformed cage.
