@@ -357,8 +357,9 @@ def green_exterior(
     n = normal / double_area
     h = wp.dot(x - a, n)
     q = x - h * n
-    alpha = wp.vec3d(wp.dot(wp.cross(b - q, c - q), n), wp.dot(wp.cross(c - q, a - q), n), wp.float64(0.0)) / double_area
-    alpha[2] = wp.float64(1.0) - alpha[0] - alpha[1]
+    alpha0 = wp.dot(wp.cross(b - q, c - q), n) / double_area
+    alpha1 = wp.dot(wp.cross(c - q, a - q), n) / double_area
+    alpha = wp.vec3d(alpha0, alpha1, wp.float64(1.0) - alpha0 - alpha1)
     for k in range(3):
         out_phi[row, t[k]] = out_phi[row, t[k]] + out_phi.dtype(alpha[k])
     out_psi[row, best] = out_psi[row, best] + out_psi.dtype(h)
@@ -418,6 +419,32 @@ def deform_point_green(
 
 
 @wp.kernel
+def green_face_vectors(cage: wp.array(dtype=Any), tris: wp.array(dtype=wp.vec3i), rest: wp.array(dtype=wp.vec4d),
+                       out: wp.array(dtype=wp.vec3d)):
+    """``out[k]`` = ``s_k n_k`` of deformed face ``k`` (:func:`green_face_vector`), once per deformation."""
+    k = wp.tid()
+    out[k] = green_face_vector(cage, tris[k], rest[k])
+
+
+@wp.kernel
+def deform_green_faces(
+    phi: wp.array2d(dtype=Any),
+    psi: wp.array2d(dtype=Any),
+    cage: wp.array(dtype=Any),
+    face_vectors: wp.array(dtype=wp.vec3d),
+    out: wp.array(dtype=Any),
+):
+    """``out[i]`` = ``Σ φ_ij v_j + Σ ψ_ik f_k`` with the deformed faces' vectors ``f_k`` =
+    ``s_k n_k`` computed once (:func:`green_face_vectors`): :func:`deform_green`'s result, without
+    recomputing every face's vector for every point."""
+    i = wp.tid()
+    x = deform_point_mvc(phi, i, cage)
+    for k in range(face_vectors.shape[0]):
+        x += wp.float64(psi[i, k]) * face_vectors[k]
+    out[i] = out.dtype(x)
+
+
+@wp.kernel
 def deform_mvc(weights: wp.array2d(dtype=Any), cage: wp.array(dtype=Any), out: wp.array(dtype=Any)):
     """``out[i]`` = row ``i`` of ``weights`` applied to the deformed ``cage``."""
     i = wp.tid()
@@ -444,7 +471,10 @@ for _w in (wp.float32, wp.float64):
     wp.overload(green_coordinates, {"out_phi": _weights, "out_psi": _weights})
     wp.overload(green_exterior, {"out_phi": _weights, "out_psi": _weights})
     for _cage in (wp.vec3, wp.vec3d):
+        if _w is wp.float32:
+            wp.overload(green_face_vectors, {"cage": wp.array(dtype=_cage)})
         for _out in (wp.vec3, wp.vec3d):
             _io = {"cage": wp.array(dtype=_cage), "out": wp.array(dtype=_out)}
             wp.overload(deform_mvc, {"weights": _weights, **_io})
             wp.overload(deform_green, {"phi": _weights, "psi": _weights, **_io})
+            wp.overload(deform_green_faces, {"phi": _weights, "psi": _weights, **_io})

@@ -1,11 +1,13 @@
-"""Time binding and deformation by mean value and Green coordinates.
+"""Time binding and deformation by mean value and Green coordinates, and their peak memory.
 
-For each model (the bundled Spot, 5856 faces; igea, 268k faces, from the models folder when
-present) a cage of about 300 vertices is built with ``warpcage.generate_cage``, then the model is
-bound to it by each method and moved by a random smooth deformation of the cage. Reported per
-model and method: bind seconds, deform seconds (median of repeats) with the cage as a
-``wp.array`` (one launch, synchronized) and as numpy (upload, launch and download), the binding's
-memory, and the error of the rest cage's reproduction, relative to the model's diagonal.
+The model is igea (268k faces, from the models folder), its cage built by ``generate_cage``
+(about 1000 faces, and 600 for the case of the original complaint); the points bound are
+sampled uniformly on igea's surface (100k and 1M of them: model vertices, as a finer mesh of it
+would have them). Each case runs in a fresh process; its peak memory is the process's largest
+resident size during ``bind`` (sampled every 5 ms) less what it held before. Reported per case: bind seconds,
+peak memory and the weights' size, deform milliseconds (a ``wp.array`` cage, one launch,
+synchronized; median of 5), and for float32 bindings the deformation's difference from float64's
+on 20k of the points under a smooth deformation of the cage, relative to the model's diagonal.
 
     python scripts/deform_benchmark.py                    # CPU device, writes docs/benchmarks/deform/
     python scripts/deform_benchmark.py --device cuda:0 --out /tmp/deform_gpu
@@ -17,103 +19,180 @@ from __future__ import annotations
 
 import argparse
 import json
+import multiprocessing
 import os
 import sys
+import threading
 import time
-from functools import partial
 from pathlib import Path
 
 import numpy as np
-import warp as wp
-
-import warpcage
-from warpcage.data import bundled_model
-from warpcage.deform import METHODS
-from warpcage.device import resolve_device
+import psutil
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import REPO_ROOT as REPO, machine_info, models_folder  # noqa: E402
 
-MODELS = models_folder()
+# (points, cage faces, method, precision): the target, Green beside it, float64 for the ratio, the complaint
+CASES = [(100_000, 1000, "mvc", "float32"), (100_000, 1000, "mvc", "float64"), (100_000, 1000, "green", "float32"),
+         (1_000_000, 1000, "mvc", "float32"), (1_000_000, 1000, "green", "float32"),
+         (50_000, 600, "mvc", "float32"), (50_000, 600, "green", "float32")]
+COMPLAINT = "Green 50k x 600 faces: 159 s and 892 MB before this change (MVC 28 s), on this CPU"
+ERROR_POINTS = 20_000
 
 
-def timed(function, repeats: int = 1):
-    """Median seconds of ``repeats`` calls, and the last result."""
-    seconds = []
-    for _ in range(repeats):
+def surface_points(V: np.ndarray, F: np.ndarray, count: int, seed: int = 0) -> np.ndarray:
+    """``count`` points uniform on the mesh's surface."""
+    rng = np.random.default_rng(seed)
+    area = np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
+    faces = rng.choice(len(F), size=count, p=area / area.sum())
+    u, v = rng.random((2, count))
+    flip = u + v > 1
+    u[flip], v[flip] = 1 - u[flip], 1 - v[flip]
+    T = V[F[faces]]
+    return T[:, 0] + u[:, None] * (T[:, 1] - T[:, 0]) + v[:, None] * (T[:, 2] - T[:, 0])
+
+
+class PeakMemory:
+    """The largest resident size of this process inside the block, less the size at its start
+    (sampled every 5 ms by a thread)."""
+
+    def __enter__(self):
+        self.process = psutil.Process()
+        self.start = self.process.memory_info().rss
+        self.peak, self.running = 0, True
+        self.thread = threading.Thread(target=self._sample, daemon=True)
+        self.thread.start()
+        return self
+
+    def _sample(self) -> None:
+        while self.running:
+            self.peak = max(self.peak, self.process.memory_info().rss - self.start)
+            time.sleep(0.005)
+
+    def __exit__(self, *exc) -> None:
+        self.running = False
+        self.thread.join()
+        self.peak = max(self.peak, self.process.memory_info().rss - self.start)
+
+
+def run_case(args: tuple) -> dict:
+    """One case in its own process: bind, deform, and the float32 error against float64."""
+    points_count, cage_faces, method, precision, cage_file, device = args
+    import warp as wp
+
+    import warpcage
+
+    wp.config.log_level = wp.LOG_WARNING
+    data = np.load(cage_file)
+    V, F, cage_V, cage_F = data["V"], data["F"], data[f"cage_V{cage_faces}"], data[f"cage_F{cage_faces}"]
+    points = surface_points(V, F, points_count)
+    diagonal = float(np.linalg.norm(V.max(0) - V.min(0)))
+    moved = cage_V + 0.05 * diagonal * np.sin(3.0 * cage_V / diagonal)
+    warpcage.bind(points[:64], cage_V, cage_F, method=method, precision=precision, device=device)  # compiles
+    lines = []
+    with PeakMemory() as memory:
         start = time.perf_counter()
-        result = function()
+        binding = warpcage.bind(points, cage_V, cage_F, method=method, precision=precision, device=device,
+                                progress=lines.append)
+        wp.synchronize()
+        bind_s = time.perf_counter() - start
+    peak = memory.peak
+    cage = wp.array(moved, dtype=wp.vec3, device=device)
+    out = wp.empty(len(points), dtype=wp.vec3, device=device)
+    warpcage.deform(binding, cage, out=out)
+    seconds = []
+    for _ in range(5):
+        start = time.perf_counter()
+        warpcage.deform(binding, cage, out=out)
         wp.synchronize()
         seconds.append(time.perf_counter() - start)
-    return float(np.median(seconds)), result
+    row = dict(points=points_count, cage_vertices=len(cage_V), cage_faces=len(cage_F), method=method,
+               precision=precision, device=device, bind_s=bind_s, pairs_per_s=points_count * len(cage_F) / bind_s,
+               peak_mib=peak / 2**20, binding_mib=binding.nbytes / 2**20, deform_ms=1e3 * float(np.median(seconds)),
+               progress_lines=len(lines))
+    if precision == "float32":
+        part = points[:ERROR_POINTS]
+        exact = warpcage.bind(part, cage_V, cage_F, method=method, precision="float64", device=device)
+        rows32 = warpcage.deform(binding, moved)[:ERROR_POINTS]
+        row["error_vs_float64"] = float(np.abs(rows32 - warpcage.deform(exact, moved)).max() / diagonal)
+    return row
 
 
-def run_model(name: str, path: str, cage_vertices: int, device: str, repeats: int) -> list[dict]:
-    V, F = warpcage.load_mesh(path)
-    cage = warpcage.generate_cage(V, F, vertices=cage_vertices, device=device)
-    if not cage.valid:
-        raise SystemExit(f"{name}: no valid cage ({cage.report.status})")
-    cage_V, cage_F = cage.numpy()
-    diagonal = float(np.linalg.norm(V.max(0) - V.min(0)))
-    moved_cage = cage_V + 0.05 * diagonal * np.sin(3.0 * cage_V / diagonal)
-    rows = []
-    for method in METHODS:
-        bind_s, binding = timed(partial(warpcage.bind, V, cage_V, cage_F, method=method, device=device))
-        error = np.abs(warpcage.deform(binding, cage_V) - V).max() / diagonal
-        with wp.ScopedDevice(device):
-            cage_array = wp.array(moved_cage, dtype=wp.vec3)
-            out = wp.empty(len(V), dtype=wp.vec3)
-        warpcage.deform(binding, cage_array, out=out)  # loads the module
-        device_s, _ = timed(partial(warpcage.deform, binding, cage_array, out=out), repeats)
-        numpy_s, _ = timed(partial(warpcage.deform, binding, moved_cage), repeats)
-        rows.append(dict(model=name, faces=len(F), vertices=len(V), cage_vertices=len(cage_V),
-                         cage_faces=len(cage_F), method=method, bind_s=bind_s, deform_device_s=device_s,
-                         deform_numpy_s=numpy_s, binding_mib=binding.nbytes / 2**20, reproduction_error=float(error)))
-        print(f"{name} {method}: bind {bind_s:.2f} s, deform {device_s * 1e3:.1f} ms (wp.array) "
-              f"{numpy_s * 1e3:.1f} ms (numpy), {binding.nbytes / 2**20:.1f} MiB, error {error:.1e}", flush=True)
-        del binding
-    return rows
+def make_cages(cage_file: Path, device: str) -> None:
+    """igea and its cages of about 1000 and 600 faces, saved once for the cases' processes."""
+    import warpcage
+
+    V, F = warpcage.load_mesh(models_folder() / "igea.ply")
+    cages = {}
+    for faces in sorted({c[1] for c in CASES}):
+        result = warpcage.generate_cage(V, F, vertices=faces // 2 + 2, device=device)
+        if not result.valid:
+            raise SystemExit(f"no valid cage of {faces} faces for igea ({result.report.status})")
+        cages[f"cage_V{faces}"], cages[f"cage_F{faces}"] = result.numpy()
+    np.savez(cage_file, V=V, F=F, **cages)
 
 
-def write_results(rows: list[dict], device: str, out: Path) -> None:
+def write_results(rows: list[dict], machine: str, out: Path) -> None:
     out.mkdir(parents=True, exist_ok=True)
-    machine = f"{machine_info()['cpu']} ({os.cpu_count()} cores, shared), Warp {wp.config.version}, device {device}"
-    (out / "results.json").write_text(json.dumps({"machine": machine, "rows": rows}, indent=1) + "\n")
+    (out / "results.json").write_text(json.dumps({"machine": machine, "complaint": COMPLAINT, "rows": rows},
+                                                 indent=1) + "\n")
     lines = [
-        "# Deformation benchmark",
+        "# Binding and deformation benchmark",
         "",
-        f"`python scripts/deform_benchmark.py` on {machine}. Cages of about 300 vertices built by",
-        "`generate_cage`; deform times are medians, with the deformed cage as a `wp.array` (one kernel",
-        "launch, synchronized) and as numpy (upload, launch, download). Error: largest distance between",
-        "the model and its reproduction by the rest cage, relative to the model's bounding-box diagonal.",
+        f"`python scripts/deform_benchmark.py` on {machine}. The points are sampled on igea's",
+        "surface; its cages were built by `generate_cage`. Each case ran in a fresh process: peak = the",
+        "process's largest resident size during `bind` (sampled every 5 ms), less what it held before.",
+        "Deform: a `wp.array` cage, one launch (split over the cores on the CPU), median of 5. Error:",
+        f"largest distance between the float32 and the float64 binding's deformation of {ERROR_POINTS // 1000}k",
+        "of the points under a smooth deformation of the cage, relative to the model's diagonal.",
+        f"Before this change: {COMPLAINT}.",
         "",
-        "| model | faces | vertices | cage V / F | method | bind (s) | deform, wp.array (ms) | deform, numpy (ms) "
-        "| binding (MiB) | error |",
+        "| points | cage V / F | method | weights | bind (s) | pairs / s | peak (MiB) | weights (MiB) "
+        "| deform (ms) | error vs float64 |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
-        lines.append(f"| {r['model']} | {r['faces']} | {r['vertices']} | {r['cage_vertices']} / {r['cage_faces']} | "
-                     f"{r['method']} | {r['bind_s']:.2f} | {r['deform_device_s'] * 1e3:.1f} | "
-                     f"{r['deform_numpy_s'] * 1e3:.1f} | {r['binding_mib']:.1f} | {r['reproduction_error']:.1e} |")
+        error = f"{r['error_vs_float64']:.1e}" if "error_vs_float64" in r else "-"
+        lines.append(f"| {r['points']:,} | {r['cage_vertices']} / {r['cage_faces']} | {r['method']} | {r['precision']} "
+                     f"| {r['bind_s']:.2f} | {r['pairs_per_s']:.2e} | {r['peak_mib']:.0f} | {r['binding_mib']:.0f} "
+                     f"| {r['deform_ms']:.1f} | {error} |")
     (out / "results.md").write_text("\n".join(lines) + "\n")
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--device", default="cpu", help="Warp device (default cpu)")
-    parser.add_argument("--cage-vertices", type=int, default=300, help="target cage size (default 300)")
-    parser.add_argument("--repeats", type=int, default=5, help="deform calls timed per case (default 5)")
     parser.add_argument("--out", default=str(REPO / "docs" / "benchmarks" / "deform"), help="results folder")
+    parser.add_argument("--max-points", type=int, default=None, help="skip cases with more points (a quick run)")
     args = parser.parse_args()
+    import warp as wp
+
     wp.config.log_level = wp.LOG_WARNING
+    from warpcage.device import resolve_device
+
     device = resolve_device(args.device)
-    models = [("spot", bundled_model())]
-    if (MODELS / "igea.ply").is_file():
-        models.append(("igea", str(MODELS / "igea.ply")))
-    else:
-        print(f"igea skipped: no {MODELS / 'igea.ply'}")
-    rows = [row for name, path in models for row in run_model(name, path, args.cage_vertices, device, args.repeats)]
-    write_results(rows, device, Path(args.out))
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    cage_file = out / ".cages.npz"
+    make_cages(cage_file, device)
+    rows = []
+    context = multiprocessing.get_context("spawn")
+    try:
+        for case in CASES:
+            if args.max_points and case[0] > args.max_points:
+                continue
+            with context.Pool(1) as pool:
+                row = pool.apply(run_case, ((*case, str(cage_file), device),))
+            rows.append(row)
+            print(f"{row['points']:>9,} x {row['cage_faces']} {row['method']:5} {row['precision']}: bind "
+                  f"{row['bind_s']:.2f} s, peak {row['peak_mib']:.0f} MiB (weights {row['binding_mib']:.0f}), "
+                  f"deform {row['deform_ms']:.1f} ms, error {row.get('error_vs_float64', float('nan')):.1e}",
+                  flush=True)
+    finally:
+        cage_file.unlink(missing_ok=True)
+    cpu = machine_info()["cpu"]
+    machine = f"{cpu} ({os.cpu_count()} cores, shared with other work), Warp {wp.config.version}, device {device}"
+    write_results(rows, machine, out)
 
 
 if __name__ == "__main__":

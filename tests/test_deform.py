@@ -331,7 +331,8 @@ def test_check_of_deformed_cages(spot):
 
 def test_cli_deform_saves_then_loads_the_binding(spot, tmp_path, capsys):
     V, F, cage_V, cage_F = spot
-    model, cage, moved, out, again = (tmp_path / n for n in ("model.ply", "cage.ply", "moved.ply", "out.ply", "again.ply"))
+    names = ("model.ply", "cage.ply", "moved.ply", "out.ply", "again.ply")
+    model, cage, moved, out, again = (tmp_path / n for n in names)
     binding = tmp_path / "model.npz"
     warpcage.save_mesh(model, V, F)
     warpcage.save_mesh(cage, cage_V, cage_F)

@@ -89,8 +89,8 @@ def _check_same_cage(name: str, V, F, cage_V, cage_F) -> None:
         raise InputError(f"{name} was bound to a cage of {len(V)} vertices and {len(F)} faces, not this one of "
                          f"{len(cage_V)} vertices and {len(cage_F)} faces")
     if np.any(cage_F != F):
-        raise InputError(f"{name} was bound to a cage with other faces (face {int(np.flatnonzero((cage_F != F).any(1))[0])} "
-                         "differs)")
+        first = int(np.flatnonzero((cage_F != F).any(1))[0])
+        raise InputError(f"{name} was bound to a cage with other faces (face {first} differs)")
     scale = max(float(np.abs(V).max()), 1e-300)
     moved = np.abs(cage_V - V).max(axis=1) > 1e-9 * scale
     if moved.any():

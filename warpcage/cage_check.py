@@ -77,7 +77,8 @@ def check_deformed_cage(binding, new_cage_V, device: str | None = None) -> CageC
     V = np.asarray(new_cage_V.numpy() if hasattr(new_cage_V, "numpy") else new_cage_V, dtype=np.float64)
     V = V.reshape(-1, 3) if V.ndim == 1 and V.size % 3 == 0 else V
     if V.shape != binding.cage_V.shape or not np.isfinite(V).all():
-        raise InputError(f"the deformed cage must be ({len(binding.cage_V)}, 3) finite coordinates, got shape {V.shape}")
+        raise InputError(f"the deformed cage must be ({len(binding.cage_V)}, 3) finite coordinates, "
+                         f"got shape {V.shape}")
     F = binding.cage_F.numpy().astype(np.int64)  # outward at rest
     device = device or binding.device
     normals, areas = face_normals(V, F)

@@ -275,7 +275,8 @@ def _add_deform_parser(sub) -> None:
     dfm.add_argument("--allow-outside", action="store_true",
                      help="bind model vertices outside the cage too (default: refuse, exit 2)")
     dfm.add_argument("--binding", metavar="FILE.npz",
-                     help="read the binding from FILE.npz if it exists (same cage and model), else bind and save it there")
+                     help="read the binding from FILE.npz if it exists (same cage and model), "
+                          "else bind and save it there")
     dfm.add_argument("--precision", choices=("float32", "float64"), default="float32",
                      help="weights in float32 (default: half the memory, mean value binding several times faster) "
                           "or float64")

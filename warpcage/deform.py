@@ -89,6 +89,7 @@ class Binding:
     on_cage: int
     cage_V: np.ndarray | None = field(default=None, repr=False)
     faces: np.ndarray | None = field(default=None, repr=False)
+    _face_vectors: wp.array | None = field(default=None, repr=False, compare=False)  # Green's, per deformation
 
     @property
     def num_points(self) -> int:
@@ -225,8 +226,13 @@ def deform(binding: Binding, new_cage_V, out: wp.array | None = None, dtype=None
         cage = _host_cage(binding, new_cage_V) if on_host else _device_cage(binding, new_cage_V)
         out = _output(binding, out, dtype, wp.vec3d if on_host else cage.dtype)
         if binding.method == "green":
-            launch_rows(kc.deform_green, binding.num_points,
-                        [binding.weights, binding.face_weights, cage, binding.cage_F, binding.face_rest], [out],
+            if binding._face_vectors is None:  # allocated once, before any CUDA graph capture
+                binding._face_vectors = wp.empty(binding.num_cage_faces, dtype=wp.vec3d, device=binding.device)
+            wp.launch(kc.green_face_vectors, dim=binding.num_cage_faces,
+                      inputs=[cage, binding.cage_F, binding.face_rest], outputs=[binding._face_vectors],
+                      device=binding.device)
+            launch_rows(kc.deform_green_faces, binding.num_points,
+                        [binding.weights, binding.face_weights, cage, binding._face_vectors], [out],
                         rows=("phi", "psi", "out"), device=binding.device)
         else:
             launch_rows(kc.deform_mvc, binding.num_points, [binding.weights, cage], [out], rows=("weights", "out"),
