@@ -2,25 +2,36 @@
 float64 kernel's math where it is not.
 
 The float64 binding (:func:`warpcage.kernels.coordinates.mean_value_coordinates`) costs about
-180 ns per point and cage face on a CPU core: ten transcendental functions in float64, one face at
-a time. Here each point's faces are evaluated :data:`BLOCK` at a time by a native loop that the CPU
-compiler vectorizes (8 or 16 faces per instruction): float32, square roots and a polynomial
-arctangent only, over faces whose corners were laid out once per cage (:func:`face_table`'s
-layout). The block's corner weights land in the point's row of ``scratch``; the Warp loop then adds
-them into the point's weights. A face the float32 math cannot be trusted on is marked (NaN) and
-evaluated again by the float64 functions of :mod:`.coordinates`:
+160-180 ns per point and cage face on a CPU core: ten transcendental functions in float64, one face
+at a time. Here each point's faces are evaluated :data:`BLOCK` at a time by a native loop
+(``@wp.func_native``) that the CPU compiler vectorizes, 16 faces per AVX-512 instruction: float32,
+square roots, divisions and a polynomial arctangent only (Cephes' ``atanf``, 1.5e-7), over the
+cage's corners laid out once per cage, one row per coordinate (:func:`warpcage.weights.face_table`),
+so that a block is read with contiguous vector loads. The same loop then adds the trusted faces'
+corner weights into the point's row and lists the others, which the Warp loop evaluates again with
+the float64 functions of :mod:`.coordinates` (``_face_case``, ``_mvc_face``, ``solid_angle``):
 
-- the point lies within ``NEAR_PLANE`` of the distance to the face's nearest corner from the
-  face's plane (near the face itself, or seeing it edge-on, where the formula's ``0 / 0`` needs
-  float64 and the geometric decisions of ``_face_case``);
-- it sees one of the face's edges at almost 180 degrees (it lies nearly on the edge);
-- it lies within ``NEAR_CORNER`` (relative to the cage's size) of a corner.
+- a spherical triangle this degenerate: ``|det(u0, u1, u2)|`` below :data:`NEAR_DEGENERATE` times
+  its squared perimeter (the point nearly in the face's plane, near the face or seeing it
+  edge-on, where the formula is ``0 / 0`` and the geometric decisions of ``_face_case`` are
+  needed);
+- an edge seen at almost 180 degrees (``|u + v|`` below :data:`NEAR_EDGE`: the point is nearly on
+  it);
+- a corner nearer than :data:`NEAR_CORNER` times the cage's size.
 
-A fraction of a percent of the pairs takes that path on real models. Per face, the weights are
-``λ_k / d_k`` with ``λ = (1 / 2 det) (θ_k s_k + q_{k+1} (c_{k+1,k+2} c_{k+2,k} - c_{k,k+1}) + ...)``:
-Ju et al.'s mean vector written in the basis of the corner directions, with ``θ`` the edges'
-angles, ``s = sin θ``, ``q = θ / s`` and ``c`` the corners' cosines. The weights are accumulated in
-the output's precision (each vertex sums its few faces), their total and the solid angle in float64.
+About 0.3% of the pairs take that path on igea in a 1000-face cage. A point found outside the cage
+(its solid angles summing below 2π) is bound again wholly in float64: outside, the weights' total
+cancels and float32 is not enough.
+
+Per face, with ``u_k`` the corners' directions, ``d_k`` their distances, ``t_k`` the angle of the
+edge opposite corner ``k``, ``s = sin t``, ``g = 1 - cos t``, the weight of corner 0 is
+``(t0 s0 + q1 e0 + q2 e2) / (det d0)`` with ``q = t / s``, ``e0 = c12 c20 - c01`` (the corners'
+cosines, computed from ``g``) and cyclically: Ju et al.'s mean vector written in the basis of the
+corner directions, the scale of ``_mvc_face``. Every input is computed without cancellation:
+``u_a - u_b`` from the edge vector and ``d_b - d_a = -E · (P_a + P_b) / (d_a + d_b)``, the angles
+from ``|u_a - u_b|`` and ``|u_a + u_b|``, the cosines' products from ``g``, the determinant from the
+differences. The weights are summed in float32 (each vertex has a few faces), the total and the
+solid angle in float64.
 
 The same kernel runs on CUDA (the native loop is then an ordinary loop per thread).
 """

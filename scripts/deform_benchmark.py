@@ -33,9 +33,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import REPO_ROOT as REPO, machine_info, models_folder  # noqa: E402
 
 # (points, cage faces, method, precision): the target, Green beside it, float64 for the ratio, the complaint
-CASES = [(100_000, 1000, "mvc", "float32"), (100_000, 1000, "mvc", "float64"), (100_000, 1000, "green", "float32"),
-         (1_000_000, 1000, "mvc", "float32"), (1_000_000, 1000, "green", "float32"),
-         (50_000, 600, "mvc", "float32"), (50_000, 600, "green", "float32")]
+CASES = [(100_000, 1000, "mvc", "float32"), (100_000, 1000, "mvc", "float64"), (1_000_000, 1000, "mvc", "float32"),
+         (50_000, 600, "mvc", "float32"), (50_000, 600, "green", "float32"), (100_000, 1000, "green", "float32"),
+         (1_000_000, 1000, "green", "float32")]
 COMPLAINT = "Green 50k x 600 faces: 159 s and 892 MB before this change (MVC 28 s), on this CPU"
 ERROR_POINTS = 20_000
 
@@ -91,11 +91,11 @@ def run_case(args: tuple) -> dict:
     warpcage.bind(points[:64], cage_V, cage_F, method=method, precision=precision, device=device)  # compiles
     lines = []
     with PeakMemory() as memory:
-        start = time.perf_counter()
+        start, cpu = time.perf_counter(), time.process_time()
         binding = warpcage.bind(points, cage_V, cage_F, method=method, precision=precision, device=device,
                                 progress=lines.append)
         wp.synchronize()
-        bind_s = time.perf_counter() - start
+        bind_s, cpu_s = time.perf_counter() - start, time.process_time() - cpu
     peak = memory.peak
     cage = wp.array(moved, dtype=wp.vec3, device=device)
     out = wp.empty(len(points), dtype=wp.vec3, device=device)
@@ -107,7 +107,8 @@ def run_case(args: tuple) -> dict:
         wp.synchronize()
         seconds.append(time.perf_counter() - start)
     row = dict(points=points_count, cage_vertices=len(cage_V), cage_faces=len(cage_F), method=method,
-               precision=precision, device=device, bind_s=bind_s, pairs_per_s=points_count * len(cage_F) / bind_s,
+               precision=precision, device=device, bind_s=bind_s, bind_cpu_s=cpu_s,
+               pairs_per_cpu_s=points_count * len(cage_F) / cpu_s, load=os.getloadavg()[0],
                peak_mib=peak / 2**20, binding_mib=binding.nbytes / 2**20, deform_ms=1e3 * float(np.median(seconds)),
                progress_lines=len(lines))
     if precision == "float32":
@@ -147,14 +148,18 @@ def write_results(rows: list[dict], machine: str, out: Path) -> None:
         "of the points under a smooth deformation of the cage, relative to the model's diagonal.",
         f"Before this change: {COMPLAINT}.",
         "",
-        "| points | cage V / F | method | weights | bind (s) | pairs / s | peak (MiB) | weights (MiB) "
-        "| deform (ms) | error vs float64 |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "Bind: wall seconds, and CPU seconds of the process (all its threads), which the other work on the",
+        "machine inflates less; load: the machine's 1-minute load average at the end of the bind (2 cores).",
+        "",
+        "| points | cage V / F | method | weights | bind (s) | bind CPU (s) | pairs / CPU s | load | peak (MiB) "
+        "| weights (MiB) | deform (ms) | error vs float64 |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         error = f"{r['error_vs_float64']:.1e}" if "error_vs_float64" in r else "-"
         lines.append(f"| {r['points']:,} | {r['cage_vertices']} / {r['cage_faces']} | {r['method']} | {r['precision']} "
-                     f"| {r['bind_s']:.2f} | {r['pairs_per_s']:.2e} | {r['peak_mib']:.0f} | {r['binding_mib']:.0f} "
+                     f"| {r['bind_s']:.2f} | {r['bind_cpu_s']:.2f} | {r['pairs_per_cpu_s']:.2e} | {r['load']:.1f} "
+                     f"| {r['peak_mib']:.0f} | {r['binding_mib']:.0f} "
                      f"| {r['deform_ms']:.1f} | {error} |")
     (out / "results.md").write_text("\n".join(lines) + "\n")
 
@@ -171,6 +176,8 @@ def main() -> None:
     from warpcage.device import resolve_device
 
     device = resolve_device(args.device)
+    machine = (f"{machine_info()['cpu']} ({os.cpu_count()} cores, shared with other work), Warp {wp.config.version}, "
+               f"device {device}")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     cage_file = out / ".cages.npz"
@@ -185,14 +192,12 @@ def main() -> None:
                 row = pool.apply(run_case, ((*case, str(cage_file), device),))
             rows.append(row)
             print(f"{row['points']:>9,} x {row['cage_faces']} {row['method']:5} {row['precision']}: bind "
-                  f"{row['bind_s']:.2f} s, peak {row['peak_mib']:.0f} MiB (weights {row['binding_mib']:.0f}), "
-                  f"deform {row['deform_ms']:.1f} ms, error {row.get('error_vs_float64', float('nan')):.1e}",
-                  flush=True)
+                  f"{row['bind_s']:.2f} s ({row['bind_cpu_s']:.2f} CPU s, load {row['load']:.1f}), peak "
+                  f"{row['peak_mib']:.0f} MiB (weights {row['binding_mib']:.0f}), deform {row['deform_ms']:.1f} ms, "
+                  f"error {row.get('error_vs_float64', float('nan')):.1e}", flush=True)
+            write_results(rows, machine, out)  # after every case: a long run stopped early keeps what it measured
     finally:
         cage_file.unlink(missing_ok=True)
-    cpu = machine_info()["cpu"]
-    machine = f"{cpu} ({os.cpu_count()} cores, shared with other work), Warp {wp.config.version}, device {device}"
-    write_results(rows, machine, out)
 
 
 if __name__ == "__main__":

@@ -153,7 +153,7 @@ def bind(model_V, cage_V, cage_F, method: str = "mvc", *, device: str | None = N
     device : str, optional
         Warp device; default CUDA when present, else the CPU.
     chunk_size : int, optional
-        Model points per launch (default 16384 on the CPU, 131072 on CUDA): bounds the
+        Model points per launch (default 16384 on the CPU, 262144 on CUDA): bounds the
         temporaries and sets the steps of progress. The result does not depend on it.
     outside : {"raise", "allow"}
         What to do with model points outside the cage (generalized winding number below 1/2):

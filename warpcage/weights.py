@@ -35,7 +35,7 @@ ON_CAGE_TOLERANCE = 1e-10
 #: Model points per launch on the CPU (bounds the temporaries, sets the progress steps) ...
 CPU_CHUNK = 16384
 #: ... and on CUDA, where a launch needs many threads to fill the GPU.
-CUDA_CHUNK = 1 << 17
+CUDA_CHUNK = 1 << 18
 #: Progress is reported once binding has run this many seconds.
 PROGRESS_AFTER = 2.0
 
