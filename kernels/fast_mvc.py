@@ -36,6 +36,8 @@ solid angle in float64.
 The same kernel runs on CUDA (the native loop is then an ordinary loop per thread).
 """
 
+import platform
+
 import warp as wp
 
 from .coordinates import INSIDE, ON_CAGE, OUTSIDE, _clear_row, _face_case, _mvc_face, _side
@@ -53,8 +55,10 @@ NEAR_EDGE = 1.0e-2
 #: ... or when a corner is nearer than this times the cage's size.
 NEAR_CORNER = 1.0e-4
 
-# 512-bit vectors on CPUs that have them (LLVM prefers 256 by default): 16 faces per instruction
-wp.set_module_options({"cpu_compiler_flags": wp.config.cpu_compiler_flags + " -mprefer-vector-width=512"})
+# 512-bit vectors on x86 CPUs that have them (LLVM prefers 256 by default): 16 faces per instruction
+if platform.machine().lower() in ("x86_64", "amd64"):
+    wp.set_module_options({"cpu_compiler_flags": (wp.config.cpu_compiler_flags or "-march=native")
+                           + " -mprefer-vector-width=512"})
 
 _SNIPPET = r"""
 #define WC_MIN(a, b) ((a) < (b) ? (a) : (b))
