@@ -25,7 +25,8 @@ VERSION = 1
 
 def save_binding(binding, path) -> None:
     """Write ``binding`` (a :class:`~warpcage.deform.Binding`) to ``path`` atomically (nothing is
-    left on failure, an existing file stays as it was)."""
+    left on failure, an existing file stays as it was). The file is encoded in memory first
+    (:func:`~warpcage.mesh.atomic_write`), so saving needs a second copy of the weights' size."""
     if binding.cage_V is None or binding.faces is None:
         raise InputError("this binding does not hold its rest cage; bind it again to save it")
     if os.path.splitext(os.fspath(path))[1].lower() != ".npz":
