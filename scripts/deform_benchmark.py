@@ -36,7 +36,7 @@ from common import REPO_ROOT as REPO, machine_info, models_folder  # noqa: E402
 CASES = [(100_000, 1000, "mvc", "float32"), (100_000, 1000, "mvc", "float64"), (1_000_000, 1000, "mvc", "float32"),
          (50_000, 600, "mvc", "float32"), (50_000, 600, "green", "float32"), (100_000, 1000, "green", "float32"),
          (1_000_000, 1000, "green", "float32")]
-COMPLAINT = "Green 50k x 600 faces: 159 s and 892 MB before this change (MVC 28 s), on this CPU"
+COMPLAINT = "Green 50k x 600 faces took 159 s and 892 MB (MVC 28 s), on this CPU"
 ERROR_POINTS = 20_000
 
 
