@@ -165,13 +165,20 @@ def _fail(message: str, code: int) -> int:
     return code
 
 
+def _progress(quiet: bool):
+    """The progress callback of a command: each message indented on stderr, or nothing."""
+
+    def progress(message: str) -> None:
+        if not quiet:
+            print(f"  {message}", file=sys.stderr, flush=True)
+
+    return progress
+
+
 def _generate(args) -> int:
     from .mesh import InputError, check_output_path, load_mesh, save_mesh
 
-    def progress(message: str) -> None:
-        if not args.quiet:
-            print(f"  {message}", file=sys.stderr, flush=True)
-
+    progress = _progress(args.quiet)
     source = args.input or bundled_model()
     options = {**_cage_options(args), "device": args.device}
     try:
@@ -320,10 +327,16 @@ def _add_deform_parser(sub) -> None:
                      help="where to write the moved model; .usda/.usdc/.usd: a time-sampled animation, a frame a pose")
     dfm.add_argument("--fps", type=_positive_float, default=None, metavar="FPS",
                      help="frames per second of a USD animation (default USD's 24)")
-    dfm.add_argument("--method", choices=Choices(_methods), default="mvc", metavar="METHOD",
-                     help="mean value (mvc, default) or Green coordinates: one of %(choices)s")
+    dfm.add_argument("--method", choices=Choices(_methods), default=None, metavar="METHOD",
+                     help="mean value (mvc, default, or the --binding file's) or Green coordinates: one of %(choices)s")
     dfm.add_argument("--allow-outside", action="store_true",
                      help="bind model vertices outside the cage too (default: refuse, exit 2)")
+    dfm.add_argument("--binding", metavar="FILE.npz",
+                     help="read the binding from FILE.npz if it exists (same cage and model), "
+                          "else bind and save it there")
+    dfm.add_argument("--precision", choices=("float32", "float64"), default="float32",
+                     help="weights in float32 (default: half the memory, mean value binding several times faster) "
+                          "or float64")
     _add_device_option(dfm)
     dfm.set_defaults(run=_deform)
 
@@ -337,14 +350,16 @@ def _deform(args) -> int:
         from .mesh import USD_FORMATS
 
         outside = "allow" if args.allow_outside else "raise"
+        progress = _progress(quiet=False)
         if len(args.deformed) > 1 or os.path.splitext(args.output)[1].lower() in USD_FORMATS:
             from .animate import animate_files
 
-            summary = animate_files(args.model, args.cage, args.deformed, args.output, method=args.method,
+            summary = animate_files(args.model, args.cage, args.deformed, args.output, method=args.method or "mvc",
                                     device=args.device, outside=outside, fps=args.fps)
         else:
             summary = deform_files(args.model, args.cage, args.deformed[0], args.output, method=args.method,
-                                   device=args.device, outside=outside)
+                                   device=args.device, outside=outside, binding_path=args.binding,
+                                   precision=args.precision, progress=progress)
     except InputError as exc:  # bad input, or an unknown device
         message = str(exc).splitlines()[0].replace(OUTSIDE_HINT, "pass --allow-outside to bind them anyway")
         return _fail(message, EXIT_USAGE)
