@@ -176,3 +176,15 @@ def test_the_envelope_start_of_a_thin_hook_does_not_cross_itself(models_dir):
     cage_V, cage_F, record = envelope_start(device_mesh(V, F, winding=True), V, F, None, 1000)
     assert record["usable"] and record["decimated_for_shape"]
     assert _tangled(cage_V, cage_F) == 0
+
+
+def test_the_hull_of_a_flat_model_is_an_answer_not_a_crash():
+    """qhull finds no hull of coplanar points (found by the fuzz tests: one triangle, 40 vertices
+    asked); the hull start lifts them off their plane, and the run answers, valid or said not to be."""
+    from warpcage.shrinkwrap import convex_hull
+
+    V = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, 133.0, 0.0]])
+    hull_V, hull_F = convex_hull(V)
+    assert len(hull_F) >= 4 and np.ptp(hull_V[:, 0]) > 0  # a solid around the flat triangle
+    result = warpcage.generate_cage(V, np.array([[0, 1, 2]]), vertices=40, time_limit=2.0, device=TEST_DEVICE)
+    assert result.valid or "no start gave a valid cage" in result.report.status

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from .deform import DEFAULT_CHUNK, Binding, bind, deform
+from .deform import Binding, bind, deform
 from .device import vec3d_array
 from .mesh import InputError
 
@@ -58,7 +58,7 @@ class HierarchyBinding:
 
 
 def bind_hierarchy(model_V, cages, method: str = "mvc", *, device: str | None = None,
-                   chunk_size: int = DEFAULT_CHUNK, outside: str = "raise") -> HierarchyBinding:
+                   chunk_size: int | None = None, outside: str = "raise") -> HierarchyBinding:
     """Bind a model to the finest cage of a hierarchy and each cage to the next coarser one.
 
     Parameters

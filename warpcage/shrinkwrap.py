@@ -24,6 +24,7 @@ SHRINK_STEPS = 16
 SHRINK_ROUNDS = 12
 INFLATE_TRIES = 8
 HULL_CHUNK = 200_000
+FLAT_HULL_LIFT = 0.01  # the hull of a flat model: its points lifted off their plane by this part of the diagonal
 
 
 def convex_hull(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -44,6 +45,10 @@ def convex_hull(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return hull_V[used], hull_F.reshape(-1, 3)
 
     points = np.asarray(points, dtype=np.float64)
+    if len(points) >= 3 and _flat(points):  # qhull finds no hull of coplanar points: a thin slab around them
+        normal = np.linalg.svd(points - points.mean(axis=0), full_matrices=False)[2][-1]
+        lift = FLAT_HULL_LIFT * bbox_diagonal(points) * normal
+        points = np.concatenate([points + lift, points - lift])
     while len(points) > HULL_CHUNK:
         chunks = np.array_split(points, int(np.ceil(len(points) / HULL_CHUNK)))
         reduced = np.concatenate([hull_of(chunk)[0] for chunk in chunks])
@@ -51,6 +56,13 @@ def convex_hull(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             break
         points = reduced
     return hull_of(points)
+
+
+def _flat(points: np.ndarray) -> bool:
+    """Whether ``points`` (n, 3) lie on a plane (or a line), to rounding."""
+    centred = points - points.mean(axis=0)
+    singular = np.linalg.svd(centred, compute_uv=False)
+    return bool(singular[-1] <= 1e-9 * max(singular[0], 1e-300))
 
 
 def hull_cage(V: np.ndarray, F: np.ndarray, target_vertices: int) -> tuple[np.ndarray, np.ndarray]:
