@@ -216,16 +216,18 @@ def _rotation(angle: float) -> np.ndarray:
 
 
 @pytest.mark.parametrize("method", ["mvc", "green"])
-def test_moving_the_coarsest_cage_moves_the_model(spot, spot_levels, method):
+@pytest.mark.parametrize("precision, tolerance", [("float64", 1e-8), ("float32", 1e-5)])
+def test_moving_the_coarsest_cage_moves_the_model(spot, spot_levels, method, precision, tolerance):
+    """At rest the model comes back (to the weights' precision, over three levels); a similarity of
+    the coarsest cage moves it by the same similarity (both coordinates reproduce it)."""
     model_V = spot[0]
-    binding = bind_hierarchy(model_V, spot_levels, method, device=TEST_DEVICE)
+    binding = bind_hierarchy(model_V, spot_levels, method, device=TEST_DEVICE, precision=precision)
     assert binding.num_levels == 3 and binding.num_coarsest_vertices == len(spot_levels.numpy()[-1][0])
     coarsest = spot_levels.numpy()[-1][0]
-    assert np.abs(deform_hierarchy(binding, coarsest) - model_V).max() < 1e-8 * np.ptp(model_V)
-    # a similarity of the coarsest cage moves the model by the same similarity (both coordinates reproduce it)
+    assert np.abs(deform_hierarchy(binding, coarsest) - model_V).max() < tolerance * np.ptp(model_V)
     R, shift = 1.3 * _rotation(0.4), np.array([0.5, -0.2, 0.1])
     moved = deform_hierarchy(binding, coarsest @ R.T + shift)
-    assert np.abs(moved - (model_V @ R.T + shift)).max() < 1e-6 * np.ptp(model_V)
+    assert np.abs(moved - (model_V @ R.T + shift)).max() < max(tolerance, 1e-6) * np.ptp(model_V)
 
 
 def test_the_hierarchy_is_the_chain_of_its_bindings(spot, spot_levels):

@@ -58,7 +58,8 @@ class HierarchyBinding:
 
 
 def bind_hierarchy(model_V, cages, method: str = "mvc", *, device: str | None = None,
-                   chunk_size: int | None = None, outside: str = "raise") -> HierarchyBinding:
+                   chunk_size: int | None = None, outside: str = "raise",
+                   precision: str = "float32") -> HierarchyBinding:
     """Bind a model to the finest cage of a hierarchy and each cage to the next coarser one.
 
     Parameters
@@ -67,7 +68,7 @@ def bind_hierarchy(model_V, cages, method: str = "mvc", *, device: str | None = 
         The points to move (the model's vertices).
     cages : NestedCages, or list of (V, F)
         The levels, finest first (:func:`warpcage.generate_cage` with a list of sizes).
-    method, device, chunk_size, outside
+    method, device, chunk_size, outside, precision
         As :func:`warpcage.bind`, for every level.
 
     Returns
@@ -88,7 +89,7 @@ def bind_hierarchy(model_V, cages, method: str = "mvc", *, device: str | None = 
     if not levels:
         raise InputError("a hierarchy of cages needs at least one level")
     points = [model_V] + [V for V, _ in levels[:-1]]
-    bindings = [bind(inner, V, F, method, device=device, chunk_size=chunk_size, outside=outside)
+    bindings = [bind(inner, V, F, method, device=device, chunk_size=chunk_size, outside=outside, precision=precision)
                 for inner, (V, F) in zip(points, levels)]
     return HierarchyBinding(bindings)
 
