@@ -169,41 +169,68 @@ def generate_cage(
         return nested_cages(generate_cage, V, F, given_options)
     watch = Stopwatch()
     with watch.stage("load"):
-        o = check_options(**given_options)
-        V, F = mesh_arrays(V, F)  # a trimesh.Trimesh given as V holds both
-        device_input = isinstance(V, wp.array)
-        report = Report(options=o.report(), device=o.device, warp_version=wp.config.version)
-        points, tris, model_V, model_F, cleanup = _clean(V, F, o.device)
-        given = None if o.initial_cage is None else closed_cage(as_numpy_V(o.initial_cage[0]),
-                                                                 as_numpy_F(o.initial_cage[1]))
-        report.input = {"vertices": len(model_V), "faces": len(model_F), "bbox_diagonal": bbox_diagonal(model_V),
-                        **cleanup.as_dict()}
-        # every stage works on a copy of unit diagonal, its box's low corner at the origin: the float32
-        # BVHs then neither overflow (a model at 1e30) nor lose their precision (at 1e-12 or far from
-        # the origin); the cage goes back to the model's frame at the end
-        input_V, (centre, scale) = model_V, unit_frame(model_V)
-        model_V = (model_V - centre) / scale
-        if points is not None:  # cleaned on the device: its unit-frame copy made there, bit for bit the same
-            points = to_unit_frame(points, centre, scale)
-        cleanup.volume, cleanup.area = cleanup.volume / scale ** 3, cleanup.area / scale ** 2
-        if given is not None:
-            given = ((given[0] - centre) / scale, given[1])
-
+        m = _load(V, F, given_options)
+    o = m.options
     with wp.ScopedDevice(o.device):
         with watch.stage("bvh"):
-            model = device_mesh(model_V if points is None else points, model_F if tris is None else tris, winding=True)
-            model.signed = cleanup.closed  # an open model has no inside: only its distance counts
-            facts = model_facts(model_V, model_F, closed=cleanup.closed, volume=cleanup.volume)
-            report.input["components"] = facts.components
+            model = device_mesh(m.V if m.points is None else m.points, m.F if m.tris is None else m.tris, winding=True)
+            model.signed = m.cleanup.closed  # an open model has no inside: only its distance counts
+            facts = model_facts(m.V, m.F, closed=m.cleanup.closed, volume=m.cleanup.volume)
+            m.report.input["components"] = facts.components
             wp.synchronize_device(o.device)  # CUDA builds the BVH asynchronously: charge it to this stage
-        run = Run(model_V, model_F, model, facts, given, o, watch, progress or (lambda message: None))
-        starts = ["given"] if given is not None else _plan(run, cleanup, report)
-        kept = _try_starts(run, starts if o.fallback else starts[:1], report)
-        kept.V = np.asarray(kept.V, dtype=np.float64) * scale + centre
-        out_V, out_F = (vec3d_array(kept.V), vec3i_array(kept.F)) if device_input else (kept.V, kept.F)
+        run = Run(m.V, m.F, model, facts, m.given, o, watch, progress or (lambda message: None))
+        starts = ["given"] if m.given is not None else _plan(run, m.cleanup, m.report)
+        kept = _try_starts(run, starts if o.fallback else starts[:1], m.report)
+        kept.V = np.asarray(kept.V, dtype=np.float64) * m.scale + m.centre
+        out_V, out_F = (vec3d_array(kept.V), vec3i_array(kept.F)) if m.device_input else (kept.V, kept.F)
 
-    _fill_report(report, kept, input_V, watch)
-    return CageResult(out_V, out_F, kept.check.valid, report)
+    _fill_report(m.report, kept, m.input_V, watch)
+    return CageResult(out_V, out_F, kept.check.valid, m.report)
+
+
+@dataclass
+class Loaded:
+    """The model as every later stage sees it (the ``load`` stage's result, :func:`_load`).
+
+    ``V`` (n, 3) and ``F`` (m, 3) are the cleaned model in the unit frame (diagonal 1, the box's low
+    corner at the origin), ``points`` and ``tris`` the same on the device where it was cleaned there
+    (else None); ``input_V`` the cleaned model in its own frame, ``centre`` and ``scale`` the way
+    back (``W * scale + centre``); ``given`` the initial cage asked for, in the unit frame."""
+
+    options: CageOptions
+    report: Report
+    V: np.ndarray
+    F: np.ndarray
+    points: object
+    tris: object
+    cleanup: object
+    given: tuple | None
+    input_V: np.ndarray
+    centre: np.ndarray
+    scale: float
+    device_input: bool
+
+
+def _load(V, F, given_options: dict) -> Loaded:
+    """The ``load`` stage: the options checked, the model cleaned (:func:`_clean`) and moved into the
+    unit frame, in which the float32 BVHs neither overflow (a model at 1e30) nor lose their precision
+    (at 1e-12, or far from the origin); the cage goes back to the model's frame at the end."""
+    o = check_options(**given_options)
+    V, F = mesh_arrays(V, F)  # a trimesh.Trimesh given as V holds both
+    report = Report(options=o.report(), device=o.device, warp_version=wp.config.version)
+    points, tris, model_V, model_F, cleanup = _clean(V, F, o.device)
+    given = None if o.initial_cage is None else closed_cage(as_numpy_V(o.initial_cage[0]),
+                                                             as_numpy_F(o.initial_cage[1]))
+    report.input = {"vertices": len(model_V), "faces": len(model_F), "bbox_diagonal": bbox_diagonal(model_V),
+                    **cleanup.as_dict()}
+    centre, scale = unit_frame(model_V)
+    if points is not None:  # cleaned on the device: its unit-frame copy made there, bit for bit the same
+        points = to_unit_frame(points, centre, scale)
+    cleanup.volume, cleanup.area = cleanup.volume / scale ** 3, cleanup.area / scale ** 2
+    if given is not None:
+        given = ((given[0] - centre) / scale, given[1])
+    return Loaded(o, report, (model_V - centre) / scale, model_F, points, tris, cleanup, given, model_V, centre,
+                  scale, isinstance(V, wp.array))
 
 
 def _clean(V, F, device: str):
