@@ -84,3 +84,18 @@ def test_decimation_with_prereduction_keeps_topology():
     dV, dF = decimate(V, F, 600, prereduce=True)
     assert abs(len(dF) - 600) <= 12
     assert is_closed_manifold(dF, len(dV)) and euler_characteristic(dF) == 0
+
+
+def test_a_pinched_prereduction_goes_the_rest_of_the_way_guarded(monkeypatch):
+    """Where every fast collapse pinches the shell (here: made to), pymeshlab's guarded collapse
+    takes the mesh to the pre-reduction's size, closed and manifold, once for the decimations after."""
+    pytest.importorskip("fast_simplification")
+    pytest.importorskip("pymeshlab", reason="decimation needs pymeshlab")
+    import warpcage.decimate as decimation
+
+    monkeypatch.setattr(decimation, "_fast_collapse", lambda *args: None)
+    V, F = torus(n_major=160, n_minor=64)  # 20480 faces, genus 1
+    target = 500
+    PV, PF = prereduced(V, F, target)
+    assert len(PF) <= PREREDUCE_FACTOR * target + 8
+    assert is_closed_manifold(PF, len(PV)) and euler_characteristic(PF) == 0

@@ -137,9 +137,9 @@ def test_a_failed_envelope_is_tried_for_shape_then_wider(monkeypatch):
     tries = []
     real = pipeline.envelope_start
 
-    def recording(model, model_V, model_F, vertices, faces, attempt=0):
+    def recording(model, model_V, model_F, vertices, faces, attempt=0, shells=None):
         tries.append(attempt)
-        V, F, record = real(model, model_V, model_F, vertices, faces, attempt)
+        V, F, record = real(model, model_V, model_F, vertices, faces, attempt, shells)
         return (V if attempt == 2 else 0.9 * V), F, record  # the first two shells sunk into the model
 
     monkeypatch.setattr(pipeline, "envelope_start", recording)
@@ -161,9 +161,8 @@ def test_hull_shrinking_keeps_to_the_time_limit():
 
 
 def test_the_envelope_start_of_a_thin_hook_does_not_cross_itself(models_dir):
-    """The hook's shell is thin (two sides of a plate a few cells apart): decimated for fidelity, its
-    two sides cross in places that steps 2-3 cannot undo; the start then decimates it for shape too
-    and keeps the one that does not cross itself."""
+    """The hook's shell is thin (two sides of a plate a few cells apart), and its pre-reduction
+    pinches them: the start that comes of it still crosses itself nowhere."""
     from warpcage.device import device_mesh
     from warpcage.geometry import unit_frame
     from warpcage.mesh import clean_mesh
@@ -174,8 +173,34 @@ def test_the_envelope_start_of_a_thin_hook_does_not_cross_itself(models_dir):
     centre, scale = unit_frame(V)
     V = (V - centre) / scale
     cage_V, cage_F, record = envelope_start(device_mesh(V, F, winding=True), V, F, None, 1000)
-    assert record["usable"] and record["decimated_for_shape"]
-    assert _tangled(cage_V, cage_F) == 0
+    assert record["usable"] and _tangled(cage_V, cage_F) == 0
+
+
+def test_a_shell_decimated_across_itself_is_decimated_for_shape_instead(monkeypatch):
+    """Where the decimation for fidelity crosses itself (here made to, by a vertex pushed through
+    the shell), the start decimates for shape too and keeps that one; and a later try at the same
+    clearance reuses the shell (its time is not paid twice)."""
+    import warpcage.starts as starts
+    from warpcage.device import device_mesh
+    from synthetic import icosphere
+
+    real = starts.decimate
+
+    def crossing(V, F, target, shapely=False, **kwargs):
+        V, F = real(V, F, target, shapely=shapely, **kwargs)
+        if not shapely:
+            V = V.copy()
+            V[0] = 2.0 * V.mean(axis=0) - V[0]  # through the middle, out on the other side
+        return V, F
+
+    monkeypatch.setattr(starts, "decimate", crossing)
+    V, F = icosphere(4)
+    model = device_mesh(V, F, winding=True)
+    shells = {}
+    cage_V, cage_F, record = starts.envelope_start(model, V, F, None, 200, shells=shells)
+    assert record["decimated_for_shape"] and starts._tangled(cage_V, cage_F) == 0
+    _, _, again = starts.envelope_start(model, V, F, None, 200, attempt=1, shells=shells)
+    assert again["envelope"]["made_by_an_earlier_try"] and again["envelope"]["seconds"] == 0.0
 
 
 def test_the_hull_of_a_flat_model_is_an_answer_not_a_crash():

@@ -110,9 +110,9 @@ def prereduced(V: np.ndarray, F: np.ndarray, target_face_count: int) -> tuple[np
     large targets fewer, down to twice the target, so that pymeshlab's part stays within about
     ``PREREDUCE_GUARDED`` faces). Where that breaks its topology (two sheets of a shell pinched
     together in a narrow gap), the faces are halved step by step instead, each step checked, and
-    the last closed manifold is kept. ``(V, F)`` itself when it is not above ``PREREDUCE_ABOVE``
-    times the target, when fast-simplification is not installed, or when not even one halving
-    stays a closed manifold.
+    from the last closed manifold pymeshlab's guarded collapse goes on to that size (once, for the
+    decimations that follow). ``(V, F)`` itself when it is not above ``PREREDUCE_ABOVE`` times the
+    target or when fast-simplification is not installed.
 
     Deterministic: the same input gives the same output.
     """
@@ -138,8 +138,9 @@ def prereduced(V: np.ndarray, F: np.ndarray, target_face_count: int) -> tuple[np
             if step is None:
                 break
             out, reached = step, step[1].astype(np.int32)
-        if out is None:
-            return V, F
+        out = (unit_V, np.asarray(F, dtype=np.int64)) if out is None else out
+        if len(out[1]) > 2 * first:  # stopped short: pymeshlab's guarded collapse the rest of the way, once,
+            out = decimate(*out, first)  # so that decimations after this one (for shape) start from there too
     return out[0] * scale + centre, out[1]
 
 

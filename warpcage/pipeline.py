@@ -264,6 +264,7 @@ class Run:
     options: CageOptions
     watch: Stopwatch
     say: object
+    shells: dict = field(default_factory=dict)  # the envelope's shells, kept for its later tries
 
     def __post_init__(self):
         o = self.options
@@ -493,7 +494,8 @@ def _start(run: Run, attempt: Attempt) -> tuple[np.ndarray, np.ndarray, StartRec
         V, F, record = paper_start(run.model_V, run.model_F, vertices, o.faces)
     elif start == "envelope":
         say("building the envelope of the model" + (f" (try {attempt.tries + 1})" if attempt.tries else ""))
-        V, F, record = envelope_start(run.model, run.model_V, run.model_F, vertices, o.faces, attempt.tries)
+        V, F, record = envelope_start(run.model, run.model_V, run.model_F, vertices, o.faces, attempt.tries,
+                                      run.shells)
     else:
         say("shrink-wrapping the convex hull")
         limit = HULL_SECONDS if o.time_limit is None else max(o.time_limit - run.watch.total(), 0.0)

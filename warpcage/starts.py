@@ -18,7 +18,7 @@ import time
 
 import numpy as np
 
-from .decimate import decimate, target_faces
+from .decimate import decimate, prereduced, target_faces
 from .envelope import envelope
 from .geometry import smallest_angles
 from .flips import remove_slivers
@@ -84,31 +84,39 @@ def paper_start(model_V, model_F, vertices, faces) -> tuple[np.ndarray, np.ndarr
 ENVELOPE_TRIES = ((1.0, None), (1.0, True), (2.0, None))  # (clearance factor, decimate for shape) per try
 
 
-def envelope_start(model, model_V, model_F, vertices, faces, attempt: int = 0) -> tuple[np.ndarray, np.ndarray, dict]:
+def envelope_start(model, model_V, model_F, vertices, faces, attempt: int = 0,
+                   shells: dict | None = None) -> tuple[np.ndarray, np.ndarray, dict]:
     """The envelope of the model, decimated to the target, as the ``attempt``-th try of
     ``ENVELOPE_TRIES`` has it: the usual shell, decimated for fidelity (or for shape, where that
     crosses itself less or leaves fewer slivers), its slivers repaired; the same shell decimated
-    for shape; a shell at twice the clearance.
+    for shape; a shell at twice the clearance. ``shells`` (a dict kept by the caller for one run)
+    keeps each shell and its pre-reduction for the tries after, which use the same clearance.
     Returns ``(V, F, record)``."""
     widen, for_shape = ENVELOPE_TRIES[min(attempt, len(ENVELOPE_TRIES) - 1)]
     size = vertices if vertices is not None else max(int(faces) // 2, 4)
-    tic = time.perf_counter()
-    V, F, shell = envelope(model, model_V, model_F, size, widen)
-    shell["seconds"] = time.perf_counter() - tic
+    shells = {} if shells is None else shells
+    if widen not in shells:
+        tic = time.perf_counter()
+        shell_V, shell_F, shell = envelope(model, model_V, model_F, size, widen)
+        shell["seconds"] = time.perf_counter() - tic
+        target = target_faces(shell_F, vertices, faces) if shell["closed"] else None
+        reduced = prereduced(shell_V, shell_F, target) if shell["closed"] else (shell_V, shell_F)
+        shells[widen] = (shell_V, shell_F, shell, target, reduced)
+    else:  # made by an earlier try: no time spent on it now
+        shell_V, shell_F, shell, target, reduced = shells[widen]
+        shell = {**shell, "seconds": 0.0, "made_by_an_earlier_try": True}
     record = {"source": "quadric edge collapse of the envelope", "envelope": shell,
               "clearance": shell["clearance"]}
     if not shell["closed"]:
         record["usable"] = False
-        return V, F, record
-    target = target_faces(F, vertices, faces)
+        return shell_V, shell_F, record
     record["target_faces"] = target
-    shell_V, shell_F = V, F
-    V, F = decimate(shell_V, shell_F, target, shapely=bool(for_shape), prereduce=True)
+    V, F = decimate(*reduced, target, shapely=bool(for_shape))
     record["decimated_for_shape"] = bool(for_shape)
     if for_shape is None:
         flaws, V, F = _flaws(V, F)
         if any(flaws):  # thin CAD plates and thin shells: decimate again for shape, keep the one with fewer flaws
-            shaped_flaws, shaped_V, shaped_F = _flaws(*decimate(shell_V, shell_F, target, shapely=True, prereduce=True))
+            shaped_flaws, shaped_V, shaped_F = _flaws(*decimate(*reduced, target, shapely=True))
             if shaped_flaws < flaws and is_closed_manifold(shaped_F, len(shaped_V)):
                 V, F = shaped_V, shaped_F
                 record["decimated_for_shape"] = True
