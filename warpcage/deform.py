@@ -223,7 +223,7 @@ def deform(binding: Binding, new_cage_V, out: wp.array | None = None, dtype=None
     """
     on_host = not isinstance(new_cage_V, wp.array)
     with wp.ScopedDevice(binding.device):
-        cage = _host_cage(binding, new_cage_V) if on_host else _device_cage(binding, new_cage_V)
+        cage = upload_cage(binding, new_cage_V) if on_host else _device_cage(binding, new_cage_V)
         out = _output(binding, out, dtype, wp.vec3d if on_host else cage.dtype)
         if binding.method == "green":
             if binding._face_vectors is None:  # allocated once, before any CUDA graph capture
@@ -334,12 +334,14 @@ def _model_points(model_V) -> np.ndarray:
     return points
 
 
-def _host_cage(binding: Binding, V) -> wp.array:
+def upload_cage(binding: Binding, V, what: str = "the deformed cage") -> wp.array:
+    """A numpy pose of the binding's cage, checked (shape, finite; ``what`` names it in the
+    errors), on the binding's device."""
     V = np.asarray(V, dtype=np.float64)
     if V.shape != (binding.num_cage_vertices, 3):
-        raise InputError(f"the deformed cage must be ({binding.num_cage_vertices}, 3), got shape {V.shape}")
+        raise InputError(f"{what} must be ({binding.num_cage_vertices}, 3), got shape {V.shape}")
     if not np.isfinite(V).all():
-        raise InputError("the deformed cage has non-finite (NaN or infinite) coordinates")
+        raise InputError(f"{what} has non-finite (NaN or infinite) coordinates")
     return vec3d_array(V, binding.device)
 
 

@@ -18,8 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from .deform import Binding, bind, deform
-from .device import vec3d_array
+from .deform import bind, deform, upload_cage
 from .mesh import InputError
 
 
@@ -111,18 +110,8 @@ def deform_hierarchy(binding: HierarchyBinding, coarsest_V, out: wp.array | None
     (n, 3) numpy array for a numpy cage, else a wp.array on the binding's device.
     """
     on_host = not isinstance(coarsest_V, wp.array)
-    current = _upload(binding, coarsest_V) if on_host else coarsest_V
+    current = upload_cage(binding.bindings[-1], coarsest_V, "the coarsest cage") if on_host else coarsest_V
     for level in reversed(binding.bindings[1:]):  # each level moved by the one outside it
         current = deform(level, current, dtype=wp.vec3d)
     moved = deform(binding.bindings[0], current, out=out, dtype=dtype)
     return moved.numpy() if on_host else moved
-
-
-def _upload(binding: HierarchyBinding, V) -> wp.array:
-    coarsest: Binding = binding.bindings[-1]
-    V = np.asarray(V, dtype=np.float64)
-    if V.shape != (coarsest.num_cage_vertices, 3):
-        raise InputError(f"the coarsest cage must be ({coarsest.num_cage_vertices}, 3), got shape {V.shape}")
-    if not np.isfinite(V).all():
-        raise InputError("the coarsest cage has non-finite (NaN or infinite) coordinates")
-    return vec3d_array(V, coarsest.device)
