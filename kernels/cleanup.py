@@ -59,6 +59,45 @@ def point_run_starts(points: wp.array(dtype=wp.vec3d), order: wp.array(dtype=wp.
     out_starts[i] = start
 
 
+@wp.func
+def byte_swapped(x: wp.uint64) -> wp.uint64:
+    """``x`` with its eight bytes in reverse order: the unsigned order of the result is the order
+    in which ``memcmp`` sorts ``x``'s little-endian bytes."""
+    out = wp.uint64(0)
+    for k in range(8):
+        out = (out << wp.uint64(8)) | ((x >> wp.uint64(8 * k)) & wp.uint64(255))
+    return out
+
+
+@wp.kernel
+def byte_order_keys(
+    bits: wp.array2d(dtype=wp.uint64),
+    order: wp.array(dtype=wp.int32),
+    axis: int,
+    out_keys: wp.array(dtype=wp.uint64),
+    out_values: wp.array(dtype=wp.int32),
+):
+    """One pass of the sort of float64 rows ``(n, 3)`` (seen as their bits) by their bytes, as
+    ``np.unique`` sorts rows viewed as raw bytes: the key of coordinate ``axis`` of row ``order[i]``."""
+    i = wp.tid()
+    out_keys[i] = byte_swapped(bits[order[i], axis])
+    out_values[i] = order[i]
+
+
+@wp.kernel
+def bit_run_starts(bits: wp.array2d(dtype=wp.uint64), order: wp.array(dtype=wp.int32),
+                   out_starts: wp.array(dtype=wp.int32)):
+    """1 where sorted row ``i`` differs in any bit from sorted row ``i - 1`` (and at 0), else 0."""
+    i = wp.tid()
+    start = 1
+    if i > 0:
+        a = order[i]
+        b = order[i - 1]
+        if bits[a, 0] == bits[b, 0] and bits[a, 1] == bits[b, 1] and bits[a, 2] == bits[b, 2]:
+            start = 0
+    out_starts[i] = start
+
+
 @wp.kernel
 def scatter_distinct_points(
     points: wp.array(dtype=wp.vec3d),

@@ -27,12 +27,12 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
-from .device import vec3d_array, vec3i_array
-from .kernels.arrays import bounds, index_range
-from .kernels.cleanup import (axis_keys, compact_points, compact_tris, corner_volumes, count_non_finite,
-                              count_unpaired_edges, directed_edge_keys, face_keys, face_measures,
-                              first_of_equal_faces, index_bounds, into_frame, mark_corners, nonzero_area,
-                              point_run_starts, renumber_by_positions, renumber_corners, reverse_tris,
+from .device import all_indices, vec3d_array, vec3i_array
+from .kernels.arrays import bounds
+from .kernels.cleanup import (axis_keys, bit_run_starts, byte_order_keys, compact_points, compact_tris,
+                              corner_volumes, count_non_finite, count_unpaired_edges, directed_edge_keys, face_keys,
+                              face_measures, first_of_equal_faces, index_bounds, into_frame, mark_corners,
+                              nonzero_area, point_run_starts, renumber_by_positions, renumber_corners, reverse_tris,
                               scatter_distinct_points, second_moments)
 from .mesh import CleanupRecord, InputError
 from .transfers import download
@@ -80,7 +80,7 @@ def clean_device_mesh(V: wp.array, F: wp.array) -> tuple[wp.array, wp.array, Cle
     """
     _check(V, F)
     record = CleanupRecord(input_vertices=V.shape[0], input_faces=F.shape[0])
-    points, inverse = _distinct_points(V)
+    points, inverse = distinct_points(V)
     record.merged_vertices = V.shape[0] - points.shape[0]
     low, high = _bounds(points)
     diag = float(np.linalg.norm(high - low))
@@ -168,19 +168,26 @@ def _bounds(points: wp.array) -> tuple[np.ndarray, np.ndarray]:
     return low, high
 
 
-def _distinct_points(V: wp.array) -> tuple[wp.array, wp.array]:
-    """The distinct points in lexicographic order, and each input point's index among them."""
+def distinct_points(V: wp.array, by_bytes: bool = False) -> tuple[wp.array, wp.array]:
+    """The distinct points of ``V`` (``wp.vec3d``) in sorted order, and each input point's index
+    among them (``wp.int32``): three stable radix sorts, least significant coordinate first.
+
+    By value (the clean-up: ``-0.0`` and ``0.0`` are one point, as :func:`warpcage.mesh.clean_mesh`
+    merges them), or with ``by_bytes`` by the coordinates' raw bytes, as ``np.unique`` sorts rows
+    viewed as bytes (the envelope's weld, which keeps the host weld's order)."""
     device, n = V.device, V.shape[0]
-    keys = wp.empty(2 * n, dtype=wp.float64, device=device)
+    bits = V.view(wp.float64).view(wp.uint64) if by_bytes else None  # (n, 3)
+    keys = wp.empty(2 * n, dtype=wp.uint64 if by_bytes else wp.float64, device=device)
     values = wp.empty(2 * n, dtype=wp.int32, device=device)
-    order = wp.empty(n, dtype=wp.int32, device=device)
-    wp.launch(index_range, dim=n, outputs=[order], device=device)
+    order = all_indices(n, device)
     for axis in (2, 1, 0):  # least significant first: stable sorts give the lexicographic order
-        wp.launch(axis_keys, dim=n, inputs=[V, order, axis], outputs=[keys, values], device=device)
+        keys_of, rows = (byte_order_keys, bits) if by_bytes else (axis_keys, V)
+        wp.launch(keys_of, dim=n, inputs=[rows, order, axis], outputs=[keys, values], device=device)
         wp.utils.radix_sort_pairs(keys, values, n)
         wp.copy(order, values, count=n)
     starts = wp.empty(n, dtype=wp.int32, device=device)
-    wp.launch(point_run_starts, dim=n, inputs=[V, order], outputs=[starts], device=device)
+    wp.launch(bit_run_starts if by_bytes else point_run_starts, dim=n, inputs=[bits if by_bytes else V, order],
+              outputs=[starts], device=device)
     runs, count = scan_flags(starts)
     points = wp.empty(count, dtype=wp.vec3d, device=device)
     inverse = wp.empty(n, dtype=wp.int32, device=device)
@@ -212,8 +219,7 @@ def _distinct_faces(tris: wp.array, num_vertices: int) -> wp.array:
         return tris
     keys = wp.empty(2 * m, dtype=wp.int64, device=device)
     values = wp.empty(2 * m, dtype=wp.int32, device=device)
-    order = wp.empty(m, dtype=wp.int32, device=device)
-    wp.launch(index_range, dim=m, outputs=[order], device=device)
+    order = all_indices(m, device)
     for major in (0, 1):
         wp.launch(face_keys, dim=m, inputs=[tris, order, major, max(num_vertices, 1)], outputs=[keys, values],
                   device=device)

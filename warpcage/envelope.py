@@ -29,12 +29,12 @@ import warp as wp
 import warp.geometry
 
 from .device import DeviceMesh, all_indices, vec3d_array, vec3i_array
-from .device_cleanup import (INT32_MAX, compact_faces, device_signed_volume, drop_unreferenced, renumber_faces,
-                             scan_flags)
-from .kernels.cleanup import mark_corners, reverse_tris, scatter_distinct_points
+from .device_cleanup import (INT32_MAX, compact_faces, device_signed_volume, distinct_points, drop_unreferenced,
+                             renumber_faces, scan_flags)
+from .kernels.cleanup import mark_corners, reverse_tris
 from .kernels.components import hook_faces, jump_pointers
-from .kernels.envelope import (bit_run_starts, byte_order_keys, component_boxes, component_roots, faces_in_components,
-                               faces_of_component, first_corners, unsigned_distance)
+from .kernels.envelope import (component_boxes, component_roots, faces_in_components, faces_of_component,
+                               first_corners, unsigned_distance)
 from .kernels.winding import winding_numbers
 from .launch import launch_rows
 from .geometry import bbox_diagonal, total_area
@@ -178,26 +178,12 @@ def weld_on_device(points: wp.array, tris: wp.array) -> tuple[wp.array, wp.array
     The points are sorted by their bytes (three stable radix sorts of byte-swapped bits, as
     ``np.unique`` sorts rows of raw bytes), so the welded points come in the host's order.
     """
-    device, n = points.device, points.shape[0]
+    n = points.shape[0]
     if n == 0 or tris.shape[0] == 0:
         return points, tris
-    bits = points.view(wp.float64).view(wp.uint64)  # (n, 3)
-    keys = wp.empty(2 * n, dtype=wp.uint64, device=device)
-    values = wp.empty(2 * n, dtype=wp.int32, device=device)
-    order = all_indices(n, device)
-    for axis in (2, 1, 0):  # least significant first
-        wp.launch(byte_order_keys, dim=n, inputs=[bits, order, axis], outputs=[keys, values], device=device)
-        wp.utils.radix_sort_pairs(keys, values, n)
-        wp.copy(order, values, count=n)
-    starts = wp.empty(n, dtype=wp.int32, device=device)
-    wp.launch(bit_run_starts, dim=n, inputs=[bits, order], outputs=[starts], device=device)
-    runs, count = scan_flags(starts)
-    if count == n:
+    welded, inverse = distinct_points(points, by_bytes=True)
+    if welded.shape[0] == n:
         return points, tris
-    welded = wp.empty(count, dtype=wp.vec3d, device=device)
-    inverse = wp.empty(n, dtype=wp.int32, device=device)
-    wp.launch(scatter_distinct_points, dim=n, inputs=[points, order, starts, runs], outputs=[welded, inverse],
-              device=device)
     welded, tris, _ = drop_unreferenced(welded, renumber_faces(tris, inverse))
     return welded, tris
 
