@@ -28,18 +28,17 @@ import numpy as np
 import warp as wp
 import warp.geometry
 
-from .device import DeviceMesh, all_indices, vec3d_array, vec3i_array
+from .device import DeviceMesh, vec3d_array, vec3i_array
 from .device_cleanup import (INT32_MAX, compact_faces, device_signed_volume, distinct_points, drop_unreferenced,
                              renumber_faces, scan_flags)
 from .kernels.cleanup import mark_corners, reverse_tris
-from .kernels.components import hook_faces, jump_pointers
 from .kernels.envelope import (component_boxes, component_roots, faces_in_components, faces_of_component,
                                first_corners, unsigned_distance)
 from .kernels.winding import winding_numbers
 from .launch import launch_rows
 from .geometry import bbox_diagonal, total_area
 from .mesh import is_closed
-from .queries import connected_components, exact_winding
+from .queries import component_labels, connected_components, exact_winding
 from .transfers import download, upload
 
 CELLS_PER_EDGE = 3.0  # grid cells per target cage edge length
@@ -195,7 +194,7 @@ def outer_sheets_on_device(points: wp.array, tris: wp.array) -> tuple[wp.array, 
     device, n, m = points.device, points.shape[0], tris.shape[0]
     if m == 0:
         return points, tris, 0
-    parent = _component_labels(tris, n)
+    parent = component_labels(tris, n)
     used = wp.zeros(n, dtype=wp.int32, device=device)
     wp.launch(mark_corners, dim=m, inputs=[tris], outputs=[used], device=device)
     is_root = wp.empty(n, dtype=wp.int32, device=device)
@@ -228,24 +227,6 @@ def outer_sheets_on_device(points: wp.array, tris: wp.array) -> tuple[wp.array, 
               outputs=[flags], device=device)
     points, tris, _ = drop_unreferenced(points, compact_faces(tris, flags))
     return points, tris, int(k - keep.sum())
-
-
-def _component_labels(tris: wp.array, num_vertices: int) -> wp.array:
-    """Per vertex the least vertex of its component (:func:`warpcage.queries.connected_components`'s
-    labels, from faces on the device)."""
-    device = tris.device
-    parent = all_indices(num_vertices, device)
-    changed = wp.zeros(1, dtype=wp.int32, device=device)
-    while True:
-        changed.zero_()
-        wp.launch(hook_faces, dim=tris.shape[0], inputs=[tris, parent, changed], device=device)
-        if not download(changed)[0]:
-            return parent
-        while True:  # jump until every vertex points at a root
-            changed.zero_()
-            wp.launch(jump_pointers, dim=num_vertices, inputs=[parent, changed], device=device)
-            if not download(changed)[0]:
-                break
 
 
 def envelope(model: DeviceMesh, model_V: np.ndarray, model_F: np.ndarray, target_vertices: int, widen: float = 1.0):

@@ -106,18 +106,25 @@ def connected_components(F: np.ndarray, num_vertices: int, device=None) -> np.nd
     """Component label per vertex ``(num_vertices,)``: the least vertex index of its component
     (vertices linked by edges of ``F``); computed on ``device`` (default the current one)."""
     device = wp.get_device(device)
-    parent = wp.array(np.arange(num_vertices, dtype=np.int32), dtype=wp.int32, device=device)
-    if len(F) == 0:
-        return parent.numpy().astype(np.int64)
-    tris = wp.array(np.ascontiguousarray(F, dtype=np.int32), dtype=wp.vec3i, device=device)
+    tris = vec3i_array(np.asarray(F).reshape(-1, 3), device)
+    return download(component_labels(tris, num_vertices)).astype(np.int64)
+
+
+def component_labels(tris: wp.array, num_vertices: int) -> wp.array:
+    """:func:`connected_components` of faces already on the device (``wp.vec3i``), on their device:
+    the labels as ``wp.int32``."""
+    device = tris.device
+    parent = all_indices(num_vertices, device)
+    if tris.shape[0] == 0:
+        return parent
     changed = wp.zeros(1, dtype=wp.int32, device=device)
     while True:
         changed.zero_()
-        wp.launch(hook_faces, dim=len(F), inputs=[tris, parent, changed], device=device)
-        if not changed.numpy()[0]:
-            return parent.numpy().astype(np.int64)
+        wp.launch(hook_faces, dim=tris.shape[0], inputs=[tris, parent, changed], device=device)
+        if not download(changed)[0]:
+            return parent
         while True:  # jump until every vertex points at a root
             changed.zero_()
             wp.launch(jump_pointers, dim=num_vertices, inputs=[parent, changed], device=device)
-            if not changed.numpy()[0]:
+            if not download(changed)[0]:
                 break
