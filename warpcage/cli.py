@@ -176,7 +176,7 @@ def _progress(quiet: bool):
 
 
 def _generate(args) -> int:
-    from .mesh import InputError, check_output_path, load_mesh, save_mesh
+    from .mesh import InputError, check_output_path, load_mesh
 
     progress = _progress(args.quiet)
     source = args.input or bundled_model()
@@ -205,28 +205,7 @@ def _generate(args) -> int:
     except Exception as exc:  # a bug: still one line, and nothing written
         return _fail(f"internal error ({_first_line(exc)}); nothing written", EXIT_INVALID)
 
-    if hasattr(result, "levels") or hasattr(result, "tries"):  # a hierarchy, or the search of a distance bound
-        return _write_several(args, result, source, _level_paths(args.output, options))
-    report = result.report
-    report.record_input(source)
-    V_out, F_out = result.numpy()
-    try:
-        if result.valid or args.keep_invalid:
-            save_mesh(args.output, V_out, F_out, units_from=source)
-            report.output = os.path.abspath(args.output)
-        if args.report:
-            report.write(args.report)
-    except OSError as exc:
-        return _fail(f"could not write the output: {exc.strerror or exc}", EXIT_INVALID)
-    if not args.quiet:
-        print(report.summary())
-    if not result.valid:
-        written = f"best attempt written to {args.output}" if args.keep_invalid else "nothing written"
-        print(f"warpcage: no valid cage: {report.status}; {written}", file=sys.stderr)
-        return EXIT_INVALID
-    if not args.quiet:
-        print(f"wrote {args.output}")
-    return EXIT_VALID
+    return _write_cages(args, result, source, _level_paths(args.output, options))
 
 
 def _level_paths(output: str, options: dict) -> list[str]:
@@ -243,27 +222,32 @@ def _level_paths(output: str, options: dict) -> list[str]:
     return [output.replace("{level}", str(level)) for level in range(1, len(sizes) + 1)]
 
 
-def _write_several(args, result, source: str, paths: list[str]) -> int:
-    """``generate``'s output for a hierarchy (one file per level) or a distance bound (the cage kept):
-    written when valid, or with ``--keep-invalid`` whatever was made; the JSON report; exit 0 or 1."""
+def _write_cages(args, result, source: str, paths: list[str]) -> int:
+    """``generate``'s output: the cage, one file per level of a hierarchy, or the cage a distance
+    bound kept, written when valid (or with ``--keep-invalid`` whatever was made); the JSON report;
+    exit 0 or 1."""
     from .mesh import save_mesh
 
-    result.record_input(source)
+    single = not (hasattr(result, "levels") or hasattr(result, "tries"))  # not a hierarchy, nor a search
+    record = result.report if single else result
     cages = result.numpy() if hasattr(result, "levels") else [result.numpy()]
+    record.record_input(source)
+    written = paths[:len(cages)] if (result.valid or args.keep_invalid) else []
     try:
-        if result.valid or args.keep_invalid:
-            for path, (V, F) in zip(paths, cages):
-                save_mesh(path, V, F)
+        for path, (V, F) in zip(written, cages):
+            save_mesh(path, V, F, units_from=source)
+        if single and written:
+            record.output = os.path.abspath(written[0])
         if args.report:
-            result.write(args.report)
+            record.write(args.report)
     except OSError as exc:
         return _fail(f"could not write the output: {exc.strerror or exc}", EXIT_INVALID)
     if not args.quiet:
-        print(result.summary())
-    written = paths[:len(cages)] if (result.valid or args.keep_invalid) else []
+        print(record.summary())
     if not result.valid:
-        kept = f"written to {', '.join(written)}" if written else "nothing written"
-        print(f"warpcage: {result.status}; {kept}", file=sys.stderr)
+        kept = f"{'best attempt ' if single else ''}written to {', '.join(written)}" if written else "nothing written"
+        status = f"no valid cage: {record.status}" if single else result.status
+        print(f"warpcage: {status}; {kept}", file=sys.stderr)
         return EXIT_INVALID
     if not args.quiet:
         print(f"wrote {', '.join(written)}")
