@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from warpcage.decimate import (PREREDUCE_ABOVE, PREREDUCE_FACTOR, decimate, euler_characteristic, prereduced,
-                               target_faces)
+from warpcage.decimate import (PREREDUCE_ABOVE, PREREDUCE_FACTOR, _fast_collapse, _fast_collapse_around_pinches,
+                               decimate, euler_characteristic, prereduced, target_faces)
 from warpcage.topology import is_closed_manifold
 from warpcage.mesh import InputError
 
@@ -99,3 +99,38 @@ def test_a_pinched_prereduction_goes_the_rest_of_the_way_guarded(monkeypatch):
     PV, PF = prereduced(V, F, target)
     assert len(PF) <= PREREDUCE_FACTOR * target + 8
     assert is_closed_manifold(PF, len(PV)) and euler_characteristic(PF) == 0
+
+
+def _sphere_and_thin_ring():
+    """A 20480-face sphere beside a 256-face ring of tube radius 0.01: collapsed to 2000 faces
+    by fast-simplification, the ring pinches and the sphere does not."""
+    S, SF = icosphere(5)
+    T, TF = torus(0.3, 0.01, 32, 4)
+    return np.concatenate([S, T + [3.0, 0.0, 0.0]]), np.concatenate([SF, TF + len(S)]).astype(np.int32)
+
+
+def test_a_pinched_fast_collapse_is_redone_around_the_pinch():
+    """Where fast-simplification pinches one part, the collapse redone with that part kept out
+    of it is a closed manifold of about the goal's faces, outward, both parts still there."""
+    fast_simplification = pytest.importorskip("fast_simplification")
+    V, F = _sphere_and_thin_ring()
+    assert _fast_collapse(fast_simplification, V, F, 2000) is None  # the premise: it pinches
+    out_V, out_F = _fast_collapse_around_pinches(fast_simplification, V, F, 2000)
+    assert is_closed_manifold(out_F, len(out_V))
+    assert abs(len(out_F) - 2000) <= 0.05 * 2000
+    mesh = trimesh.Trimesh(out_V, out_F, process=False)
+    assert mesh.volume > 0 and len(mesh.split(only_watertight=False)) == 2
+    ring = out_V[:, 0] > 2.0
+    assert ring.sum() >= 0.5 * 128  # the ring kept (most of) its vertices, the sphere was collapsed
+    again = _fast_collapse_around_pinches(fast_simplification, V, F, 2000)
+    np.testing.assert_array_equal(again[1], out_F)  # deterministic
+    rV, rF = prereduced(V.astype(np.float64), F.astype(np.int64), 500)  # the pre-reduction takes that way
+    assert is_closed_manifold(rF, len(rV)) and len(rF) == len(out_F)
+
+
+def test_a_collapse_that_pinches_everywhere_is_refused():
+    """A thin torus pinches all round: keeping it out of the collapse would keep all of it, so
+    the redone collapse gives up (the pre-reduction then halves step by step)."""
+    fast_simplification = pytest.importorskip("fast_simplification")
+    V, F = torus(1.0, 0.01, 128, 16)
+    assert _fast_collapse_around_pinches(fast_simplification, V * 100, F.astype(np.int32), 60) is None

@@ -49,3 +49,20 @@ def test_unit_frame(size):
     W = (V - centre) / scale
     assert W.min() >= 0.0 and geometry.bbox_diagonal(W) == pytest.approx(size)
     np.testing.assert_allclose(W * scale + centre, V, rtol=1e-13)
+
+
+def test_vertex_normals_of_a_sphere_point_outwards():
+    """Area-weighted vertex normals of an icosphere are its radial directions (to the faces'
+    flatness), unit length, and reversed with the faces; trimesh's (angle-weighted) agree closely."""
+    import trimesh
+
+    V, F = icosphere(3)
+    normals = geometry.vertex_normals(V, F)
+    assert normals.shape == V.shape
+    np.testing.assert_allclose(np.linalg.norm(normals, axis=1), 1.0)
+    assert np.min((normals * V).sum(axis=1)) > 0.999
+    np.testing.assert_allclose(geometry.vertex_normals(V, F[:, ::-1]), -normals, atol=1e-12)
+    theirs = trimesh.Trimesh(V, F, process=False).vertex_normals
+    assert np.min((normals * theirs).sum(axis=1)) > 0.9999
+    lonely = geometry.vertex_normals(np.concatenate([V, [[5.0, 0, 0]]]), F)  # a vertex in no face: zero
+    np.testing.assert_array_equal(lonely[-1], 0.0)

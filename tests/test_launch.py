@@ -102,3 +102,14 @@ def test_split_evaluation_of_candidates_is_the_plain_one(monkeypatch, device):
     for plain, split in zip(*runs):
         np.testing.assert_array_equal(plain, split)
     assert runs[0][0].any() and not runs[0][0].all()  # some candidates hit the model, some do not
+
+
+def test_the_thread_pool_is_kept_and_follows_the_thread_count(monkeypatch):
+    """One pool serves every split launch of a process; a new one when the thread count changes."""
+    from warpcage import launch
+
+    monkeypatch.setenv("WARPCAGE_CPU_THREADS", "3")
+    first = launch._pool()
+    assert launch._pool() is first and first._max_workers == 2  # the calling thread runs a chunk too
+    monkeypatch.setenv("WARPCAGE_CPU_THREADS", "4")
+    assert launch._pool() is not first

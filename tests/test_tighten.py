@@ -9,7 +9,10 @@ import pytest
 from warpcage.audit import audit_cage
 from warpcage.device import device_mesh
 from warpcage.queries import cage_self_hits, faces_hitting, nearest_on
-from warpcage.tighten import ENVELOPE_SLACK, OUTLIER_FACTOR, pull_in, tighten_envelope, tighten_outliers
+from warpcage.device import device_cage
+from warpcage.geometry import vertex_normals
+from warpcage.tighten import (ENVELOPE_AIM, ENVELOPE_SLACK, OUTLIER_FACTOR, pull_in, tighten_envelope, tighten_outliers,
+                              traced_targets)
 
 from synthetic import icosphere, perturbed_sphere
 
@@ -76,7 +79,8 @@ def test_envelope_cage_is_pulled_in_to_the_papers_distance():
     out_V, out_F, record = tighten_envelope(cage_V, cage_F, model, 0.05)
     np.testing.assert_array_equal(out_F, cage_F)
     after = _clearance(model, out_V)
-    assert record["candidates"] == int((before > ENVELOPE_SLACK * 0.05).sum()) and record["moved"] > 0
+    assert record["candidates"] == int((before > ENVELOPE_SLACK * ENVELOPE_AIM * 0.05).sum()) and record["moved"] > 0
+    assert record["aim"] == pytest.approx(ENVELOPE_AIM * 0.05)
     assert np.all(after <= before + 1e-12) and np.median(after) < 0.5 * np.median(before)
     assert np.all(after > 0)
     moved = device_mesh(out_V, out_F)
@@ -97,3 +101,29 @@ def test_envelope_pull_stops_at_the_model():
     assert record["moved"] > 0
     assert np.linalg.norm(out_V, axis=1).min() > 0.99
     assert not np.any(faces_hitting(model, out_V, out_F) >= 0)
+
+
+def test_traced_targets_go_in_along_the_normals_and_stop_at_the_clearance():
+    """A cage of radius 2 around a ball of radius 0.5 at (1, 0, 0): the vertices whose inward
+    normal meets the ball go in along it to 0.1 from the ball, no point of the way nearer; those
+    whose normal passes it by take the fallback target."""
+    V, F = icosphere(3, radius=0.5)
+    V = V + [1.0, 0.0, 0.0]
+    model = device_mesh(V, F, winding=True)
+    cage_V, cage_F = icosphere(2, radius=2.0)
+    cage = device_cage(cage_V, cage_F, model.device)
+    everyone = np.arange(len(cage_V))
+    fallback = np.full((len(cage_V), 3), 7.0)
+    targets = traced_targets(cage, model, everyone, 0.1, fallback)
+    took_fallback = np.all(targets == 7.0, axis=1)
+    inward = -vertex_normals(cage_V, cage_F)
+    axis_distance = np.linalg.norm(np.cross(inward, [1.0, 0.0, 0.0] - cage_V), axis=1)  # ray to the ball's centre
+    hits = axis_distance < 0.45  # rays that enter the ball clearly
+    assert hits.sum() >= 3 and (~hits & (axis_distance > 0.7)).sum() >= 3
+    assert not took_fallback[hits].any() and took_fallback[~hits & (axis_distance > 0.7)].all()
+    went = targets[hits] - cage_V[hits]
+    np.testing.assert_allclose(np.cross(went, inward[hits]), 0.0, atol=1e-9)  # along the normal
+    assert np.all((went * inward[hits]).sum(axis=1) > 0)
+    np.testing.assert_allclose(_clearance(model, targets[hits]), 0.1, rtol=0.05)
+    way = cage_V[hits][:, None] + np.linspace(0.0, 1.0, 20)[None, :, None] * went[:, None]
+    assert _clearance(model, way.reshape(-1, 3)).min() >= 0.1 * (1 - 1e-6)

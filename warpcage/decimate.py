@@ -16,7 +16,7 @@ import numpy as np
 
 from .geometry import unit_frame
 from .mesh import InputError
-from .topology import is_closed_manifold, unique_edges
+from .topology import edge_counts, is_closed_manifold, is_closed_oriented, unique_edges, vertex_fan_count
 
 PREREDUCE_FACTOR = 4  # a pre-reduction stops at this many times the target's faces
 PREREDUCE_ABOVE = 5  # ... and runs only on meshes with more than this many times the target's faces
@@ -24,6 +24,8 @@ PREREDUCE_GUARDED = 20_000  # faces left to pymeshlab at most, down to twice the
 PREREDUCE_SIZE = 100.0  # bounding-box diagonal of the copy that is pre-reduced
 # fast-simplification's ``agg`` (its default): lower keeps more but may stop short of the goal
 PREREDUCE_AGGRESSIVENESS = 7.0
+FREEZE_ROUNDS = 3  # times a pinched pre-reduction is redone with the pinched places kept as they were ...
+FREEZE_GROWTH = 0.5  # ... while they are fewer faces than this part of its goal
 
 
 def euler_characteristic(F: np.ndarray) -> int:
@@ -130,8 +132,8 @@ def prereduced(V: np.ndarray, F: np.ndarray, target_face_count: int) -> tuple[np
     first = min(PREREDUCE_FACTOR * target, max(2 * target, PREREDUCE_GUARDED))
     if 5 * first > 4 * len(F):  # too little left to gain over pymeshlab alone
         return V, F
-    out = _fast_collapse(fast_simplification, unit_V, F32, first)
-    if out is None:  # pinched at once: halve the faces step by step, each checked, and keep the last good one
+    out = _fast_collapse_around_pinches(fast_simplification, unit_V, F32, first)
+    if out is None:  # pinched, and again with the pinches kept as they were: halve the faces step by step, each checked, and keep the last good one
         reached, out = F32, None
         while len(reached) > 2 * first:
             step = _fast_collapse(fast_simplification, unit_V if out is None else out[0], reached, len(reached) // 2)
@@ -142,6 +144,98 @@ def prereduced(V: np.ndarray, F: np.ndarray, target_face_count: int) -> tuple[np
         if len(out[1]) > 2 * first:  # stopped short: pymeshlab's guarded collapse the rest of the way, once,
             out = decimate(*out, first)  # so that decimations after this one (for shape) start from there too
     return out[0] * scale + centre, out[1]
+
+
+def _fast_collapse_around_pinches(fast_simplification, V: np.ndarray, F: np.ndarray, goal: int):
+    """fast-simplification of ``(V, F)`` to about ``goal`` faces as a closed manifold ``(V, F)``
+    (float64, int64), or None.
+
+    Where the collapse pinches the mesh (two faces on the same three vertices, an edge in four
+    faces: the few places where a narrow tunnel or gap closes, which pymeshlab's topology guard
+    refuses), the input faces near the pinches are kept out of the collapse (a hole whose rim
+    fast-simplification keeps in place, ``preserve_border``) and put back as they were; then the
+    collapse runs again, up to ``FREEZE_ROUNDS`` times. The kept faces are few, and pymeshlab's
+    decimation after this one removes them with its guard."""
+    frozen = np.zeros(len(F), dtype=bool)
+    for _ in range(FREEZE_ROUNDS + 1):
+        out = _collapse_with_frozen(fast_simplification, V, F, frozen, goal)
+        if out is None:
+            return None
+        out_V, out_F = out
+        pinched = _pinched_vertices(out_F, len(out_V))
+        if len(pinched) == 0:
+            return out_V, out_F
+        near = _near_points(V, out_V, out_F, pinched)
+        more = near[F].any(axis=1)
+        more = np.isin(F, np.unique(F[more])).any(axis=1) & ~frozen  # and the ring around them
+        frozen |= more
+        if not more.any() or frozen.sum() > FREEZE_GROWTH * goal:
+            return None
+    return None
+
+
+def _collapse_with_frozen(fast_simplification, V: np.ndarray, F: np.ndarray, frozen: np.ndarray, goal: int):
+    """fast-simplification of the faces of ``(V, F)`` that are not ``frozen``, their rim kept in
+    place, and the frozen faces put back on the rim's vertices (found by their exact positions:
+    fast-simplification never moves a vertex of a rim it keeps). ``(V, F)``, or None where a rim
+    vertex is not found."""
+    rest = F[~frozen]
+    used, local = np.unique(rest, return_inverse=True)
+    goal = max(int(goal) - int(frozen.sum()), 4)
+    if goal >= len(rest):
+        out_V, out_F = V[used], local.reshape(-1, 3).astype(np.int64)
+    else:
+        out_V, out_F = fast_simplification.simplify(V[used], local.reshape(-1, 3).astype(np.int32), target_count=goal,
+                                                    agg=PREREDUCE_AGGRESSIVENESS, preserve_border=bool(frozen.any()))
+    out_V, out_F = np.asarray(out_V, dtype=np.float64), np.asarray(out_F, dtype=np.int64)
+    if not frozen.any():
+        return out_V, out_F
+    corners = np.unique(F[frozen])
+    rim = np.intersect1d(corners, used)
+    inner = np.setdiff1d(corners, used)
+    index = np.full(len(V), -1, dtype=np.int64)
+    index[rim] = _rows_in(V[rim], out_V)
+    if np.any(index[rim] < 0):
+        return None
+    index[inner] = len(out_V) + np.arange(len(inner))
+    return np.concatenate([out_V, V[inner]]), np.concatenate([out_F, index[F[frozen]]])
+
+
+def _rows_in(rows: np.ndarray, table: np.ndarray) -> np.ndarray:
+    """For each of ``rows`` (k, 3), the index of the identical row of ``table`` (n, 3), or -1."""
+    as_bytes = np.dtype((np.void, 3 * table.dtype.itemsize))
+    keys = np.ascontiguousarray(table).view(as_bytes).reshape(-1)
+    order = np.argsort(keys, kind="stable")
+    wanted = np.ascontiguousarray(rows.astype(table.dtype)).view(as_bytes).reshape(-1)
+    at = np.minimum(np.searchsorted(keys[order], wanted), len(keys) - 1)
+    found = keys[order][at] == wanted
+    return np.where(found, order[at], -1)
+
+
+def _near_points(V: np.ndarray, out_V: np.ndarray, out_F: np.ndarray, pinched: np.ndarray) -> np.ndarray:
+    """``(n,)`` bool: the vertices of ``V`` nearer to one of the ``pinched`` vertices of the
+    collapsed mesh ``(out_V, out_F)`` than its median edge length."""
+    edges = out_V[out_F] - out_V[out_F[:, [1, 2, 0]]]
+    reach = float(np.median((edges ** 2).sum(axis=2)))  # squared
+    near = np.zeros(len(V), dtype=bool)
+    for p in out_V[pinched]:
+        near |= ((V - p) ** 2).sum(axis=1) <= reach
+    return near
+
+
+def _pinched_vertices(F: np.ndarray, num_vertices: int) -> np.ndarray:
+    """Vertices where ``F`` is not a closed manifold: of faces with a repeated corner, of edges not
+    in exactly two faces once each way, and with more than one fan of faces around them."""
+    bad = (F[:, 0] == F[:, 1]) | (F[:, 1] == F[:, 2]) | (F[:, 2] == F[:, 0])
+    vertices = [F[bad].reshape(-1)]
+    good = F[~bad]
+    edges, counts = edge_counts(good)
+    vertices.append(edges[counts != 2].reshape(-1))
+    directed, directed_counts = edge_counts(good, directed=True)
+    vertices.append(directed[directed_counts != 1].reshape(-1))
+    if not any(len(v) for v in vertices) and is_closed_oriented(good):
+        vertices.append(np.flatnonzero(vertex_fan_count(good, num_vertices) > 1))
+    return np.unique(np.concatenate(vertices))
 
 
 def _fast_collapse(fast_simplification, V: np.ndarray, F: np.ndarray, goal: int):

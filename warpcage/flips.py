@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .geometry import face_cross, smallest_angles, unit_normals
+from .geometry import smallest_angles, unit_normals, vertex_normals
 from .topology import HalfEdges, unique_edges
 
 min_angles = smallest_angles  # the former name, which pipeline.py imports
@@ -154,10 +154,7 @@ def relax_slivers(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, int]:
     np.add.at(ring_sum, edges[:, 0], V[edges[:, 1]])
     np.add.at(ring_sum, edges[:, 1], V[edges[:, 0]])
     degree = np.bincount(edges.reshape(-1), minlength=len(V))[:, None]
-    normal = np.zeros_like(V)
-    face_normal = face_cross(V, F)
-    np.add.at(normal, F.reshape(-1), np.repeat(face_normal, 3, axis=0))
-    normal /= np.maximum(np.linalg.norm(normal, axis=1), 1e-300)[:, None]
+    normal = vertex_normals(V, F)
     moving = np.unique(F[slivers].reshape(-1))
     step = 0.5 * (ring_sum[moving] / np.maximum(degree[moving], 1) - V[moving])
     step -= (step * normal[moving]).sum(axis=1)[:, None] * normal[moving]

@@ -46,6 +46,20 @@ def face_normals(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return cross / np.maximum(double_area, 1e-300)[:, None], 0.5 * double_area
 
 
+def vertex_normals(V: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """Unit area-weighted vertex normals ``(n, 3)`` of ``(V, F)``: the sum of the cross products of
+    the faces around each vertex, normalized (zero for a vertex in no face or on a flat fold).
+
+    Parameters
+    ----------
+    V : (n, 3) float array
+    F : (m, 3) int array
+    """
+    normal = np.zeros((len(V), 3))
+    np.add.at(normal, np.asarray(F).reshape(-1), np.repeat(face_cross(V, F), 3, axis=0))
+    return normal / np.maximum(np.linalg.norm(normal, axis=1), 1e-300)[:, None]
+
+
 def unit_normals(V: np.ndarray, F: np.ndarray) -> np.ndarray:
     """Unit normals ``(m, 3)`` of the faces ``F`` (m, 3): the first half of :func:`face_normals`."""
     return face_normals(V, F)[0]

@@ -18,7 +18,7 @@ from concurrent.futures import ThreadPoolExecutor
 import warp as wp
 
 # rows of a cheap kernel (one point query) below which a second thread costs more than it saves
-MIN_ROWS_PER_CHUNK = 32_768
+MIN_ROWS_PER_CHUNK = 8192
 MIN_COSTLY_ROWS_PER_CHUNK = 64  # the same for a kernel whose rows each test triangles against a BVH
 
 
@@ -75,6 +75,21 @@ def launch_rows(kernel, dim: int, inputs: list, outputs: list, rows: tuple[str, 
             part[at] = start
         wp.launch(kernel, dim=end - start, inputs=part[:len(inputs)], outputs=part[len(inputs):], device=device)
 
-    with ThreadPoolExecutor(chunks) as pool:
-        for future in [pool.submit(run, a, b) for a, b in zip(bounds[:-1], bounds[1:])]:
-            future.result()
+    futures = [_pool().submit(run, a, b) for a, b in zip(bounds[:-2], bounds[1:-1])]
+    run(bounds[-2], bounds[-1])  # the last chunk on this thread
+    for future in futures:
+        future.result()
+
+
+_POOL: tuple[int, int, ThreadPoolExecutor] | None = None  # (process id, threads, pool)
+
+
+def _pool() -> ThreadPoolExecutor:
+    """The process's thread pool for launch chunks, made on first use and kept: starting threads
+    for every launch cost about a tenth of a small cage's run. A new one after a fork (a batch's
+    worker process inherits no threads) or when ``cpu_threads`` changes."""
+    global _POOL
+    threads = cpu_threads()
+    if _POOL is None or _POOL[0] != os.getpid() or _POOL[1] != threads:
+        _POOL = (os.getpid(), threads, ThreadPoolExecutor(max(threads - 1, 1), thread_name_prefix="warpcage-launch"))
+    return _POOL[2]

@@ -14,7 +14,7 @@ import time
 import numpy as np
 
 from .device import DeviceMesh
-from .geometry import bbox_diagonal, face_normals, total_area, unit_frame
+from .geometry import bbox_diagonal, total_area, unit_frame, vertex_normals
 from .mesh import InputError
 from .queries import faces_hitting
 from .tighten import pull_in
@@ -99,10 +99,7 @@ def hull_cage(V: np.ndarray, F: np.ndarray, target_vertices: int) -> tuple[np.nd
 
 def inflate(V: np.ndarray, F: np.ndarray, model: DeviceMesh, diag: float) -> np.ndarray:
     """Push a hull-like cage out along its vertex normals until no face meets the model."""
-    normals, areas = face_normals(V, F)
-    vertex_normal = np.zeros_like(V)
-    np.add.at(vertex_normal, F.reshape(-1), np.repeat(normals * areas[:, None], 3, axis=0))
-    vertex_normal /= np.maximum(np.linalg.norm(vertex_normal, axis=1), 1e-300)[:, None]
+    vertex_normal = vertex_normals(V, F)
     distance = 0.01 * diag
     for _ in range(INFLATE_TRIES):
         out = V + distance * vertex_normal

@@ -3,7 +3,7 @@
 Three users: the shrink-wrap fallback shrinks a whole inflated hull onto the model; the main
 pipeline pulls in the few vertices of a finished cage that stand much further out than the rest
 (``tighten_outliers``); and an envelope cage, which stands at the envelope's clearance plus what
-step 3 added, is pulled in to the paper's distance (``tighten_envelope``). The paper's offset grows
+step 3 added, is pulled in towards the paper's distance (``tighten_envelope``). The paper's offset grows
 with the local edge length, so a decimated CAD
 part with large flat triangles gets bulges several times the cage's typical clearance; pulling those
 vertices in to the typical clearance keeps the cage's character (tight or loose) and removes the
@@ -16,7 +16,10 @@ rest of the cage (the same test as step 3) is taken. Moves of one batch share no
 The envelope's pull moves most of the cage's vertices, so it moves them all at once
 (:func:`pull_together`): each vertex's candidates are tested with its neighbours where they are,
 every vertex goes to its furthest clear one, and the faces whose corners moved together are tested
-again, exactly; the vertices of a face that fails go back, until none fails.
+again, exactly; the vertices of a face that fails go back, until none fails. Its vertices go in
+along the cage's own normals (:func:`traced_targets`), not to their nearest model points: the
+nearest points of a shell that rounds the model's concavities lie on the ridges around them, so
+vertices pulled there would gather on the ridges and leave the concavities spanned by large faces.
 """
 
 from __future__ import annotations
@@ -27,7 +30,7 @@ import numpy as np
 import warp as wp
 
 from .device import DeviceCage, DeviceMesh, device_cage, moved_cage
-from .geometry import bbox_diagonal, smallest_angles
+from .geometry import bbox_diagonal, smallest_angles, vertex_normals
 from .kernels.quality import MIN_ANGLE_DEGREES
 from .kernels.tighten import furthest_clear
 from .launch import MIN_COSTLY_ROWS_PER_CHUNK, launch_rows
@@ -40,9 +43,12 @@ from .transfers import TransferLog, download, upload_together
 OUTLIER_FACTOR = 3.0  # a vertex this many times the median clearance away from the model is pulled in
 OUTLIER_ROUNDS = 1
 OUTLIER_STEPS = 8
-ENVELOPE_SLACK = 1.0  # an envelope cage's vertex further than this times the paper's distance is pulled in
+ENVELOPE_AIM = 0.8  # an envelope cage's vertices are pulled in to this part of the paper's distance ...
+ENVELOPE_SLACK = 1.0  # ... those further than this times that aim
 ENVELOPE_ROUNDS = 2  # the second round pulls in the vertices whose neighbours held them back in the first
 ENVELOPE_STEPS = 6
+TRACE_STEPS = 4  # sphere-tracing steps along a vertex's inward normal to its aim
+TRACE_REACH = 1.5  # a traced vertex goes at most this many times its distance from the model
 MAX_RETESTS = 6  # re-tests of the faces moved together before a round's moves are all undone
 
 
@@ -175,13 +181,18 @@ def tighten_outliers(V, F, model: DeviceMesh, rng=None):
 
 
 def tighten_envelope(V, F, model: DeviceMesh, distance: float):
-    """Pull a valid envelope cage in to the paper's distance from the model.
+    """Pull a valid envelope cage in towards the paper's distance from the model.
 
     The envelope stands ``clearance`` off the model and step 2 adds only what the paper's offset
     asks beyond it, so where the paper's distance is smaller than the clearance the cage is looser
-    than the paper's. Every vertex further than ``ENVELOPE_SLACK * distance`` from the model is
-    pulled towards ``distance`` above its nearest model point, as far as the checks allow (the
-    weights keep their meaning: loose weights give a larger ``distance``).
+    than the paper's. Every vertex further than ``ENVELOPE_SLACK`` times the aim,
+    ``ENVELOPE_AIM * distance``, from the model is moved in along the cage's normal until it is
+    that far from the model, as far as the checks allow. The aim is below the paper's distance
+    because a vertex is all the pull can move: the paper's cage stands about 1.15 times its
+    distance off the model at its vertices, but its faces follow the model's concavities, which
+    the envelope's decimated shell has rounded over; aiming lower makes up for part of that (on
+    the sweep's envelope cages, the median max distance 1.99% -> 1.86% of the diagonal, from an
+    aim of 1.0). The weights keep their meaning: loose weights give a larger ``distance``.
 
     Parameters
     ----------
@@ -192,19 +203,20 @@ def tighten_envelope(V, F, model: DeviceMesh, distance: float):
     Returns
     -------
     V, F : as :func:`tighten_outliers`
-    record : dict, ``candidates`` (vertices tried), ``moved``, ``distance`` and ``transfers``
+    record : dict, ``candidates`` (vertices tried), ``moved``, ``distance``, ``aim`` and ``transfers``
     """
     log = TransferLog()
     cage = device_cage(V, F, model.device)
     nearest, _, _ = nearest_on(model, cage.points, with_sign=False, normals=False)
     clearance = np.linalg.norm(nearest - cage.V, axis=1)
-    far = np.flatnonzero(clearance > ENVELOPE_SLACK * distance)
+    aim = ENVELOPE_AIM * float(distance)
+    far = np.flatnonzero(clearance > ENVELOPE_SLACK * aim)
     log.start()
     moved = 0
     if len(far):
-        cage, moved = pull_together(cage, model, distance, far, rounds=ENVELOPE_ROUNDS, steps=ENVELOPE_STEPS,
+        cage, moved = pull_together(cage, model, aim, far, rounds=ENVELOPE_ROUNDS, steps=ENVELOPE_STEPS,
                                     slack=ENVELOPE_SLACK, log=log)
-    record = {"candidates": int(len(far)), "moved": int(moved), "distance": float(distance),
+    record = {"candidates": int(len(far)), "moved": int(moved), "distance": float(distance), "aim": aim,
               "transfers": log.as_dict()}
     if isinstance(V, wp.array):
         return cage.points, cage.tris, record
@@ -213,8 +225,9 @@ def tighten_envelope(V, F, model: DeviceMesh, distance: float):
 
 def pull_together(cage: DeviceCage, model: DeviceMesh, clearance: float, movable: np.ndarray, *, rounds: int,
                   steps: int, slack: float = 1.0, log: TransferLog | None = None) -> tuple[DeviceCage, int]:
-    """Move the ``movable`` vertices of a valid cage towards ``clearance`` above their nearest model
-    points, all at once; the cage stays valid (its BVH is refitted, the faces are the same).
+    """Move the ``movable`` vertices of a valid cage in along its normals to ``clearance`` from the
+    model (:func:`traced_targets`), all at once; the cage stays valid (its BVH is refitted, the faces
+    are the same).
 
     Per round: the vertices further than ``slack * clearance`` from the model are tried; one kernel
     launch finds the furthest of ``steps`` positions along each one's path that is clear with its
@@ -236,7 +249,7 @@ def pull_together(cage: DeviceCage, model: DeviceMesh, clearance: float, movable
             break
         csr = vertex_face_csr(cage.F, len(cage.V))
         star_offsets, star = _stars(*csr, movable)
-        targets = nearest + clearance * normal
+        targets = traced_targets(cage, model, movable, clearance, fallback=nearest + clearance * normal)
         furthest = _furthest_clear(cage, model, movable, star_offsets, star, targets, steps, extent)
         go = furthest > 0
         start = cage.V[movable]
@@ -250,6 +263,33 @@ def pull_together(cage: DeviceCage, model: DeviceMesh, clearance: float, movable
         if made == 0:
             break
     return cage, moves
+
+
+def traced_targets(cage: DeviceCage, model: DeviceMesh, vertices: np.ndarray, clearance: float,
+                   fallback: np.ndarray) -> np.ndarray:
+    """Where each of the cage's ``vertices`` comes to ``clearance`` from the model when it goes in
+    along its vertex normal: ``TRACE_STEPS`` steps of sphere tracing, each as long as the vertex's
+    distance from the model less ``clearance``, so that no point of the path comes nearer than
+    ``clearance``, and ``TRACE_REACH`` times the starting distance at most. A vertex whose ray
+    passes the model by (still further than twice ``clearance`` at its end) takes its ``fallback``
+    target instead, ``(k, 3)``: the point ``clearance`` above its nearest model point.
+
+    Returns ``(k, 3)`` float64 targets.
+    """
+    inward = -vertex_normals(cage.V, cage.F)[vertices]
+    point = cage.V[vertices].copy()
+    nearest, _, _ = nearest_on(model, point, with_sign=False, normals=False)
+    distance = np.linalg.norm(point - nearest, axis=1)
+    left = TRACE_REACH * distance  # how far each vertex may still go
+    for _ in range(TRACE_STEPS):
+        step = np.clip(np.minimum(distance - clearance, left), 0.0, None)
+        point += step[:, None] * inward
+        left -= step
+        nearest, _, _ = nearest_on(model, point, with_sign=False, normals=False)
+        distance = np.linalg.norm(point - nearest, axis=1)
+    missed = distance > 2.0 * clearance
+    point[missed] = fallback[missed]
+    return point
 
 
 def _furthest_clear(cage: DeviceCage, model: DeviceMesh, vertices, star_offsets, star, targets, steps: int,
