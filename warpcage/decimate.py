@@ -6,8 +6,9 @@ without it (a caller can bring their own ``initial_cage``).
 A fine mesh far above the target (the envelope's marching-cubes shell) can first be reduced by
 fast-simplification's quadric collapse, an order of magnitude faster than pymeshlab's but without
 its topology guard, to ``PREREDUCE_FACTOR`` times the target; pymeshlab makes the last and
-largest-scale collapses, with every guard. A pre-reduced mesh that is not a closed manifold any
-more is thrown away (a less reduced one is tried, then pymeshlab decimates the original).
+largest-scale collapses, with every guard. Where the fast collapse pinches the mesh in a few
+places, it is redone with the faces there kept out of it; a pre-reduced mesh that is still not a
+closed manifold is thrown away (a less reduced one is tried, then pymeshlab decimates the original).
 """
 
 from __future__ import annotations
@@ -111,7 +112,9 @@ def prereduced(V: np.ndarray, F: np.ndarray, target_face_count: int) -> tuple[np
     """``(V, F)`` reduced by fast-simplification to ``PREREDUCE_FACTOR * target_face_count`` faces (for
     large targets fewer, down to twice the target, so that pymeshlab's part stays within about
     ``PREREDUCE_GUARDED`` faces). Where that breaks its topology (two sheets of a shell pinched
-    together in a narrow gap), the faces are halved step by step instead, each step checked, and
+    together in a narrow gap), it is redone with the pinched places kept out of the collapse
+    (:func:`_fast_collapse_around_pinches`); where that fails too, the faces are halved step by
+    step instead, each step checked, and
     from the last closed manifold pymeshlab's guarded collapse goes on to that size (once, for the
     decimations that follow). ``(V, F)`` itself when it is not above ``PREREDUCE_ABOVE`` times the
     target or when fast-simplification is not installed.
@@ -133,7 +136,7 @@ def prereduced(V: np.ndarray, F: np.ndarray, target_face_count: int) -> tuple[np
     if 5 * first > 4 * len(F):  # too little left to gain over pymeshlab alone
         return V, F
     out = _fast_collapse_around_pinches(fast_simplification, unit_V, F32, first)
-    if out is None:  # pinched, and again with the pinches kept as they were: halve the faces step by step, each checked, and keep the last good one
+    if out is None:  # pinched, and again with the pinches kept out: halve step by step, keep the last good one
         reached, out = F32, None
         while len(reached) > 2 * first:
             step = _fast_collapse(fast_simplification, unit_V if out is None else out[0], reached, len(reached) // 2)
