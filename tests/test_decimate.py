@@ -102,11 +102,17 @@ def test_a_pinched_prereduction_goes_the_rest_of_the_way_guarded(monkeypatch):
 
 
 def _sphere_and_thin_ring():
-    """A 20480-face sphere beside a 256-face ring of tube radius 0.01: collapsed to 2000 faces
-    by fast-simplification, the ring pinches and the sphere does not."""
+    """A 20480-face sphere beside a 512-face ring of tube radius 0.002, in the frame the
+    pre-reduction collapses in (diagonal 100): collapsed to 2000 faces by fast-simplification,
+    the ring pinches and the sphere does not."""
+    from warpcage.decimate import PREREDUCE_SIZE
+    from warpcage.geometry import unit_frame
+
     S, SF = icosphere(5)
-    T, TF = torus(0.3, 0.01, 32, 4)
-    return np.concatenate([S, T + [3.0, 0.0, 0.0]]), np.concatenate([SF, TF + len(S)]).astype(np.int32)
+    T, TF = torus(0.3, 0.002, 64, 4)
+    V = np.concatenate([S, T + [3.0, 0.0, 0.0]])
+    centre, scale = unit_frame(V, PREREDUCE_SIZE)
+    return (V - centre) / scale, np.concatenate([SF, TF + len(S)]).astype(np.int32)
 
 
 def test_a_pinched_fast_collapse_is_redone_around_the_pinch():
@@ -115,17 +121,21 @@ def test_a_pinched_fast_collapse_is_redone_around_the_pinch():
     fast_simplification = pytest.importorskip("fast_simplification")
     V, F = _sphere_and_thin_ring()
     assert _fast_collapse(fast_simplification, V, F, 2000) is None  # the premise: it pinches
-    out_V, out_F = _fast_collapse_around_pinches(fast_simplification, V, F, 2000)
-    assert is_closed_manifold(out_F, len(out_V))
+    out_V, out_F, kept = _fast_collapse_around_pinches(fast_simplification, V, F, 2000)
+    assert is_closed_manifold(out_F, len(out_V)) and 0 < kept <= len(torus(0.3, 0.002, 64, 4)[1])
     assert abs(len(out_F) - 2000) <= 0.05 * 2000
     mesh = trimesh.Trimesh(out_V, out_F, process=False)
     assert mesh.volume > 0 and len(mesh.split(only_watertight=False)) == 2
-    ring = out_V[:, 0] > 2.0
-    assert ring.sum() >= 0.5 * 128  # the ring kept (most of) its vertices, the sphere was collapsed
+    ring = out_V[:, 0] > out_V[:, 0].min() + 0.6 * np.ptp(out_V[:, 0])
+    assert ring.sum() >= 128  # the ring kept (most of) its 256 vertices, the sphere was collapsed
     again = _fast_collapse_around_pinches(fast_simplification, V, F, 2000)
     np.testing.assert_array_equal(again[1], out_F)  # deterministic
-    rV, rF = prereduced(V.astype(np.float64), F.astype(np.int64), 500)  # the pre-reduction takes that way
-    assert is_closed_manifold(rF, len(rV)) and len(rF) == len(out_F)
+    record = {}
+    rV, rF = prereduced(V.astype(np.float64), F.astype(np.int64), 500, record=record)  # the pre-reduction's way
+    assert is_closed_manifold(rF, len(rV)) and len(rF) == len(out_F) and record["kept_faces"] == kept
+    pytest.importorskip("pymeshlab", reason="the halvings end with pymeshlab's guarded collapse")
+    plain_V, plain_F = prereduced(V.astype(np.float64), F.astype(np.int64), 500, around_pinches=False, record=record)
+    assert is_closed_manifold(plain_F, len(plain_V)) and record["kept_faces"] == 0
 
 
 def test_a_collapse_that_pinches_everywhere_is_refused():

@@ -108,19 +108,24 @@ def decimate(V: np.ndarray, F: np.ndarray, target_face_count: int, shapely: bool
             np.asarray(out.face_matrix(), dtype=np.int64))
 
 
-def prereduced(V: np.ndarray, F: np.ndarray, target_face_count: int) -> tuple[np.ndarray, np.ndarray]:
+def prereduced(V: np.ndarray, F: np.ndarray, target_face_count: int, around_pinches: bool = True,
+               record: dict | None = None) -> tuple[np.ndarray, np.ndarray]:
     """``(V, F)`` reduced by fast-simplification to ``PREREDUCE_FACTOR * target_face_count`` faces (for
     large targets fewer, down to twice the target, so that pymeshlab's part stays within about
     ``PREREDUCE_GUARDED`` faces). Where that breaks its topology (two sheets of a shell pinched
     together in a narrow gap), it is redone with the pinched places kept out of the collapse
-    (:func:`_fast_collapse_around_pinches`); where that fails too, the faces are halved step by
+    (:func:`_fast_collapse_around_pinches`, unless ``around_pinches`` is false); where that fails
+    too, the faces are halved step by
     step instead, each step checked, and
     from the last closed manifold pymeshlab's guarded collapse goes on to that size (once, for the
     decimations that follow). ``(V, F)`` itself when it is not above ``PREREDUCE_ABOVE`` times the
-    target or when fast-simplification is not installed.
+    target or when fast-simplification is not installed. ``record``, where given, gets
+    ``kept_faces``: the faces kept out of the collapse around its pinches (0 where none was).
 
     Deterministic: the same input gives the same output.
     """
+    if record is not None:
+        record["kept_faces"] = 0
     target = int(target_face_count)
     if len(F) <= PREREDUCE_ABOVE * target:
         return V, F
@@ -135,7 +140,13 @@ def prereduced(V: np.ndarray, F: np.ndarray, target_face_count: int) -> tuple[np
     first = min(PREREDUCE_FACTOR * target, max(2 * target, PREREDUCE_GUARDED))
     if 5 * first > 4 * len(F):  # too little left to gain over pymeshlab alone
         return V, F
-    out = _fast_collapse_around_pinches(fast_simplification, unit_V, F32, first)
+    if around_pinches:
+        out = _fast_collapse_around_pinches(fast_simplification, unit_V, F32, first)
+        if out is not None and record is not None:
+            record["kept_faces"] = out[2]
+        out = None if out is None else out[:2]
+    else:
+        out = _fast_collapse(fast_simplification, unit_V, F32, first)
     if out is None:  # pinched, and again with the pinches kept out: halve step by step, keep the last good one
         reached, out = F32, None
         while len(reached) > 2 * first:
@@ -150,8 +161,8 @@ def prereduced(V: np.ndarray, F: np.ndarray, target_face_count: int) -> tuple[np
 
 
 def _fast_collapse_around_pinches(fast_simplification, V: np.ndarray, F: np.ndarray, goal: int):
-    """fast-simplification of ``(V, F)`` to about ``goal`` faces as a closed manifold ``(V, F)``
-    (float64, int64), or None.
+    """fast-simplification of ``(V, F)`` to about ``goal`` faces as a closed manifold ``(V, F, kept)``
+    (float64, int64, the number of faces kept out of the collapse), or None.
 
     Where the collapse pinches the mesh (two faces on the same three vertices, an edge in four
     faces: the few places where a narrow tunnel or gap closes, which pymeshlab's topology guard
@@ -167,7 +178,7 @@ def _fast_collapse_around_pinches(fast_simplification, V: np.ndarray, F: np.ndar
         out_V, out_F = out
         pinched = _pinched_vertices(out_F, len(out_V))
         if len(pinched) == 0:
-            return out_V, out_F
+            return out_V, out_F, int(frozen.sum())
         near = _near_points(V, out_V, out_F, pinched)
         more = near[F].any(axis=1)
         more = np.isin(F, np.unique(F[more])).any(axis=1) & ~frozen  # and the ring around them

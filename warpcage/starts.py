@@ -100,28 +100,47 @@ def envelope_start(model, model_V, model_F, vertices, faces, attempt: int = 0,
         shell_V, shell_F, shell = envelope(model, model_V, model_F, size, widen)
         shell["seconds"] = time.perf_counter() - tic
         target = target_faces(shell_F, vertices, faces) if shell["closed"] else None
-        reduced = prereduced(shell_V, shell_F, target) if shell["closed"] else (shell_V, shell_F)
-        shells[widen] = (shell_V, shell_F, shell, target, reduced)
+        pre = {}
+        reduced = prereduced(shell_V, shell_F, target, record=pre) if shell["closed"] else (shell_V, shell_F)
+        shells[widen] = [shell_V, shell_F, shell, target, reduced, pre]
     else:  # made by an earlier try: no time spent on it now
-        shell_V, shell_F, shell, target, reduced = shells[widen]
-        shell = {**shell, "seconds": 0.0, "made_by_an_earlier_try": True}
+        shell = {**shells[widen][2], "seconds": 0.0, "made_by_an_earlier_try": True}
+    shell_V, shell_F, _, target, reduced, _ = shells[widen]
     record = {"source": "quadric edge collapse of the envelope", "envelope": shell,
               "clearance": shell["clearance"]}
     if not shell["closed"]:
         record["usable"] = False
         return shell_V, shell_F, record
     record["target_faces"] = target
-    V, F = decimate(*reduced, target, shapely=bool(for_shape))
-    record["decimated_for_shape"] = bool(for_shape)
     if for_shape is None:
-        flaws, V, F = _flaws(V, F)
-        if any(flaws):  # thin CAD plates and thin shells: decimate again for shape, keep the one with fewer flaws
-            shaped_flaws, shaped_V, shaped_F = _flaws(*decimate(*reduced, target, shapely=True))
-            if shaped_flaws < flaws and is_closed_manifold(shaped_F, len(shaped_V)):
-                V, F = shaped_V, shaped_F
-                record["decimated_for_shape"] = True
+        V, F, record["decimated_for_shape"] = _least_flawed(shells[widen])
+    else:
+        V, F = decimate(*reduced, target, shapely=True)
+        record["decimated_for_shape"] = True
     record["usable"] = is_closed_manifold(F, len(V))
     return V, F, record
+
+
+def _least_flawed(kept: list) -> tuple[np.ndarray, np.ndarray, bool]:
+    """The shell of ``kept`` (an entry of ``envelope_start``'s ``shells``) decimated for fidelity;
+    for shape where that has fewer flaws (thin CAD plates and thin shells); from the pre-reduction
+    by halvings where the one redone around its pinches leaves faces crossing others (pymeshlab's
+    collapse of the kept faces in a narrow gap can fold the gap's two sides into each other), and
+    then the later tries at this clearance start from that one too. Returns ``(V, F, for_shape)``."""
+    shell_V, shell_F, _, target, reduced, pre = kept
+    flaws, V, F = _flaws(*decimate(*reduced, target))
+    for_shape = False
+    if any(flaws):
+        shaped_flaws, shaped_V, shaped_F = _flaws(*decimate(*reduced, target, shapely=True))
+        if shaped_flaws < flaws and is_closed_manifold(shaped_F, len(shaped_V)):
+            flaws, V, F, for_shape = shaped_flaws, shaped_V, shaped_F, True
+    if flaws[0] and pre.get("kept_faces"):
+        plain = prereduced(shell_V, shell_F, target, around_pinches=False)
+        plain_flaws, plain_V, plain_F = _flaws(*decimate(*plain, target))
+        if plain_flaws < flaws and is_closed_manifold(plain_F, len(plain_V)):
+            V, F, for_shape = plain_V, plain_F, False
+            kept[4] = plain
+    return V, F, for_shape
 
 
 def _flaws(V: np.ndarray, F: np.ndarray) -> tuple[tuple[int, int], np.ndarray, np.ndarray]:
