@@ -52,7 +52,7 @@ def target_faces(F: np.ndarray, vertices: int | None = None, faces: int | None =
 
 
 def decimate(V: np.ndarray, F: np.ndarray, target_face_count: int, shapely: bool = False,
-             prereduce: bool = False) -> tuple[np.ndarray, np.ndarray]:
+             prereduce: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """Quadric edge collapse of ``(V, F)`` to about ``target_face_count`` faces.
 
     Every filter parameter is passed on every call: pymeshlab otherwise reuses the value last passed
@@ -63,9 +63,9 @@ def decimate(V: np.ndarray, F: np.ndarray, target_face_count: int, shapely: bool
     pymeshlab's planar quadrics, which keep flat regions from collapsing into slivers): for the
     envelope start, whose shell is only an approximation anyway.
 
-    ``prereduce`` first reduces a closed mesh of more than ``PREREDUCE_ABOVE`` times the target to
-    ``PREREDUCE_FACTOR`` times it with fast-simplification (when installed), keeping the result
-    only if it is still a closed manifold (:func:`prereduced`).
+    ``prereduce``, where not 0, first reduces a closed mesh of more than ``PREREDUCE_ABOVE`` times the
+    target to ``prereduce`` times it (``PREREDUCE_FACTOR`` for True) with fast-simplification (when
+    installed), keeping the result only if it is still a closed manifold (:func:`prereduced`).
 
     Returns
     -------
@@ -82,7 +82,7 @@ def decimate(V: np.ndarray, F: np.ndarray, target_face_count: int, shapely: bool
     # its scaled copy give the same cage up to that scale
     V = np.asarray(V, dtype=np.float64)
     if prereduce:
-        V, F = prereduced(V, F, target_face_count)
+        V, F = prereduced(V, F, target_face_count, factor=PREREDUCE_FACTOR if prereduce is True else prereduce)
     centre, scale = unit_frame(V)
     if not centre.any() and abs(scale - 1.0) <= 1e-12:  # already in the unit frame (the pipeline's): kept
         centre, scale = np.zeros(3), 1.0  # as it is, not rescaled by a rounding of 1
@@ -109,8 +109,8 @@ def decimate(V: np.ndarray, F: np.ndarray, target_face_count: int, shapely: bool
 
 
 def prereduced(V: np.ndarray, F: np.ndarray, target_face_count: int, around_pinches: bool = True,
-               record: dict | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """``(V, F)`` reduced by fast-simplification to ``PREREDUCE_FACTOR * target_face_count`` faces (for
+               record: dict | None = None, factor: float = PREREDUCE_FACTOR) -> tuple[np.ndarray, np.ndarray]:
+    """``(V, F)`` reduced by fast-simplification to ``factor * target_face_count`` faces (for
     large targets fewer, down to twice the target, so that pymeshlab's part stays within about
     ``PREREDUCE_GUARDED`` faces). Where that breaks its topology (two sheets of a shell pinched
     together in a narrow gap), it is redone with the pinched places kept out of the collapse
@@ -137,7 +137,7 @@ def prereduced(V: np.ndarray, F: np.ndarray, target_face_count: int, around_pinc
     # every scale (at this size and aggressiveness the shells of the sweep stay closed manifolds)
     centre, scale = unit_frame(V, PREREDUCE_SIZE)
     unit_V, F32 = (V - centre) / scale, np.asarray(F, dtype=np.int32)
-    first = min(PREREDUCE_FACTOR * target, max(2 * target, PREREDUCE_GUARDED))
+    first = int(min(factor * target, max(2 * target, PREREDUCE_GUARDED)))
     if 5 * first > 4 * len(F):  # too little left to gain over pymeshlab alone
         return V, F
     if around_pinches:

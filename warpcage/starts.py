@@ -33,6 +33,9 @@ ENVELOPE_FIRST_FACES = 100_000  # above this many model faces decimating the mod
 THIN_EDGE_FRACTION = 0.25  # a model is thin where it is thinner than this part of the cage's edge length ...
 THIN_AREA = 0.01  # ... and thin overall where more of its area is
 ROUGH_FOLDS = 0.2  # a model is rough (a noisy scan) where more of its edge length folds inwards
+# the paper's start pre-reduces a large model to this many times the target before pymeshlab: on the
+# sweep's closed models, 36% less time and the same median max distance (at 4 times: 1.67% -> 1.74%)
+PAPER_PREREDUCE = 8
 
 
 def plan(strategy: str, closed: bool, flat: bool, components: int, faces: int, thin: bool = False,
@@ -58,7 +61,9 @@ def plan(strategy: str, closed: bool, flat: bool, components: int, faces: int, t
 
 
 def paper_start(model_V, model_F, vertices, faces) -> tuple[np.ndarray, np.ndarray, dict]:
-    """The model decimated to the target (or the model itself when it is not larger).
+    """The model decimated to the target (or the model itself when it is not larger); a model of
+    more than ``PAPER_PREREDUCE`` times the target's faces is first pre-reduced to that many by
+    fast-simplification (:func:`warpcage.decimate.prereduced`), then pymeshlab collapses the rest.
 
     Returns ``(V, F, record)``; ``record["usable"]`` is false when the result is not a closed
     manifold, or more than ``MAX_TANGLED`` of its faces cross other faces (then steps 2-3 cannot
@@ -70,7 +75,7 @@ def paper_start(model_V, model_F, vertices, faces) -> tuple[np.ndarray, np.ndarr
         V, F = model_V, model_F
         record["source"] = "the model itself (target not below its size)"
     else:
-        V, F = decimate(model_V, model_F, target)
+        V, F = decimate(model_V, model_F, target, prereduce=PAPER_PREREDUCE)
         record["source"] = "quadric edge collapse of the model"
     record["usable"] = is_closed_manifold(F, len(V))
     if record["usable"]:  # a decimated model that crosses itself all over is no start (high-genus CAD)
