@@ -38,6 +38,48 @@ def test_a_thin_model_starts_from_the_envelope():
     assert plan("paper", True, False, 1, 10_000, thin=True) == ["paper"]  # a named strategy is what was asked
 
 
+def test_a_model_whose_preview_crosses_it_starts_from_the_envelope():
+    assert plan("auto", True, False, 1, 10_000, crossing=True) == ["envelope", "paper", "envelope", "envelope", "hull"]
+    assert plan("auto", True, False, 1, 10_000, crossing=False)[0] == "paper"
+
+
+def _spiky_ball(spikes: int, seed: int = 0):
+    """An icosphere with ``spikes`` of its vertices pulled out to needles twice its radius long:
+    thin features that a 200-face decimation loses."""
+    from synthetic import icosphere
+
+    V, F = icosphere(4)
+    V = V.copy()
+    V[np.random.default_rng(seed).choice(len(V), spikes, replace=False)] *= 3.0
+    return V, F
+
+
+def test_the_preview_of_the_papers_start_sees_lost_features(monkeypatch):
+    """The quick preview's share of offset faces crossing the model: small for a smooth ball, large
+    for a ball with needles that its 200-face collapse cuts off; what auto plans on (here with the
+    thinness and roughness measures out of the way: the needles are thin too), and in the report."""
+    pytest.importorskip("fast_simplification")
+    import warpcage
+    from warpcage.device import device_mesh
+    from warpcage.preview import offset_crossing_fraction
+    from warpcage.starts import PREVIEW_CROSSING
+    from synthetic import icosphere
+
+    V, F = icosphere(4)
+    smooth = offset_crossing_fraction(device_mesh(V, F, winding=True), V, F, 200, "tight")
+    V, F = _spiky_ball(30)
+    spiky = offset_crossing_fraction(device_mesh(V, F, winding=True), V, F, 200, "tight")
+    assert smooth < PREVIEW_CROSSING < spiky
+    pytest.importorskip("pymeshlab", reason="the starts decimate with pymeshlab")
+    import warpcage.pipeline
+
+    monkeypatch.setattr(warpcage.pipeline, "THIN_AREA", 2.0)
+    monkeypatch.setattr(warpcage.pipeline, "ROUGH_FOLDS", 2.0)
+    result = warpcage.generate_cage(V, F, faces=200, device="cpu")
+    assert result.report.input["preview_crossing"] == pytest.approx(spiky, abs=1e-4)
+    assert result.report.attempts[0]["strategy"] == "envelope"
+
+
 def _plate(thickness=0.01):
     """A closed, single, non-flat disc: an icosphere squashed to ``thickness`` along z."""
     from synthetic import icosphere

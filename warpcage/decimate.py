@@ -160,6 +160,20 @@ def prereduced(V: np.ndarray, F: np.ndarray, target_face_count: int, around_pinc
     return out[0] * scale + centre, out[1]
 
 
+def fast_collapse(V: np.ndarray, F: np.ndarray, goal: int) -> tuple[np.ndarray, np.ndarray] | None:
+    """fast-simplification's collapse of the closed mesh ``(V, F)`` to about ``goal`` faces, redone
+    around its pinches (:func:`_fast_collapse_around_pinches`), as a closed manifold ``(V, F)``; None
+    where it is not one or fast-simplification is not installed. Its thresholds are absolute: give
+    ``V`` in the frame it is meant for (``unit_frame(V, PREREDUCE_SIZE)``)."""
+    try:
+        import fast_simplification
+    except ImportError:
+        return None
+    out = _fast_collapse_around_pinches(fast_simplification, np.asarray(V, dtype=np.float64),
+                                        np.asarray(F, dtype=np.int32), int(goal))
+    return None if out is None else out[:2]
+
+
 def _fast_collapse_around_pinches(fast_simplification, V: np.ndarray, F: np.ndarray, goal: int):
     """fast-simplification of ``(V, F)`` to about ``goal`` faces as a closed manifold ``(V, F, kept)``
     (float64, int64, the number of faces kept out of the collapse), or None.

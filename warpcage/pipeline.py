@@ -28,7 +28,9 @@ from .resolve import ResolveOptions, Stop, StopKind, resolve_intersections
 from .shrinkwrap import shrinkwrap_cage
 from .envelope import cage_edge_length
 from .roughness import folded_fraction
-from .starts import ROUGH_FOLDS, THIN_AREA, THIN_EDGE_FRACTION, envelope_start, paper_start, plan
+from .decimate import target_faces
+from .preview import offset_crossing_fraction
+from .starts import PREVIEW_CROSSING, ROUGH_FOLDS, THIN_AREA, THIN_EDGE_FRACTION, envelope_start, paper_start, plan
 from .thickness import thin_fraction
 from .tighten import tighten_envelope, tighten_outliers
 from .transfers import download
@@ -304,8 +306,9 @@ class StartRecord:
 
 def _plan(run: Run, cleanup, report: Report) -> list[str]:
     """:func:`warpcage.starts.plan` for this model; where ``auto`` would try the paper's start
-    first, the model's roughness and then its thinness against the cage's edge length are measured
-    first (recorded in ``report.input["folded_fraction"]`` and ``["thin_fraction"]``)."""
+    first, the model's roughness, its thinness against the cage's edge length and the share of the
+    faces of a quick preview of the paper's start that cross it are measured first (recorded in
+    ``report.input["folded_fraction"]``, ``["thin_fraction"]`` and ``["preview_crossing"]``)."""
     strategy = run.options.strategy
     args = (strategy, cleanup.closed, cleanup.flat, run.facts.components, len(run.model_F))
     if plan(*args)[0] != "paper" or strategy != "auto":
@@ -317,7 +320,13 @@ def _plan(run: Run, cleanup, report: Report) -> list[str]:
     edge = cage_edge_length(cleanup.area, run.size)
     thin = thin_fraction(run.model, run.model_V, run.model_F, THIN_EDGE_FRACTION * edge)
     report.input["thin_fraction"] = round(thin, 4)
-    return plan(*args, thin=thin > THIN_AREA)
+    if thin > THIN_AREA:
+        return plan(*args, thin=True)
+    crossing = offset_crossing_fraction(run.model, run.model_V, run.model_F,
+                                        target_faces(run.model_F, run.options.target_vertices, run.options.faces),
+                                        run.options.weights)
+    report.input["preview_crossing"] = None if crossing is None else round(crossing, 4)
+    return plan(*args, crossing=crossing is not None and crossing > PREVIEW_CROSSING)
 
 
 def _try_starts(run: Run, starts: list[str], report: Report) -> Attempt:

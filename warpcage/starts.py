@@ -33,19 +33,25 @@ ENVELOPE_FIRST_FACES = 100_000  # above this many model faces decimating the mod
 THIN_EDGE_FRACTION = 0.25  # a model is thin where it is thinner than this part of the cage's edge length ...
 THIN_AREA = 0.01  # ... and thin overall where more of its area is
 ROUGH_FOLDS = 0.2  # a model is rough (a noisy scan) where more of its edge length folds inwards
+# the paper's start is likely to fail where more of the faces of its quick preview cross the model:
+# on 17 closed models, those that failed crossed on 7-29%, those that passed on 6% at most (two
+# within 1%: the evidence is a likelihood, and the envelope after it makes a valid cage either way)
+PREVIEW_CROSSING = 0.06
 # the paper's start pre-reduces a large model to this many times the target before pymeshlab: on the
 # sweep's closed models, 36% less time and the same median max distance (at 4 times: 1.67% -> 1.74%)
 PAPER_PREREDUCE = 8
 
 
 def plan(strategy: str, closed: bool, flat: bool, components: int, faces: int, thin: bool = False,
-         rough: bool = False) -> list[str]:
+         rough: bool = False, crossing: bool = False) -> list[str]:
     """The starts to try, in order, for a model with these properties.
 
     ``auto`` tries the paper's start only where it can work (one closed, non-flat component) and
     where it is not the costlier or the likely failing one (large models, models thin against the
     cage's edges, :func:`warpcage.thickness.thin_fraction`, and rough ones, noisy scans,
-    :func:`warpcage.roughness.folded_fraction`, go to the envelope first), then the envelope, then
+    :func:`warpcage.roughness.folded_fraction`, and those whose quick preview of the paper's start
+    crosses the model too much, :func:`warpcage.preview.offset_crossing_fraction`, go to the
+    envelope first), then the envelope, then
     the hull. A named strategy is tried alone (the envelope in each of its tries).
     """
     if strategy not in STRATEGIES:
@@ -55,7 +61,7 @@ def plan(strategy: str, closed: bool, flat: bool, components: int, faces: int, t
         return envelopes if strategy == "envelope" else [strategy]
     if not closed or flat or components > 1:
         return envelopes + ["hull"]
-    if faces > ENVELOPE_FIRST_FACES or thin or rough:
+    if faces > ENVELOPE_FIRST_FACES or thin or rough or crossing:
         return envelopes[:1] + ["paper"] + envelopes[1:] + ["hull"]
     return ["paper"] + envelopes + ["hull"]
 
