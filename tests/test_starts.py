@@ -38,26 +38,35 @@ def test_a_thin_model_starts_from_the_envelope():
     assert plan("paper", True, False, 1, 10_000, thin=True) == ["paper"]  # a named strategy is what was asked
 
 
+def test_a_small_cage_is_planned_without_the_preview():
+    """Below ``PREVIEW_FACES`` the preview is not made (small cages cross a lot and are repaired)."""
+    from warpcage.starts import PREVIEW_FACES
+    from synthetic import icosphere
+
+    V, F = icosphere(4)
+    assert "preview_crossing" not in warpcage.generate_cage(V, F, faces=PREVIEW_FACES - 100, device="cpu").report.input
+
+
 def test_a_model_whose_preview_crosses_it_starts_from_the_envelope():
     assert plan("auto", True, False, 1, 10_000, crossing=True) == ["envelope", "paper", "envelope", "envelope", "hull"]
     assert plan("auto", True, False, 1, 10_000, crossing=False)[0] == "paper"
 
 
 def _spiky_ball(spikes: int, seed: int = 0):
-    """An icosphere with ``spikes`` of its vertices pulled out to needles twice its radius long:
-    thin features that a 200-face decimation loses."""
+    """An icosphere of 5120 faces with ``spikes`` of its vertices pulled out to narrow cones half its
+    radius high: features that a 600-face decimation loses."""
     from synthetic import icosphere
 
     V, F = icosphere(4)
     V = V.copy()
-    V[np.random.default_rng(seed).choice(len(V), spikes, replace=False)] *= 3.0
+    V[np.random.default_rng(seed).choice(len(V), spikes, replace=False)] *= 1.5
     return V, F
 
 
 def test_the_preview_of_the_papers_start_sees_lost_features(monkeypatch):
     """The quick preview's share of offset faces crossing the model: small for a smooth ball, large
-    for a ball with needles that its 200-face collapse cuts off; what auto plans on (here with the
-    thinness and roughness measures out of the way: the needles are thin too), and in the report."""
+    for a ball with cones that its 600-face collapse cuts off; what auto plans on (here with the
+    thinness and roughness measures out of the way: the cones are thin too), and in the report."""
     pytest.importorskip("fast_simplification")
     import warpcage
     from warpcage.device import device_mesh
@@ -66,16 +75,16 @@ def test_the_preview_of_the_papers_start_sees_lost_features(monkeypatch):
     from synthetic import icosphere
 
     V, F = icosphere(4)
-    smooth = offset_crossing_fraction(device_mesh(V, F, winding=True), V, F, 200, "tight")
-    V, F = _spiky_ball(30)
-    spiky = offset_crossing_fraction(device_mesh(V, F, winding=True), V, F, 200, "tight")
+    smooth = offset_crossing_fraction(device_mesh(V, F, winding=True), V, F, 600, "tight")
+    V, F = _spiky_ball(40)
+    spiky = offset_crossing_fraction(device_mesh(V, F, winding=True), V, F, 600, "tight")
     assert smooth < PREVIEW_CROSSING < spiky
     pytest.importorskip("pymeshlab", reason="the starts decimate with pymeshlab")
     import warpcage.pipeline
 
     monkeypatch.setattr(warpcage.pipeline, "THIN_AREA", 2.0)
     monkeypatch.setattr(warpcage.pipeline, "ROUGH_FOLDS", 2.0)
-    result = warpcage.generate_cage(V, F, faces=200, device="cpu")
+    result = warpcage.generate_cage(V, F, faces=600, device="cpu")
     assert result.report.input["preview_crossing"] == pytest.approx(spiky, abs=1e-4)
     assert result.report.attempts[0]["strategy"] == "envelope"
 

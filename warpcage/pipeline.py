@@ -30,7 +30,8 @@ from .envelope import cage_edge_length
 from .roughness import folded_fraction
 from .decimate import target_faces
 from .preview import offset_crossing_fraction
-from .starts import PREVIEW_CROSSING, ROUGH_FOLDS, THIN_AREA, THIN_EDGE_FRACTION, envelope_start, paper_start, plan
+from .starts import (PREVIEW_CROSSING, PREVIEW_FACES, ROUGH_FOLDS, THIN_AREA, THIN_EDGE_FRACTION, envelope_start,
+                     paper_start, plan)
 from .thickness import thin_fraction
 from .tighten import tighten_envelope, tighten_outliers
 from .transfers import download
@@ -320,11 +321,10 @@ def _plan(run: Run, cleanup, report: Report) -> list[str]:
     edge = cage_edge_length(cleanup.area, run.size)
     thin = thin_fraction(run.model, run.model_V, run.model_F, THIN_EDGE_FRACTION * edge)
     report.input["thin_fraction"] = round(thin, 4)
-    if thin > THIN_AREA:
-        return plan(*args, thin=True)
-    crossing = offset_crossing_fraction(run.model, run.model_V, run.model_F,
-                                        target_faces(run.model_F, run.options.target_vertices, run.options.faces),
-                                        run.options.weights)
+    target = target_faces(run.model_F, run.options.target_vertices, run.options.faces)
+    if thin > THIN_AREA or target < PREVIEW_FACES:
+        return plan(*args, thin=thin > THIN_AREA)
+    crossing = offset_crossing_fraction(run.model, run.model_V, run.model_F, target, run.options.weights)
     report.input["preview_crossing"] = None if crossing is None else round(crossing, 4)
     return plan(*args, crossing=crossing is not None and crossing > PREVIEW_CROSSING)
 

@@ -37,6 +37,8 @@ ROUGH_FOLDS = 0.2  # a model is rough (a noisy scan) where more of its edge leng
 # on 17 closed models, those that failed crossed on 7-29%, those that passed on 6% at most (two
 # within 1%: the evidence is a likelihood, and the envelope after it makes a valid cage either way)
 PREVIEW_CROSSING = 0.06
+PREVIEW_FACES = 500  # ... for targets of at least this many faces: below, the paper's small cages cross on
+# 7-30% (they lose most features) and step 3 still repairs them
 # the paper's start pre-reduces a large model to this many times the target before pymeshlab: on the
 # sweep's closed models, 36% less time and the same median max distance (at 4 times: 1.67% -> 1.74%)
 PAPER_PREREDUCE = 8
