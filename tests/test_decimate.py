@@ -124,8 +124,11 @@ def test_a_pinched_fast_collapse_is_redone_around_the_pinch():
     out_V, out_F, kept = _fast_collapse_around_pinches(fast_simplification, V, F, 2000)
     assert is_closed_manifold(out_F, len(out_V)) and 0 < kept <= len(torus(0.3, 0.002, 64, 4)[1])
     assert abs(len(out_F) - 2000) <= 0.05 * 2000
-    mesh = trimesh.Trimesh(out_V, out_F, process=False)
-    assert mesh.volume > 0 and len(mesh.split(only_watertight=False)) == 2
+    from warpcage.geometry import signed_volume
+    from warpcage.queries import connected_components
+
+    labels = connected_components(out_F, len(out_V))
+    assert signed_volume(out_V, out_F) > 0 and len(np.unique(labels[out_F[:, 0]])) == 2
     ring = out_V[:, 0] > out_V[:, 0].min() + 0.6 * np.ptp(out_V[:, 0])
     assert ring.sum() >= 128  # the ring kept (most of) its 256 vertices, the sphere was collapsed
     again = _fast_collapse_around_pinches(fast_simplification, V, F, 2000)
