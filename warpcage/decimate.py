@@ -244,10 +244,35 @@ def _near_points(V: np.ndarray, out_V: np.ndarray, out_F: np.ndarray, pinched: n
     """``(n,)`` bool: the vertices of ``V`` nearer to one of the ``pinched`` vertices of the
     collapsed mesh ``(out_V, out_F)`` than its median edge length."""
     edges = out_V[out_F] - out_V[out_F[:, [1, 2, 0]]]
-    reach = float(np.median((edges ** 2).sum(axis=2)))  # squared
+    reach = float(np.sqrt(np.median((edges ** 2).sum(axis=2))))
+    points = out_V[pinched]
+    if len(points) <= 16:  # a few pinches: measured one by one, cheaper than the grid
+        near = np.zeros(len(V), dtype=bool)
+        for p in points:
+            near |= ((V - p) ** 2).sum(axis=1) <= reach * reach
+        return near
+    # a grid of cells of width ``reach``: each vertex is measured against the pinched vertices in
+    # the 27 cells around its own only (1500 pinched vertices of a 164k-vertex mesh: 0.4 s, not 6 s)
+    width = max(reach, 1e-300)
+    low = np.minimum(V.min(axis=0), points.min(axis=0))
+    size = np.floor((np.maximum(V.max(axis=0), points.max(axis=0)) - low) / width).astype(np.int64) + 3
+
+    def cells(P):
+        c = np.floor((P - low) / width).astype(np.int64) + 1
+        return (c[:, 0] * size[1] + c[:, 1]) * size[2] + c[:, 2]
+
+    order = np.argsort(cells(points), kind="stable")
+    sorted_cells, own = cells(points)[order], cells(V)
     near = np.zeros(len(V), dtype=bool)
-    for p in out_V[pinched]:
-        near |= ((V - p) ** 2).sum(axis=1) <= reach
+    for i in (-1, 0, 1):
+        for j in (-1, 0, 1):
+            for k in (-1, 0, 1):
+                cell = own + (i * size[1] + j) * size[2] + k
+                first = np.searchsorted(sorted_cells, cell, side="left")
+                count = np.searchsorted(sorted_cells, cell, side="right") - first
+                vertex = np.repeat(np.arange(len(V)), count)
+                point = order[np.repeat(first - np.cumsum(count) + count, count) + np.arange(count.sum())]
+                near[vertex[((V[vertex] - points[point]) ** 2).sum(axis=1) <= reach * reach]] = True
     return near
 
 
