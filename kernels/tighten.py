@@ -79,3 +79,44 @@ def furthest_clear(
             found = k
             break
     out_steps[i] = found
+
+
+@wp.func
+def _distance_to(mesh: MeshView, p: wp.vec3d) -> wp.float64:
+    """Distance from ``p`` to ``mesh`` (its float32 BVH; the difference taken in float64)."""
+    p32 = wp.vec3(float(p[0]), float(p[1]), float(p[2]))
+    query = wp.mesh_query_point_no_sign(mesh.id, p32, 1.0e30)
+    if not query.result:
+        return wp.float64(1.0e30)
+    q = wp.mesh_eval_position(mesh.id, query.face, query.u, query.v)
+    return wp.length(p - wp.vec3d(wp.float64(q[0]), wp.float64(q[1]), wp.float64(q[2])))
+
+
+@wp.kernel
+def trace_inward(
+    model: MeshView,
+    starts: wp.array(dtype=wp.vec3d),
+    inward: wp.array(dtype=wp.vec3d),
+    fallback: wp.array(dtype=wp.vec3d),
+    clearance: wp.float64,
+    reach: wp.float64,
+    num_steps: int,
+    out_targets: wp.array(dtype=wp.vec3d),
+):
+    """Sphere tracing from ``starts[i]`` along ``inward[i]`` to ``clearance`` from the model:
+    ``num_steps`` steps, each the point's distance less ``clearance`` (so no point of the way comes
+    nearer), ``reach`` times the starting distance in all at most; ``fallback[i]`` where the end
+    is still further than twice ``clearance`` (the ray passed the model by)."""
+    i = wp.tid()
+    p = starts[i]
+    d = _distance_to(model, p)
+    left = reach * d
+    zero = wp.float64(0.0)
+    for _ in range(num_steps):
+        step = wp.max(wp.min(d - clearance, left), zero)
+        p = p + step * inward[i]
+        left = left - step
+        d = _distance_to(model, p)
+    if d > wp.float64(2.0) * clearance:
+        p = fallback[i]
+    out_targets[i] = p

@@ -77,3 +77,24 @@ def nearest_points(
     else:
         out_nearest[i] = p64
         out_normal[i] = wp.vec3d(wp.float64(0.0), wp.float64(0.0), wp.float64(0.0))
+
+
+@wp.kernel
+def nearest_faces(
+    mesh: MeshView,
+    points: wp.array(dtype=wp.vec3d),
+    out_face: wp.array(dtype=wp.int32),
+    out_nearest: wp.array(dtype=wp.vec3d),
+):
+    """The face of ``mesh`` nearest each point (its float32 BVH), and the closest point on it;
+    -1 and the point itself for an empty mesh."""
+    i = wp.tid()
+    p64 = points[i]
+    p = wp.vec3(float(p64[0]), float(p64[1]), float(p64[2]))
+    query = wp.mesh_query_point_no_sign(mesh.id, p, 1.0e30)
+    out_face[i] = -1
+    out_nearest[i] = p64
+    if query.result:
+        q = wp.mesh_eval_position(mesh.id, query.face, query.u, query.v)
+        out_face[i] = query.face
+        out_nearest[i] = wp.vec3d(wp.float64(q[0]), wp.float64(q[1]), wp.float64(q[2]))

@@ -2,7 +2,8 @@
 unverified because of it.
 
 :func:`warpcage.generate_cage` checks the limit at the boundaries of its stages (after the start, before
-step 2, before step 4, before the envelope's pull, before the second sliver repair, before verification).
+step 2, before step 4, before the envelope's pull, before its deepening, before the second sliver
+repair, before verification).
 Step 3 checks it at every iteration, the hull's shrinking at every round; the start itself (the
 decimation, the envelope's grid) and the verification run to their end once begun. An attempt
 that finds the limit spent stops there: its cage is not verified, so it is not valid. The hull,

@@ -87,22 +87,44 @@ def level_set(model: DeviceMesh, lower: np.ndarray, upper: np.ndarray,
 
     ``lower``, ``upper`` : (3,) must lie further than the clearance from the model.
     """
-    max_distance = float(np.linalg.norm(upper - lower))
     view = model.view
+    n = np.maximum(np.ceil((upper - lower) / scale.cell).astype(int), 1) + 1
+    upper = lower + (n - 1) * scale.cell
+    caps = iter(distance_caps(int(np.max(n)) - 1, scale))
+    max_distance = float(np.linalg.norm(upper - lower))
 
     def distance(points: wp.array) -> wp.array:
+        cap = min(next(caps, max_distance), max_distance)
         out = wp.empty(points.shape[0], dtype=float, device=points.device)
-        launch_rows(unsigned_distance, points.shape[0], [view, points, max_distance], [out],
+        launch_rows(unsigned_distance, points.shape[0], [view, points, cap], [out],
                     rows=("points", "out_distance"), device=points.device)
         return out
 
-    n = np.maximum(np.ceil((upper - lower) / scale.cell).astype(int), 1) + 1
-    upper = lower + (n - 1) * scale.cell
     verts, indices = warp.geometry.sparse_marching_cubes(
         distance, int(n[0]), int(n[1]), int(n[2]), lower=wp.vec3(*lower.astype(np.float32)),
         upper=wp.vec3(*upper.astype(np.float32)), threshold=scale.clearance, lipschitz_bound=1.0,
         device=model.device)
     return verts, vec3i_array(indices)
+
+
+def distance_caps(cells: int, scale: EnvelopeScale) -> list[float]:
+    """How far each of the sparse marching cubes' distance queries must see, in the order it asks
+    them: the centres of the Lipschitz octree's cells, root first (depth ``0`` to ``D``, ``2**D``
+    the grid's cells along its longest side, ``cells``, rounded up), then the leaves' corners.
+
+    A cell of depth ``k`` is dropped where ``|d(centre) - clearance|`` exceeds its half-diagonal
+    ``h_k``, so a centre further than ``clearance + h_k`` is dropped whatever its distance: the
+    query may stop looking there (``wp.mesh_query_point_no_sign``'s ``max_dist``; the far queries
+    of the coarse levels cost several times the near ones). A corner matters beyond its side of the
+    level set only on an edge that crosses it, where it is within one cell of it. Each cap is a
+    little above that, so the same cells are kept and the same vertices made as with no cap; a
+    query asked out of this order gets a cap too large or too small for its level, which keeps
+    more cells (never fewer) or, for the corners, places vertices as before up to float rounding.
+    """
+    depth = max(cells - 1, 0).bit_length()
+    half_diagonals = [0.5 * np.sqrt(3.0) * scale.cell * 2.0 ** (depth - k) for k in range(depth + 1)]
+    slack = 0.01 * scale.cell
+    return [scale.clearance + 1.01 * h + slack for h in half_diagonals] + [scale.clearance + 1.5 * scale.cell]
 
 
 def outer_sheets(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
@@ -188,9 +210,11 @@ def weld_on_device(points: wp.array, tris: wp.array) -> tuple[wp.array, wp.array
 
 
 def outer_sheets_on_device(points: wp.array, tris: wp.array) -> tuple[wp.array, wp.array, int]:
-    """:func:`outer_sheets` on the device: the components that lie inside no other one, tested in
-    the host's order with the host's winding numbers; only the components' boxes, first faces and
-    one winding number per tested pair come back."""
+    """:func:`outer_sheets` on the device: the components that lie inside no other one, by the
+    host's winding numbers. Each component whose box holds others' is gathered once, and the
+    first corners of all the components it may hold are tested against it in one launch (a solid
+    model's shell has tens of small inner sheets, all inside the outer one); only the components'
+    boxes and first corners and one winding number per tested pair come back."""
     device, n, m = points.device, points.shape[0], tris.shape[0]
     if m == 0:
         return points, tris, 0
@@ -209,20 +233,21 @@ def outer_sheets_on_device(points: wp.array, tris: wp.array) -> tuple[wp.array, 
     representatives = wp.empty(k, dtype=wp.vec3d, device=device)
     wp.launch(first_corners, dim=k, inputs=[points, tris, first], outputs=[representatives], device=device)
     low, high = download(low), download(high)
+    corners = download(representatives).reshape(-1, 3)
+    holds = np.all(low[:, None] <= low[None], axis=2) & np.all(high[None] <= high[:, None], axis=2)
+    np.fill_diagonal(holds, False)  # holds[j, i]: only a component whose box holds i's can hold i
     keep = np.ones(k, dtype=np.int32)
     flags = wp.empty(m, dtype=wp.int32, device=device)
-    winding = wp.empty(1, dtype=wp.float64, device=device)
-    for i in range(k):
-        for j in range(k):  # only a component whose box holds this one's can hold it
-            if i == j or not (np.all(low[j] <= low[i]) and np.all(high[i] <= high[j])):
-                continue
-            wp.launch(faces_of_component, dim=m, inputs=[tris, parent, rank, j], outputs=[flags], device=device)
-            faces = compact_faces(tris, flags)
-            wp.launch(winding_numbers, dim=1, inputs=[representatives[i:i + 1], points, faces], outputs=[winding],
-                      device=device)
-            if abs(float(download(winding)[0])) >= 0.5:
-                keep[i] = 0
-                break
+    for j in np.argsort(-holds.sum(axis=1), kind="stable"):
+        tested = np.flatnonzero(holds[j] & (keep == 1))
+        if len(tested) == 0:
+            continue
+        wp.launch(faces_of_component, dim=m, inputs=[tris, parent, rank, int(j)], outputs=[flags], device=device)
+        faces = compact_faces(tris, flags)
+        winding = wp.empty(len(tested), dtype=wp.float64, device=device)
+        launch_rows(winding_numbers, len(tested), [upload(corners[tested], wp.vec3d, device), points, faces],
+                    [winding], rows=("points", "out_winding"), device=device, min_rows=1)
+        keep[tested[np.abs(download(winding)) >= 0.5]] = 0
     wp.launch(faces_in_components, dim=m, inputs=[tris, parent, rank, upload(keep, wp.int32, device)],
               outputs=[flags], device=device)
     points, tris, _ = drop_unreferenced(points, compact_faces(tris, flags))

@@ -34,6 +34,7 @@ from .starts import (PREVIEW_CROSSING, PREVIEW_FACES, ROUGH_FOLDS, THIN_AREA, TH
                      paper_start, plan)
 from .thickness import thin_fraction
 from .tighten import tighten_envelope, tighten_outliers
+from .deepen import deepen_envelope
 from .transfers import download
 from .verify import model_facts, verify_cage
 
@@ -462,6 +463,12 @@ def _tighten(run: Run, attempt: Attempt, V, F):
             V, F, tightened["envelope"] = tighten_envelope(V, F, run.model, initial["paper_distance"] * run.diag)
         tightened["envelope"]["distance"] /= run.diag
         run.say(f"pulled {tightened['envelope']['moved']} envelope cage vertices in to the paper's distance")
+        if not _out_of_time(run, attempt, "the envelope's deepening"):
+            with mine.stage("tighten"):
+                V, F, tightened["deepen"] = deepen_envelope(V, F, run.model, run.model_V,
+                                                            initial["paper_distance"] * run.diag)
+            if tightened["deepen"]["kept"]:
+                run.say(f"split {tightened['deepen']['kept']} envelope cage faces over the model's concavities")
     attempt.tighten = tightened
     return V, F
 

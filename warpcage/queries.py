@@ -17,7 +17,7 @@ import warp as wp
 from .device import DeviceMesh, all_indices, device_mesh, int_array, vec3d_array, vec3i_array
 from .kernels.components import hook_faces, jump_pointers
 from .kernels.intersect import faces_vs_mesh, segments_vs_mesh
-from .kernels.winding import nearest_points, winding_numbers
+from .kernels.winding import nearest_faces, nearest_points, winding_numbers
 from .launch import MIN_COSTLY_ROWS_PER_CHUNK, launch_rows
 from .transfers import download, empty_together, upload
 
@@ -76,6 +76,19 @@ def nearest_on(target: DeviceMesh, points, with_sign: bool | str, normals: bool 
     else:
         nearest, normal = download(nearest), None
     return nearest, normal, download(inside).astype(bool) if with_sign else np.zeros(k, dtype=bool)
+
+
+def nearest_face_points(target: DeviceMesh, points) -> tuple[np.ndarray, np.ndarray]:
+    """The face of ``target`` nearest each of ``points`` (numpy or device, ``k``): ``(k,)`` int64
+    face indices and the ``(k, 3)`` closest points on them."""
+    k = len(points)
+    device = target.device
+    face = wp.empty(k, dtype=wp.int32, device=device)
+    nearest = wp.empty(k, dtype=wp.vec3d, device=device)
+    if k:
+        launch_rows(nearest_faces, k, [target.view, vec3d_array(points, device)], [face, nearest],
+                    rows=("points", "out_face", "out_nearest"), device=device)
+    return download(face).astype(np.int64), download(nearest).reshape(-1, 3)
 
 
 def cage_self_hits(cage: DeviceMesh, which=None) -> np.ndarray:

@@ -32,7 +32,7 @@ import warp as wp
 from .device import DeviceCage, DeviceMesh, device_cage, moved_cage
 from .geometry import bbox_diagonal, smallest_angles, vertex_normals
 from .kernels.quality import MIN_ANGLE_DEGREES
-from .kernels.tighten import furthest_clear
+from .kernels.tighten import furthest_clear, trace_inward
 from .launch import MIN_COSTLY_ROWS_PER_CHUNK, launch_rows
 from .quality import DUPLICATE_TOLERANCE, coincident
 from .queries import cage_self_hits, faces_hitting, nearest_on
@@ -98,7 +98,7 @@ def pull_cage_in(cage: DeviceCage, model: DeviceMesh, clearance: float, movable:
             fans = vertex_move_fans(cage.V, cage.F, remaining)
             fans = fans.subset(independent_fans(fans, np.zeros(len(fans)), len(cage.V), rng))
             remaining = np.setdiff1d(remaining, fans.apex_vertex)
-            nearest, normal, _ = nearest_on(model, fans.start, with_sign=True)
+            nearest, normal, _ = nearest_on(model, fans.start, with_sign=False)
             path = nearest + clearance * normal - fans.start
             # candidate k sits at (k + 1) / steps of the path: k = steps - 1 is the target
             starts, dirs = fans.start, path / steps
@@ -242,21 +242,21 @@ def pull_together(cage: DeviceCage, model: DeviceMesh, clearance: float, movable
     extent = bbox_diagonal(cage.V)
     movable = np.asarray(movable, dtype=np.int64)
     for _ in range(rounds):
-        nearest, normal, _ = nearest_on(model, cage.V[movable], with_sign=True)
+        nearest, normal, _ = nearest_on(model, cage.V[movable], with_sign=False)
         far = np.linalg.norm(cage.V[movable] - nearest, axis=1) > slack * clearance
         movable, nearest, normal = movable[far], nearest[far], normal[far]
         if len(movable) == 0:
             break
         csr = vertex_face_csr(cage.F, len(cage.V))
-        star_offsets, star = _stars(*csr, movable)
+        star_offsets, star = stars_of(*csr, movable)
         targets = traced_targets(cage, model, movable, clearance, fallback=nearest + clearance * normal)
-        furthest = _furthest_clear(cage, model, movable, star_offsets, star, targets, steps, extent)
+        furthest = furthest_clear_steps(cage, model, movable, star_offsets, star, targets, steps, extent)
         go = furthest > 0
         start = cage.V[movable]
         position = start + (targets - start) * (furthest / steps)[:, None]
         still = np.setdiff1d(np.arange(len(cage.V)), movable[go])
         go[go] = ~coincident(position[go], cage.V[still], DUPLICATE_TOLERANCE * extent)
-        made, cage = _move_together(cage, model, movable[go], position[go], csr)
+        made, cage = move_together(cage, model, movable[go], position[go], csr)
         moves += made
         if log is not None:
             log.iteration()
@@ -276,23 +276,18 @@ def traced_targets(cage: DeviceCage, model: DeviceMesh, vertices: np.ndarray, cl
 
     Returns ``(k, 3)`` float64 targets.
     """
+    device = cage.device
     inward = -vertex_normals(cage.V, cage.F)[vertices]
-    point = cage.V[vertices].copy()
-    nearest, _, _ = nearest_on(model, point, with_sign=False, normals=False)
-    distance = np.linalg.norm(point - nearest, axis=1)
-    left = TRACE_REACH * distance  # how far each vertex may still go
-    for _ in range(TRACE_STEPS):
-        step = np.clip(np.minimum(distance - clearance, left), 0.0, None)
-        point += step[:, None] * inward
-        left -= step
-        nearest, _, _ = nearest_on(model, point, with_sign=False, normals=False)
-        distance = np.linalg.norm(point - nearest, axis=1)
-    missed = distance > 2.0 * clearance
-    point[missed] = fallback[missed]
-    return point
+    starts_d, inward_d, fallback_d = upload_together(
+        [(cage.V[vertices], wp.vec3d), (inward, wp.vec3d), (fallback, wp.vec3d)], device)
+    out = wp.empty(len(vertices), dtype=wp.vec3d, device=device)
+    launch_rows(trace_inward, len(vertices),
+                [model.view, starts_d, inward_d, fallback_d, float(clearance), TRACE_REACH, TRACE_STEPS], [out],
+                rows=("starts", "inward", "fallback", "out_targets"), device=device, min_rows=128)
+    return download(out).reshape(-1, 3)
 
 
-def _furthest_clear(cage: DeviceCage, model: DeviceMesh, vertices, star_offsets, star, targets, steps: int,
+def furthest_clear_steps(cage: DeviceCage, model: DeviceMesh, vertices, star_offsets, star, targets, steps: int,
                     extent: float) -> np.ndarray:
     """``(k,)`` int: per vertex of :func:`pull_together`, the furthest clear step (0: none)."""
     device = cage.device
@@ -307,7 +302,7 @@ def _furthest_clear(cage: DeviceCage, model: DeviceMesh, vertices, star_offsets,
     return download(out).astype(np.int64)
 
 
-def _move_together(cage: DeviceCage, model: DeviceMesh, vertices: np.ndarray, positions: np.ndarray, csr):
+def move_together(cage: DeviceCage, model: DeviceMesh, vertices: np.ndarray, positions: np.ndarray, csr):
     """Move ``vertices`` to ``positions`` at once. The moved corners of every face that then meets
     the model or the cage or is a sliver go back half their way, and the faces around them are
     tested again; after ``MAX_RETESTS`` halvings they go back to where they were. (A face that
@@ -325,7 +320,7 @@ def _move_together(cage: DeviceCage, model: DeviceMesh, vertices: np.ndarray, po
         V_new = V.copy()
         V_new[vertices] = V[vertices] + way[:, None] * (positions - V[vertices])
         trial = moved_cage(trial, V_new)
-        touched = np.unique(_stars(*csr, vertices[changed])[1])
+        touched = np.unique(stars_of(*csr, vertices[changed])[1])
         if len(touched) == 0:
             break
         bad = cage_self_hits(trial, touched) >= 0
@@ -340,7 +335,7 @@ def _move_together(cage: DeviceCage, model: DeviceMesh, vertices: np.ndarray, po
     return int((way > 0).sum()), trial
 
 
-def _stars(offsets: np.ndarray, incident: np.ndarray, vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def stars_of(offsets: np.ndarray, incident: np.ndarray, vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The faces around each of ``vertices`` in a row, from the CSR of :func:`vertex_face_csr`:
     ``star[star_offsets[i]:star_offsets[i + 1]]`` are those of ``vertices[i]``."""
     counts = offsets[vertices + 1] - offsets[vertices]
