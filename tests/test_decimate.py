@@ -133,8 +133,8 @@ def test_a_pinched_fast_collapse_is_redone_around_the_pinch():
     assert ring.sum() >= 128  # the ring kept (most of) its 256 vertices, the sphere was collapsed
     again = _fast_collapse_around_pinches(fast_simplification, V, F, 2000)
     np.testing.assert_array_equal(again[1], out_F)  # deterministic
-    record = {}
-    rV, rF = prereduced(V.astype(np.float64), F.astype(np.int64), 500, record=record)  # the pre-reduction's way
+    record = {}  # the pre-reduction's way, to 4 times its target of 500
+    rV, rF = prereduced(V.astype(np.float64), F.astype(np.int64), 500, record=record, factor=4)
     assert is_closed_manifold(rF, len(rV)) and len(rF) == len(out_F) and record["kept_faces"] == kept
     pytest.importorskip("pymeshlab", reason="the halvings end with pymeshlab's guarded collapse")
     plain_V, plain_F = prereduced(V.astype(np.float64), F.astype(np.int64), 500, around_pinches=False, record=record)

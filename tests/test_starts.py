@@ -241,7 +241,7 @@ def test_a_shell_decimated_across_itself_is_decimated_for_shape_instead(monkeypa
         V, F = real(V, F, target, shapely=shapely, **kwargs)
         if not shapely:
             V = V.copy()
-            V[0] = 2.0 * V.mean(axis=0) - V[0]  # through the middle, out on the other side
+            V[0] = V.mean(axis=0) + 1.5 * (V.mean(axis=0) - V[0])  # through the middle, out beyond the other side
         return V, F
 
     monkeypatch.setattr(starts, "decimate", crossing)

@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from .geometry import unit_normals
-from .topology import HalfEdges, directed_edges
+from .topology import directed_edges
 
 FOLD_DEGREES = 10.0  # an edge folds when its faces' normals differ by more than this, inwards
 
@@ -30,22 +30,16 @@ def folded_fraction(V: np.ndarray, F: np.ndarray) -> float:
     Parameters
     ----------
     V : (n, 3) float array
-    F : (m, 3) int array, outward; an edge counts where its twin (the reverse directed edge) exists
+    F : (m, 3) int array, outward; an edge counts where exactly two faces hold it, once each way
 
     Returns
     -------
-    float in [0, 1]; 0 for a mesh without paired edges
+    float in [0, 1]; 0 for a mesh without such edges
     """
     F = np.asarray(F, dtype=np.int64)
     if len(F) == 0:
         return 0.0
-    edges = directed_edges(F)
-    face = np.tile(np.arange(len(F)), 3)
-    once = edges[:, 0] < edges[:, 1]  # each edge once, from the face that holds it as (low, high)
-    a, b, f = edges[once, 0], edges[once, 1], face[once]
-    g = HalfEdges(F, len(V)).face_of(b, a)
-    paired = g >= 0
-    a, b, f, g = a[paired], b[paired], f[paired], g[paired]
+    f, g, a, b = _edge_pairs(F, len(V))
     if len(a) == 0:
         return 0.0
     normals = unit_normals(V, F)
@@ -55,3 +49,23 @@ def folded_fraction(V: np.ndarray, F: np.ndarray) -> float:
     length = np.linalg.norm(V[b] - V[a], axis=1)
     total = length.sum()
     return float(length[apart & inwards].sum() / total) if total > 0 else 0.0
+
+
+def _edge_pairs(F: np.ndarray, num_vertices: int):
+    """The edges held by exactly two faces, once each way: per edge the face ``f`` that holds it as
+    ``(a, b)`` with ``a < b``, the face ``g`` that holds ``(b, a)``, and ``a``, ``b``. One sort of
+    the undirected edges' keys: their runs of two are the pairs."""
+    edges = directed_edges(F)
+    low, high = np.minimum(edges[:, 0], edges[:, 1]), np.maximum(edges[:, 0], edges[:, 1])
+    keys = low * int(num_vertices) + high
+    order = np.argsort(keys, kind="stable")
+    keys = keys[order]
+    starts = np.flatnonzero(np.concatenate([[True], keys[1:] != keys[:-1]]))
+    runs = np.diff(np.concatenate([starts, [len(keys)]]))
+    first, second = order[starts[runs == 2]], order[starts[runs == 2] + 1]
+    opposite = edges[first, 0] == edges[second, 1]
+    first, second = first[opposite], second[opposite]
+    forward = edges[first, 0] < edges[first, 1]
+    first, second = np.where(forward, first, second), np.where(forward, second, first)
+    m = len(F)
+    return first % m, second % m, edges[first, 0], edges[first, 1]

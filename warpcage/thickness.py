@@ -15,6 +15,7 @@ import warp as wp
 from .device import DeviceMesh
 from .geometry import bbox_diagonal, face_cross
 from .kernels.thickness import inward_thickness
+from .launch import launch_rows
 from .transfers import download, upload_together
 
 MAX_SAMPLES = 4096  # faces sampled, evenly spread over the face list
@@ -49,7 +50,7 @@ def thin_fraction(model: DeviceMesh, V: np.ndarray, F: np.ndarray, length: float
     points, directions = upload_together([(centroids, wp.vec3), (normals, wp.vec3)], device)
     thickness = wp.empty(len(centroids), dtype=float, device=device)
     extent = bbox_diagonal(V)
-    wp.launch(inward_thickness, dim=len(centroids), inputs=[model.view, points, directions, extent],
-              outputs=[thickness], device=device)
+    launch_rows(inward_thickness, len(centroids), [model.view, points, directions, extent], [thickness],
+                rows=("points", "normals", "out_thickness"), device=device, min_rows=512)
     weights = twice_area[keep]
     return float(weights[download(thickness) < length].sum() / weights.sum())
