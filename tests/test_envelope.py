@@ -114,31 +114,36 @@ def host_shell(verts: wp.array, tris: wp.array):
 
 
 def model_level_set(V, F, target, device):
-    """The raw level set of ``envelope(..., target)`` on ``device``, as the envelope makes it."""
-    V, F, _ = clean_mesh(V, F)
+    """The raw level set of ``envelope(..., target)`` on ``device``, as the envelope makes it, and
+    the model's ``DeviceMesh`` (signed where the model is closed, as the pipeline has it)."""
+    V, F, record = clean_mesh(V, F)
     model = device_mesh(V, F, winding=True, device=device)
+    model.signed = record.closed
     low, high = V.min(axis=0), V.max(axis=0)
     scale = envelope_scale(total_area(V, F), high - low, target)
     margin = scale.clearance + 2.0 * scale.cell
-    return level_set(model, low - margin - GRID_SHIFT * scale.cell, high + margin, scale)
+    return (*level_set(model, low - margin - GRID_SHIFT * scale.cell, high + margin, scale), model)
 
 
 @pytest.mark.parametrize("name", INPUTS)
 def test_device_shell_is_the_host_shell(name, device):
-    verts, tris = model_level_set(*INPUTS[name](), 150, device)
-    V, F, dropped = shell(verts, tris)
+    """With the model (a closed one's inner sheets dropped by its winding number) or without it."""
+    verts, tris, model = model_level_set(*INPUTS[name](), 150, device)
     want_V, want_F, want_dropped = host_shell(verts, tris)
-    np.testing.assert_array_equal(V, want_V)  # vertex for vertex, face for face
-    np.testing.assert_array_equal(F, want_F)
-    assert dropped == want_dropped
+    for V, F, dropped in (shell(verts, tris), shell(verts, tris, model)):
+        np.testing.assert_array_equal(V, want_V)  # vertex for vertex, face for face
+        np.testing.assert_array_equal(F, want_F)
+        assert dropped == want_dropped
     assert (dropped > 0) == (name == "hollow") or name == "overlapping"  # the cavity's sheets go
 
 
 @pytest.mark.parametrize("name, target", [("bunny", 500), ("rabbit_parts", 300), ("three_holes", 2000)])
 def test_device_shell_of_shared_models(name, target, device, models_dir):
-    verts, tris = model_level_set(*load_mesh(models_dir / f"{name}.ply"), target, device)
-    for got, want in zip(shell(verts, tris), host_shell(verts, tris)):
-        np.testing.assert_array_equal(got, want)
+    verts, tris, model = model_level_set(*load_mesh(models_dir / f"{name}.ply"), target, device)
+    want = host_shell(verts, tris)
+    for got in (shell(verts, tris), shell(verts, tris, model)):
+        for part, expected in zip(got, want):
+            np.testing.assert_array_equal(part, expected)
 
 
 def test_weld_on_device_is_the_host_weld(device):

@@ -38,7 +38,7 @@ from .kernels.winding import winding_numbers
 from .launch import launch_rows
 from .geometry import bbox_diagonal, total_area
 from .mesh import is_closed
-from .queries import component_labels, connected_components, exact_winding
+from .queries import component_labels, connected_components, exact_winding, nearest_on
 from .transfers import download, upload
 
 CELLS_PER_EDGE = 3.0  # grid cells per target cage edge length
@@ -169,7 +169,7 @@ def weld_coincident(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarra
     return V[first][used], F.reshape(-1, 3)
 
 
-def shell(verts: wp.array, tris: wp.array) -> tuple[np.ndarray, np.ndarray, int]:
+def shell(verts: wp.array, tris: wp.array, model: DeviceMesh | None = None) -> tuple[np.ndarray, np.ndarray, int]:
     """The level set's outward shell, made on its device and downloaded once: coincident vertices
     welded (:func:`weld_on_device`), the outer sheets kept (:func:`outer_sheets_on_device`), faces
     flipped if the volume is negative. The same shell as :func:`weld_coincident`,
@@ -187,7 +187,7 @@ def shell(verts: wp.array, tris: wp.array) -> tuple[np.ndarray, np.ndarray, int]
     dropped : number of inner sheets dropped
     """
     points, tris = weld_on_device(vec3d_array(verts), tris)
-    points, tris, dropped = outer_sheets_on_device(points, tris)
+    points, tris, dropped = outer_sheets_on_device(points, tris, model)
     if tris.shape[0] and device_signed_volume(points, tris) < 0:
         wp.launch(reverse_tris, dim=tris.shape[0], inputs=[tris], device=tris.device)
     return download(points).reshape(-1, 3), download(tris).reshape(-1, 3).astype(np.int64), dropped
@@ -209,12 +209,19 @@ def weld_on_device(points: wp.array, tris: wp.array) -> tuple[wp.array, wp.array
     return welded, tris
 
 
-def outer_sheets_on_device(points: wp.array, tris: wp.array) -> tuple[wp.array, wp.array, int]:
+def outer_sheets_on_device(points: wp.array, tris: wp.array,
+                           model: DeviceMesh | None = None) -> tuple[wp.array, wp.array, int]:
     """:func:`outer_sheets` on the device: the components that lie inside no other one, by the
     host's winding numbers. Each component whose box holds others' is gathered once, and the
-    first corners of all the components it may hold are tested against it in one launch (a solid
-    model's shell has tens of small inner sheets, all inside the outer one); only the components'
-    boxes and first corners and one winding number per tested pair come back."""
+    first corners of all the components it may hold are tested against it in one launch; only the
+    components' boxes and first corners and one winding number per tested pair come back.
+
+    ``model``, where given, closed (``signed``) and with its BVH's winding numbers, is the model
+    whose level set this is: a sheet at the clearance inside its material (the inner sheets of a
+    solid: tens of small ones) lies inside the sheet around that material, so a sheet whose first
+    corner the model's BVH winding number puts inside it is dropped without the exact tests (a
+    sheet lies wholly in or out of the material, a clearance from its surface); the same sheets
+    are kept."""
     device, n, m = points.device, points.shape[0], tris.shape[0]
     if m == 0:
         return points, tris, 0
@@ -237,6 +244,8 @@ def outer_sheets_on_device(points: wp.array, tris: wp.array) -> tuple[wp.array, 
     holds = np.all(low[:, None] <= low[None], axis=2) & np.all(high[None] <= high[:, None], axis=2)
     np.fill_diagonal(holds, False)  # holds[j, i]: only a component whose box holds i's can hold i
     keep = np.ones(k, dtype=np.int32)
+    if model is not None and model.signed and model.mesh.support_winding_number:
+        keep[nearest_on(model, corners, with_sign=True, normals=False)[2]] = 0
     flags = wp.empty(m, dtype=wp.int32, device=device)
     for j in np.argsort(-holds.sum(axis=1), kind="stable"):
         tested = np.flatnonzero(holds[j] & (keep == 1))
@@ -283,7 +292,7 @@ def envelope(model: DeviceMesh, model_V: np.ndarray, model_F: np.ndarray, target
     # grid planes off the model's bounding planes: an axis-aligned face there would put samples
     # exactly at the clearance, where the level set touches a corner and the sheet pinches
     lower = low - margin - GRID_SHIFT * scale.cell
-    V, F, dropped = shell(*level_set(model, lower, high + margin, scale))
+    V, F, dropped = shell(*level_set(model, lower, high + margin, scale), model)
     record = {
         "cell": scale.cell / diag,
         "clearance": scale.clearance / diag,
