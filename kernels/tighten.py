@@ -31,9 +31,10 @@ def _star_clear(
     apex: wp.vec3d,
 ) -> bool:
     """Whether vertex ``v`` can stand at ``apex``: no face of its star (``star_faces[first_face:
-    end_face]``) becomes a sliver or meets the model, and ``apex`` is outside the model (its fast
-    winding number, when ``model.is_signed``) and further than ``touch`` from it; the model's broad
-    phase is padded by ``model.pad``."""
+    end_face]``) becomes a sliver or meets the model, and ``apex`` is further than ``touch`` from
+    it; the model's broad phase is padded by ``model.pad``. (An apex inside a closed model needs
+    no test of its own: the star's other corners are cage vertices, outside it, so each of its
+    faces would cross the model's surface, which the face test finds.)"""
     for j in range(first_face, end_face):
         t = cage.tris[star_faces[j]]
         a = _corner_or(cage.points[t[0]], t[0], v, apex)
@@ -42,9 +43,7 @@ def _star_clear(
         if is_sliver(a, b, c) or first_face_met(model, a, b, c, t, model.pad) >= 0:
             return False
     apex32 = wp.vec3(float(apex[0]), float(apex[1]), float(apex[2]))
-    query = wp.mesh_query_point_sign_winding_number(model.id, apex32, 1.0e30)
-    if query.sign < 0.0 and model.is_signed != 0:
-        return False
+    query = wp.mesh_query_point_no_sign(model.id, apex32, touch)
     if query.result:
         if wp.length(wp.mesh_eval_position(model.id, query.face, query.u, query.v) - apex32) <= touch:
             return False
