@@ -19,8 +19,8 @@ from .geometry import unit_frame
 from .mesh import InputError
 from .topology import edge_counts, is_closed_manifold, is_closed_oriented, unique_edges, vertex_fan_count
 
-PREREDUCE_FACTOR = 3  # a pre-reduction stops at this many times the target's faces (4: 5% slower envelope cages,
-# no tighter once they are deepened)
+PREREDUCE_FACTOR = 4  # a pre-reduction stops at this many times the target's faces (3 saves 5% on held-out
+# envelope cages, but a thin CAD hook's shell then pinches and its decimation costs 4 times as much)
 PREREDUCE_ABOVE = 5  # ... and runs only on meshes with more than this many times the target's faces
 PREREDUCE_GUARDED = 20_000  # faces left to pymeshlab at most, down to twice the target: its guarded collapses cost
 PREREDUCE_SIZE = 100.0  # bounding-box diagonal of the copy that is pre-reduced
