@@ -70,7 +70,10 @@ def flip_slivers(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, int]:
     F = np.array(F, dtype=np.int64)
     flips = 0
     for _ in range(FLIP_ROUNDS):
-        faces, neighbours, new_1, new_2, keys = _flip_candidates(V, F, smallest_angles(V, F))
+        angles = smallest_angles(V, F)
+        if not (angles < FLIP_BELOW_DEGREES).any():
+            break
+        faces, neighbours, new_1, new_2, keys = _flip_candidates(V, F, angles)
         touched = np.zeros(len(F), dtype=bool)
         made = set()
         done = 0
@@ -100,6 +103,11 @@ def collapse_needles(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarr
     """
     V, F = np.array(V, dtype=np.float64), np.array(F, dtype=np.int64)
     angles = smallest_angles(V, F)
+    slivers = np.flatnonzero(angles < FLIP_BELOW_DEGREES)
+    lengths = np.sort(np.linalg.norm(V[F[slivers][:, [1, 2, 0]]] - V[F[slivers]], axis=2), axis=1)
+    needles = slivers[lengths[:, 0] <= NEEDLE_RATIO * lengths[:, 1]]
+    if not len(needles):
+        return V, F, 0
     merged = np.arange(len(V))
     dead = np.zeros(len(F), dtype=bool)
     touched = np.zeros(len(V), dtype=bool)
@@ -109,7 +117,7 @@ def collapse_needles(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarr
     for a, b in unique_edges(F).tolist():
         neighbours[a].add(b)
         neighbours[b].add(a)
-    for f in np.flatnonzero(angles < FLIP_BELOW_DEGREES):
+    for f in needles:
         tri = F[f]
         lengths = [np.linalg.norm(V[tri[(j + 1) % 3]] - V[tri[j]]) for j in range(3)]
         k = int(np.argmin(lengths))

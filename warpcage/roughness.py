@@ -22,6 +22,7 @@ from .geometry import unit_normals
 from .topology import directed_edges
 
 FOLD_DEGREES = 10.0  # an edge folds when its faces' normals differ by more than this, inwards
+MAX_EDGES = 8192  # the share is measured on this many edges at most, evenly spread over the vertices' order
 
 
 def folded_fraction(V: np.ndarray, F: np.ndarray) -> float:
@@ -42,10 +43,13 @@ def folded_fraction(V: np.ndarray, F: np.ndarray) -> float:
     f, g, a, b = _edge_pairs(F, len(V))
     if len(a) == 0:
         return 0.0
-    normals = unit_normals(V, F)
-    apart = (normals[f] * normals[g]).sum(axis=1) < np.cos(np.radians(FOLD_DEGREES))
+    if len(a) > MAX_EDGES:  # a share: a sample of edges tells it (to about 0.005 at 8192)
+        sample = np.linspace(0, len(a) - 1, MAX_EDGES).astype(np.int64)
+        f, g, a, b = f[sample], g[sample], a[sample], b[sample]
+    normal_f, normal_g = unit_normals(V, F[f]), unit_normals(V, F[g])
+    apart = np.einsum("ij,ij->i", normal_f, normal_g) < np.cos(np.radians(FOLD_DEGREES))
     third = F[g].sum(axis=1) - a - b  # the corner of g off the edge
-    inwards = ((V[third] - V[a]) * normals[f]).sum(axis=1) > 0.0  # above f's plane: a concave fold
+    inwards = np.einsum("ij,ij->i", V[third] - V[a], normal_f) > 0.0  # above f's plane: a concave fold
     length = np.linalg.norm(V[b] - V[a], axis=1)
     total = length.sum()
     return float(length[apart & inwards].sum() / total) if total > 0 else 0.0
@@ -58,7 +62,7 @@ def _edge_pairs(F: np.ndarray, num_vertices: int):
     edges = directed_edges(F)
     low, high = np.minimum(edges[:, 0], edges[:, 1]), np.maximum(edges[:, 0], edges[:, 1])
     keys = low * int(num_vertices) + high
-    order = np.argsort(keys, kind="stable")
+    order = np.argsort(keys)  # which of a pair comes first does not matter: they are put in order below
     keys = keys[order]
     starts = np.flatnonzero(np.concatenate([[True], keys[1:] != keys[:-1]]))
     runs = np.diff(np.concatenate([starts, [len(keys)]]))
