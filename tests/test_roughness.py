@@ -39,11 +39,19 @@ def test_smooth_and_creased_surfaces_do_not_fold_inwards(make):
 
 
 @pytest.mark.parametrize("amplitude", [0.002, 0.004])
-def test_a_noisy_scan_folds_inwards_on_a_large_share(amplitude):
+def test_a_noisy_scan_folds_inwards_on_a_large_share(amplitude, monkeypatch):
+    """On every edge, trimesh's measure exactly; on the sample of ``MAX_EDGES`` (this sphere has
+    30720 edges), within 0.01 of it."""
+    import warpcage.roughness as roughness
+
     V, F = icosphere(5)
     rough = _noisy(V, amplitude)
-    assert folded_fraction(rough, F) > ROUGH_FOLDS
-    assert folded_fraction(rough, F) == pytest.approx(_trimesh_folded_fraction(rough, F), abs=1e-9)
+    sampled = folded_fraction(rough, F)
+    assert sampled > ROUGH_FOLDS and len(F) * 3 // 2 > roughness.MAX_EDGES
+    monkeypatch.setattr(roughness, "MAX_EDGES", len(F) * 3)
+    exact = folded_fraction(rough, F)
+    assert exact == pytest.approx(_trimesh_folded_fraction(rough, F), abs=1e-9)
+    assert sampled == pytest.approx(exact, abs=0.01) and sampled != exact
 
 
 def test_a_mesh_without_paired_edges_has_no_folds():
