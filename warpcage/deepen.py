@@ -15,8 +15,8 @@ split whose vertex cannot move, or whose move would sweep over a model vertex, i
 three faces lie in the old face's plane. The cage grows by two faces per split kept, at most
 ``DEEPEN_SHARE`` of its faces' worth of splits per round.
 
-Measured on 23 public meshes outside this repository at 1000 faces, the 11 of them that take the
-envelope start: median max model-to-cage distance 2.14% -> see ``docs/performance.md``.
+On 11 public meshes outside this repository that take the envelope start at 1000 faces, the median
+max model-to-cage distance went from 2.14% to 1.46% of the diagonal (``docs/performance.md``).
 """
 
 from __future__ import annotations
