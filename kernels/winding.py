@@ -50,10 +50,12 @@ def nearest_points(
     out_nearest: wp.array(dtype=wp.vec3d),
     out_normal: wp.array(dtype=wp.vec3d),
     out_inside: wp.array(dtype=wp.int32),
+    out_face: wp.array(dtype=wp.int32),
 ):
-    """Closest point on ``mesh`` (its float32 BVH) and its face normal, and whether the point is inside: by the BVH
-    winding number when ``with_sign`` is 1 (the mesh needs ``support_winding_number=True``), by the
-    angle-weighted pseudo-normal at the closest point when it is 2 (a closed mesh; much cheaper)."""
+    """Closest point on ``mesh`` (its float32 BVH), its face and the face's normal, and whether the point is
+    inside: by the BVH winding number when ``with_sign`` is 1 (the mesh needs ``support_winding_number=True``),
+    by the angle-weighted pseudo-normal at the closest point when it is 2 (a closed mesh; much cheaper).
+    Where nothing is found (an empty mesh): the point itself, a zero normal and face -1."""
     i = wp.tid()
     p64 = points[i]
     p = wp.vec3(float(p64[0]), float(p64[1]), float(p64[2]))
@@ -74,27 +76,9 @@ def nearest_points(
         n = wp.mesh_eval_face_normal(mesh.id, query.face)
         out_nearest[i] = wp.vec3d(wp.float64(q[0]), wp.float64(q[1]), wp.float64(q[2]))
         out_normal[i] = wp.vec3d(wp.float64(n[0]), wp.float64(n[1]), wp.float64(n[2]))
+        out_face[i] = query.face
     else:
         out_nearest[i] = p64
         out_normal[i] = wp.vec3d(wp.float64(0.0), wp.float64(0.0), wp.float64(0.0))
+        out_face[i] = -1
 
-
-@wp.kernel
-def nearest_faces(
-    mesh: MeshView,
-    points: wp.array(dtype=wp.vec3d),
-    out_face: wp.array(dtype=wp.int32),
-    out_nearest: wp.array(dtype=wp.vec3d),
-):
-    """The face of ``mesh`` nearest each point (its float32 BVH), and the closest point on it;
-    -1 and the point itself for an empty mesh."""
-    i = wp.tid()
-    p64 = points[i]
-    p = wp.vec3(float(p64[0]), float(p64[1]), float(p64[2]))
-    query = wp.mesh_query_point_no_sign(mesh.id, p, 1.0e30)
-    out_face[i] = -1
-    out_nearest[i] = p64
-    if query.result:
-        q = wp.mesh_eval_position(mesh.id, query.face, query.u, query.v)
-        out_face[i] = query.face
-        out_nearest[i] = wp.vec3d(wp.float64(q[0]), wp.float64(q[1]), wp.float64(q[2]))

@@ -19,11 +19,11 @@ pytestmark = pytest.mark.every_device
 def _nearest(points, mesh, split: bool):
     k, device = len(points), mesh.device
     outs = [wp.empty(k, dtype=wp.vec3d, device=device), wp.empty(k, dtype=wp.vec3d, device=device),
-            wp.empty(k, dtype=wp.int32, device=device)]
+            wp.empty(k, dtype=wp.int32, device=device), wp.empty(k, dtype=wp.int32, device=device)]
     inputs = [mesh.view, wp.array(points, dtype=wp.vec3d, device=device), 1.0e30, 1]
     if split:
-        launch.launch_rows(nearest_points, k, inputs, outs, rows=("points", "out_nearest", "out_normal", "out_inside"),
-                           device=device)
+        launch.launch_rows(nearest_points, k, inputs, outs,
+                           rows=("points", "out_nearest", "out_normal", "out_inside", "out_face"), device=device)
     else:
         wp.launch(nearest_points, dim=k, inputs=inputs, outputs=outs, device=device)
     return [o.numpy() for o in outs]

@@ -65,10 +65,10 @@ def deepen_envelope(V, F, model: DeviceMesh, model_V: np.ndarray, distance: floa
     far = np.arange(len(model_V))
     face = np.zeros(len(model_V), dtype=np.int64)
     nearest = model_V.copy()
-    for _ in range(DEEPEN_ROUNDS):
+    for round_ in range(DEEPEN_ROUNDS):
         # a split only takes space from inside the cage, so no model point comes further from it:
         # after the first round only the points that were far are measured again
-        face[far], nearest[far] = nearest_face_points(cage, model.points if len(far) == len(model_V) else model_V[far])
+        face[far], nearest[far] = nearest_face_points(cage, model.points if round_ == 0 else model_V[far])
         far = far[np.linalg.norm(model_V[far] - nearest[far], axis=1) > DEEPEN_FAR * distance]
         far = far[_way_out_clear(model, model_V[far], nearest[far], aim)]
         record["far"].append(int(len(far)))
@@ -78,9 +78,9 @@ def deepen_envelope(V, F, model: DeviceMesh, model_V: np.ndarray, distance: floa
         cV, cF, kept = _split_and_pull(cage, model, model_V, picks, face, nearest, aim)
         record["splits"].append(int(len(picks)))
         record["kept"] += kept
-        cage = device_cage(cV, cF, model.device)
-        if kept == 0:
+        if kept == 0:  # the cage is as it was
             break
+        cage = device_cage(cV, cF, model.device)
     record["faces_after"] = int(len(cF))
     if isinstance(V, wp.array):
         return cage.points, cage.tris, record

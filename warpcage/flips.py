@@ -122,7 +122,7 @@ def collapse_needles(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarr
         lengths = [np.linalg.norm(V[tri[(j + 1) % 3]] - V[tri[j]]) for j in range(3)]
         k = int(np.argmin(lengths))
         p, q = int(tri[k]), int(tri[(k + 1) % 3])
-        if lengths[k] > NEEDLE_RATIO * sorted(lengths)[1] or touched[[p, q]].any():
+        if touched[[p, q]].any():  # (a needle's corners untouched, its edges are as measured above)
             continue
         if len(neighbours[p] & neighbours[q]) != 2:  # the link condition of an interior edge
             continue

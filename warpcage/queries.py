@@ -17,7 +17,7 @@ import warp as wp
 from .device import DeviceMesh, all_indices, device_mesh, int_array, vec3d_array, vec3i_array
 from .kernels.components import hook_faces, jump_pointers
 from .kernels.intersect import faces_vs_mesh, segments_vs_mesh
-from .kernels.winding import nearest_faces, nearest_points, winding_numbers
+from .kernels.winding import nearest_points, winding_numbers
 from .launch import MIN_COSTLY_ROWS_PER_CHUNK, launch_rows
 from .transfers import download, empty_together, upload
 
@@ -66,11 +66,7 @@ def nearest_on(target: DeviceMesh, points, with_sign: bool | str, normals: bool 
     k = len(points)
     if k == 0:
         return np.zeros((0, 3)), np.zeros((0, 3)) if normals else None, np.zeros(0, dtype=bool)
-    device = target.device
-    both, (nearest, normal) = empty_together([(k, wp.vec3d), (k, wp.vec3d)], device)  # one download for the two
-    inside = wp.empty(k, dtype=wp.int32, device=device)
-    launch_rows(nearest_points, k, [target.view, vec3d_array(points, device), 1.0e30, with_sign],
-                [nearest, normal, inside], rows=("points", "out_nearest", "out_normal", "out_inside"), device=device)
+    both, (nearest, normal), inside, _ = _nearest(target, points, with_sign)
     if normals:
         nearest, normal = np.split(download(both).reshape(2 * k, 3), 2)
     else:
@@ -81,14 +77,24 @@ def nearest_on(target: DeviceMesh, points, with_sign: bool | str, normals: bool 
 def nearest_face_points(target: DeviceMesh, points) -> tuple[np.ndarray, np.ndarray]:
     """The face of ``target`` nearest each of ``points`` (numpy or device, ``k``): ``(k,)`` int64
     face indices and the ``(k, 3)`` closest points on them."""
-    k = len(points)
-    device = target.device
-    face = wp.empty(k, dtype=wp.int32, device=device)
-    nearest = wp.empty(k, dtype=wp.vec3d, device=device)
-    if k:
-        launch_rows(nearest_faces, k, [target.view, vec3d_array(points, device)], [face, nearest],
-                    rows=("points", "out_face", "out_nearest"), device=device)
+    if len(points) == 0:
+        return np.zeros(0, dtype=np.int64), np.zeros((0, 3))
+    _, (nearest, _), _, face = _nearest(target, points, 0)
     return download(face).astype(np.int64), download(nearest).reshape(-1, 3)
+
+
+def _nearest(target: DeviceMesh, points, with_sign: int):
+    """One launch of ``nearest_points`` for ``k > 0`` points: the device arrays ``(both, (nearest,
+    normal), inside, face)``, ``both`` holding nearest points and normals together (one download
+    for the two)."""
+    k, device = len(points), target.device
+    both, (nearest, normal) = empty_together([(k, wp.vec3d), (k, wp.vec3d)], device)
+    inside = wp.empty(k, dtype=wp.int32, device=device)
+    face = wp.empty(k, dtype=wp.int32, device=device)
+    launch_rows(nearest_points, k, [target.view, vec3d_array(points, device), 1.0e30, with_sign],
+                [nearest, normal, inside, face], rows=("points", "out_nearest", "out_normal", "out_inside", "out_face"),
+                device=device)
+    return both, (nearest, normal), inside, face
 
 
 def cage_self_hits(cage: DeviceMesh, which=None) -> np.ndarray:

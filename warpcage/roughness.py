@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from .geometry import unit_normals
-from .topology import directed_edges
+from .topology import paired_edges
 
 FOLD_DEGREES = 10.0  # an edge folds when its faces' normals differ by more than this, inwards
 MAX_EDGES = 8192  # the share is measured on this many edges at most, evenly spread over the vertices' order
@@ -40,7 +40,7 @@ def folded_fraction(V: np.ndarray, F: np.ndarray) -> float:
     F = np.asarray(F, dtype=np.int64)
     if len(F) == 0:
         return 0.0
-    f, g, a, b = _edge_pairs(F, len(V))
+    f, g, a, b = paired_edges(F, len(V))
     if len(a) == 0:
         return 0.0
     if len(a) > MAX_EDGES:  # a share: a sample of edges tells it (to about 0.005 at 8192)
@@ -54,22 +54,3 @@ def folded_fraction(V: np.ndarray, F: np.ndarray) -> float:
     total = length.sum()
     return float(length[apart & inwards].sum() / total) if total > 0 else 0.0
 
-
-def _edge_pairs(F: np.ndarray, num_vertices: int):
-    """The edges held by exactly two faces, once each way: per edge the face ``f`` that holds it as
-    ``(a, b)`` with ``a < b``, the face ``g`` that holds ``(b, a)``, and ``a``, ``b``. One sort of
-    the undirected edges' keys: their runs of two are the pairs."""
-    edges = directed_edges(F)
-    low, high = np.minimum(edges[:, 0], edges[:, 1]), np.maximum(edges[:, 0], edges[:, 1])
-    keys = low * int(num_vertices) + high
-    order = np.argsort(keys)  # which of a pair comes first does not matter: they are put in order below
-    keys = keys[order]
-    starts = np.flatnonzero(np.concatenate([[True], keys[1:] != keys[:-1]]))
-    runs = np.diff(np.concatenate([starts, [len(keys)]]))
-    first, second = order[starts[runs == 2]], order[starts[runs == 2] + 1]
-    opposite = edges[first, 0] == edges[second, 1]
-    first, second = first[opposite], second[opposite]
-    forward = edges[first, 0] < edges[first, 1]
-    first, second = np.where(forward, first, second), np.where(forward, second, first)
-    m = len(F)
-    return first % m, second % m, edges[first, 0], edges[first, 1]

@@ -46,6 +46,26 @@ def pair_keys(pairs: np.ndarray) -> tuple[np.ndarray, int]:
     return pairs[:, 0].astype(np.int64) * base + pairs[:, 1], base
 
 
+def paired_edges(F: np.ndarray, num_vertices: int) -> tuple[np.ndarray, ...]:
+    """The edges that exactly two faces hold, once each way: per edge the face ``f`` holding it as
+    ``(a, b)`` with ``a < b``, the face ``g`` holding ``(b, a)``, and ``a``, ``b`` (four ``(k,)``
+    int arrays). One sort of the undirected edges' keys, whose runs of two are the pairs (for every
+    edge of a mesh, cheaper than a :class:`HalfEdges` lookup of each twin)."""
+    edges = directed_edges(F)
+    keys = np.minimum(edges[:, 0], edges[:, 1]) * int(num_vertices) + np.maximum(edges[:, 0], edges[:, 1])
+    order = np.argsort(keys)  # which of a pair comes first does not matter: they are put in order below
+    keys = keys[order]
+    starts = np.flatnonzero(np.concatenate([[True], keys[1:] != keys[:-1]]))
+    runs = np.diff(np.concatenate([starts, [len(keys)]]))
+    first, second = order[starts[runs == 2]], order[starts[runs == 2] + 1]
+    opposite = edges[first, 0] == edges[second, 1]
+    first, second = first[opposite], second[opposite]
+    forward = edges[first, 0] < edges[first, 1]
+    first, second = np.where(forward, first, second), np.where(forward, second, first)
+    m = len(F)
+    return first % m, second % m, edges[first, 0], edges[first, 1]
+
+
 def edge_counts(F: np.ndarray, directed: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Distinct edges ``(k, 2)`` of the faces and how many faces hold each; undirected edges
     have the smaller index first."""
