@@ -87,9 +87,42 @@ def test_kernels_import_only_kernels():
             assert all(u.startswith("warpcage.kernels") for u in _uses(name)), (name, _uses(name))
 
 
-@pytest.mark.parametrize("name", ["geometry", "topology", "transfers", "launch", "audit"])
+@pytest.mark.parametrize("name", ["geometry", "topology", "transfers", "launch", "locks"])
 def test_bottom_modules_import_no_other_module(name):
     assert _uses(f"warpcage.{name}") == set()
+
+
+def test_the_audit_imports_only_the_locks():
+    assert _uses("warpcage.audit") == {"warpcage.locks"}
+
+
+# calls into dependencies that are not thread-safe, and the lock of warpcage.locks each must be under
+UNSAFE_CALLS = {"MeshSet": "PYMESHLAB", "simplify": "FAST_SIMPLIFICATION"}
+
+
+def _unlocked_calls(tree: ast.AST) -> list[tuple[str, int]]:
+    """``(name, line)`` of each call of :data:`UNSAFE_CALLS` not inside ``with LOCK:`` of its lock."""
+    found = []
+
+    def visit(node, held: frozenset):
+        if isinstance(node, ast.With):
+            held = held | {item.context_expr.id for item in node.items if isinstance(item.context_expr, ast.Name)}
+        if isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute) and node.func.attr in UNSAFE_CALLS:
+            if UNSAFE_CALLS[node.func.attr] not in held:
+                found.append((node.func.attr, node.lineno))
+        for child in ast.iter_child_nodes(node):
+            visit(child, held)
+
+    visit(tree, frozenset())
+    return found
+
+
+def test_every_call_into_pymeshlab_and_fast_simplification_holds_its_lock():
+    """``warpcage.locks``: two threads inside pymeshlab's filters crash the process. A MeshSet made
+    outside ``with PYMESHLAB:`` (and a collapse outside ``with FAST_SIMPLIFICATION:``) fails here."""
+    calls = {p.name: _unlocked_calls(ast.parse(p.read_text())) for p in FILES}
+    assert not {name: found for name, found in calls.items() if found}
+    assert _unlocked_calls(ast.parse("import pymeshlab\npymeshlab.MeshSet()")) == [("MeshSet", 2)]
 
 
 def test_only_tools_import_the_pipeline():

@@ -39,7 +39,12 @@ __all__ = ["generate_cage", "CageResult", "load_mesh", "save_mesh", "InputError"
 
 
 def __getattr__(name: str):
-    """Import a public name's submodule, or a submodule, when it is first looked up."""
+    """Import a public name's submodule, or a submodule, when it is first looked up (pymeshlab's
+    and Warp's libraries first, where it is safe to load them: ``warpcage.locks`` says why)."""
+    if name in _EXPORTS or not (name.startswith("__") or name in ("data", "cli")):
+        from .locks import native_libraries_first
+
+        native_libraries_first()
     if name in _EXPORTS:
         value = getattr(importlib.import_module(f".{_EXPORTS[name]}", __name__), name)
     elif not name.startswith("__"):

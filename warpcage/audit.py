@@ -20,6 +20,8 @@ from fractions import Fraction
 
 import numpy as np
 
+from .locks import PYMESHLAB  # a lock, not a check: the audit still shares no code with verify.py
+
 NUMPY_WINDING_BUDGET = 40_000_000  # point-triangle pairs; above it a fixed sample of vertices is used
 WINDING_SAMPLE = 4000
 
@@ -42,10 +44,13 @@ def numpy_winding_numbers(points: np.ndarray, V: np.ndarray, F: np.ndarray, chun
 def _selected_self_intersections(V: np.ndarray, F: np.ndarray) -> np.ndarray:
     import pymeshlab
 
-    ms = pymeshlab.MeshSet()
-    ms.add_mesh(pymeshlab.Mesh(vertex_matrix=np.asarray(V, np.float64), face_matrix=np.asarray(F, np.int32)))
-    ms.compute_selection_by_self_intersections_per_face()
-    return np.asarray(ms.current_mesh().face_selection_array(), dtype=bool)
+    with PYMESHLAB:  # not thread-safe (warpcage.locks)
+        ms = pymeshlab.MeshSet()
+        ms.add_mesh(pymeshlab.Mesh(vertex_matrix=np.asarray(V, np.float64), face_matrix=np.asarray(F, np.int32)))
+        ms.compute_selection_by_self_intersections_per_face()
+        selected = np.asarray(ms.current_mesh().face_selection_array(), dtype=bool)
+        del ms
+    return selected
 
 
 def _confirmed(flags: np.ndarray, V: np.ndarray, F: np.ndarray, cage_faces: int) -> np.ndarray:

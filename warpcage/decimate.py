@@ -16,6 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from .geometry import unit_frame
+from .locks import FAST_SIMPLIFICATION, PYMESHLAB
 from .mesh import InputError
 from .topology import edge_counts, is_closed_manifold, is_closed_oriented, unique_edges, vertex_fan_count
 
@@ -87,26 +88,28 @@ def decimate(V: np.ndarray, F: np.ndarray, target_face_count: int, shapely: bool
     centre, scale = unit_frame(V)
     if not centre.any() and abs(scale - 1.0) <= 1e-12:  # already in the unit frame (the pipeline's): kept
         centre, scale = np.zeros(3), 1.0  # as it is, not rescaled by a rounding of 1
-    ms = pymeshlab.MeshSet()
-    ms.add_mesh(pymeshlab.Mesh(vertex_matrix=(V - centre) / scale, face_matrix=np.asarray(F, dtype=np.int32)))
-    ms.meshing_decimation_quadric_edge_collapse(
-        targetfacenum=int(target_face_count),
-        targetperc=0.0,
-        qualitythr=0.6 if shapely else 0.3,
-        preserveboundary=False,
-        boundaryweight=1.0,
-        preservenormal=True,
-        preservetopology=True,
-        optimalplacement=True,
-        planarquadric=bool(shapely),
-        planarweight=0.001,
-        qualityweight=False,
-        autoclean=True,
-        selected=False,
-    )
-    out = ms.current_mesh()
-    return (np.asarray(out.vertex_matrix(), dtype=np.float64) * scale + centre,
-            np.asarray(out.face_matrix(), dtype=np.int64))
+    with PYMESHLAB:  # not thread-safe (warpcage.locks)
+        ms = pymeshlab.MeshSet()
+        ms.add_mesh(pymeshlab.Mesh(vertex_matrix=(V - centre) / scale, face_matrix=np.asarray(F, dtype=np.int32)))
+        ms.meshing_decimation_quadric_edge_collapse(
+            targetfacenum=int(target_face_count),
+            targetperc=0.0,
+            qualitythr=0.6 if shapely else 0.3,
+            preserveboundary=False,
+            boundaryweight=1.0,
+            preservenormal=True,
+            preservetopology=True,
+            optimalplacement=True,
+            planarquadric=bool(shapely),
+            planarweight=0.001,
+            qualityweight=False,
+            autoclean=True,
+            selected=False,
+        )
+        out = ms.current_mesh()
+        out_V, out_F = np.array(out.vertex_matrix(), dtype=np.float64), np.array(out.face_matrix(), dtype=np.int64)
+        del out, ms
+    return out_V * scale + centre, out_F
 
 
 def prereduced(V: np.ndarray, F: np.ndarray, target_face_count: int, around_pinches: bool = True,
@@ -214,8 +217,10 @@ def _collapse_with_frozen(fast_simplification, V: np.ndarray, F: np.ndarray, fro
     if goal >= len(rest):
         out_V, out_F = V[used], local.reshape(-1, 3).astype(np.int64)
     else:
-        out_V, out_F = fast_simplification.simplify(V[used], local.reshape(-1, 3).astype(np.int32), target_count=goal,
-                                                    agg=PREREDUCE_AGGRESSIVENESS, preserve_border=bool(frozen.any()))
+        with FAST_SIMPLIFICATION:
+            out_V, out_F = fast_simplification.simplify(V[used], local.reshape(-1, 3).astype(np.int32),
+                                                        target_count=goal, agg=PREREDUCE_AGGRESSIVENESS,
+                                                        preserve_border=bool(frozen.any()))
     out_V, out_F = np.asarray(out_V, dtype=np.float64), np.asarray(out_F, dtype=np.int64)
     if not frozen.any():
         return out_V, out_F
@@ -295,7 +300,8 @@ def _pinched_vertices(F: np.ndarray, num_vertices: int) -> np.ndarray:
 def _fast_collapse(fast_simplification, V: np.ndarray, F: np.ndarray, goal: int):
     """fast-simplification of ``(V, F)`` to ``goal`` faces as ``(V, F)`` (float64, int64), or None
     when the result is not a closed manifold."""
-    out_V, out_F = fast_simplification.simplify(V, F, target_count=goal, agg=PREREDUCE_AGGRESSIVENESS)
+    with FAST_SIMPLIFICATION:
+        out_V, out_F = fast_simplification.simplify(V, F, target_count=goal, agg=PREREDUCE_AGGRESSIVENESS)
     out_F = np.asarray(out_F, dtype=np.int64)
     if not is_closed_manifold(out_F, len(out_V)):
         return None

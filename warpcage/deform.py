@@ -34,7 +34,7 @@ import warp as wp
 
 from .binding_file import read_binding, save_binding
 from .cage_check import CageCheck, check_deformed_cage
-from .device import as_numpy_F, as_numpy_V, resolve_device, vec3d_array, vec3i_array
+from .device import as_numpy_F, as_numpy_V, resolve_device, use_device, vec3d_array, vec3i_array
 from .kernels import coordinates as kc
 from .geometry import bbox_diagonal, face_areas, signed_volume
 from .launch import launch_rows
@@ -126,7 +126,7 @@ class Binding:
         stored = read_binding(path, cage_V, cage_F)
         rest_V, rest_F = check_cage(stored.cage_V, stored.cage_F)
         device = resolve_device(device)
-        with wp.ScopedDevice(device):
+        with use_device(device):
             weights = wp.array(stored.weights, device=device)
             face_weights = None if stored.face_weights is None else wp.array(stored.face_weights, device=device)
             face_rest = (wp.array(green_rest_frames(rest_V, rest_F), dtype=wp.vec4d, device=device)
@@ -185,7 +185,7 @@ def bind(model_V, cage_V, cage_F, method: str = "mvc", *, device: str | None = N
     given_F = check_arrays(as_numpy_V(cage_V), as_numpy_F(cage_F))[1]
     cage_V, cage_F = check_cage(cage_V, cage_F)
     device = resolve_device(device)
-    with wp.ScopedDevice(device):
+    with use_device(device):
         weights, face_weights, status = coordinates(points, cage_V, cage_F, method, precision, chunk_size, device,
                                                     progress)
         tris = vec3i_array(cage_F, device)
@@ -222,7 +222,7 @@ def deform(binding: Binding, new_cage_V, out: wp.array | None = None, dtype=None
     A ``wp.array`` cage is never copied to the host: the call only enqueues the launch.
     """
     on_host = not isinstance(new_cage_V, wp.array)
-    with wp.ScopedDevice(binding.device):
+    with use_device(binding.device):
         cage = upload_cage(binding, new_cage_V) if on_host else _device_cage(binding, new_cage_V)
         out = _output(binding, out, dtype, wp.vec3d if on_host else cage.dtype)
         if binding.method == "green":

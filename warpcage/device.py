@@ -6,7 +6,7 @@ broad phase; both are made here, once per mesh state, from one upload of the pos
 the faces (or none, for ``wp.array`` input). Every copy goes through :mod:`warpcage.transfers`,
 which counts them. The device is explicit: a function given ``wp.array``s works on theirs, one
 given numpy on ``device`` (default the current one, which only the entry points set, with
-``wp.ScopedDevice``), and every ``wp.empty`` and ``wp.launch`` here names it. A mesh reaches
+:func:`use_device`), and every ``wp.empty`` and ``wp.launch`` here names it. A mesh reaches
 kernels as one argument, its :class:`~warpcage.kernels.meshes.MeshView` (``DeviceMesh.view``).
 """
 
@@ -16,6 +16,7 @@ import os
 import sys
 import tempfile
 import threading
+from contextlib import contextmanager
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -24,6 +25,7 @@ import warp as wp
 
 from .kernels.arrays import bounds, index_range, to_float32, to_float64
 from .kernels.meshes import MeshView
+from .locks import native_libraries_first
 from .mesh import InputError, numeric_array
 from .geometry import face_normals
 from .topology import HalfEdges
@@ -56,6 +58,7 @@ def init_warp() -> None:
     with _init_lock:
         if _initialized:
             return
+        native_libraries_first()
         if not _warp_started():
             _quiet_by_default()
         try:
@@ -139,6 +142,78 @@ def resolve_device(device=None) -> str:
         return str(wp.get_device(name))
     except (ValueError, RuntimeError):
         raise InputError(f"unknown or unavailable device '{device}' (available: {available})") from None
+
+
+class _Lease:
+    """Warp's current device as the entry points hold it: one per process, shared by threads.
+
+    ``wp.ScopedDevice`` saves the current device, sets its own and puts the saved one back on exit:
+    two threads whose scopes interleave can leave the wrong device current after both have
+    finished. Here the first thread to enter saves the caller's device and the last to leave puts it
+    back; other threads asking for the device it entered with share it, and a thread asking for
+    another waits until the others have left. A thread already inside may switch to another device
+    (a nested call), once it is alone; no other thread joins until it has switched back."""
+
+    def __init__(self):
+        self.changed = threading.Condition()
+        self.device = None  # Warp's current device while any thread is inside
+        self.base = None  # the device the first thread entered with: the one others may join
+        self.holders: dict[int, int] = {}  # thread id -> scopes it is inside
+        self.saved = None  # the current device before the first scope
+
+    def _may_enter(self, me: int, device) -> bool:
+        if not self.holders:
+            return True
+        if me in self.holders:
+            return device == self.device or len(self.holders) == 1
+        return device == self.device == self.base
+
+    def enter(self, device):
+        me = threading.get_ident()
+        with self.changed:
+            while not self._may_enter(me, device):
+                self.changed.wait()
+            previous = self.device
+            if previous is None:
+                self.saved, self.base = wp.get_device(), device
+            if device != previous:
+                wp.set_device(device)
+                self.device = device
+            self.holders[me] = self.holders.get(me, 0) + 1
+        return previous
+
+    def leave(self, previous):
+        me = threading.get_ident()
+        with self.changed:
+            self.holders[me] -= 1
+            if not self.holders[me]:
+                del self.holders[me]
+            if not self.holders:
+                wp.set_device(self.saved)
+                self.device = self.base = None
+            elif previous is not None and previous != self.device:  # the end of a nested switch
+                wp.set_device(previous)
+                self.device = previous
+            self.changed.notify_all()
+
+
+_lease = _Lease()
+
+
+@contextmanager
+def use_device(device):
+    """``with use_device("cuda:0"):`` makes ``device`` Warp's current device, as ``wp.ScopedDevice``
+    does, but safely from several threads at once (:class:`_Lease`); the entry points use it."""
+    device = wp.get_device(device)
+    previous = _lease.enter(device)
+    try:
+        if device.is_cuda:  # the device's context current on this thread (per thread in CUDA)
+            with device.context_guard:
+                yield device
+        else:
+            yield device
+    finally:
+        _lease.leave(previous)
 
 
 def as_numpy_V(V) -> np.ndarray:

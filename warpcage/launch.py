@@ -13,6 +13,7 @@ triangle-against-model tests, whose every row is a BVH traversal with exact tria
 from __future__ import annotations
 
 import os
+import threading
 from concurrent.futures import ThreadPoolExecutor
 
 import warp as wp
@@ -82,6 +83,7 @@ def launch_rows(kernel, dim: int, inputs: list, outputs: list, rows: tuple[str, 
 
 
 _POOL: tuple[int, int, ThreadPoolExecutor] | None = None  # (process id, threads, pool)
+_POOL_LOCK = threading.Lock()  # several threads may launch at once (warpcage.locks)
 
 
 def _pool() -> ThreadPoolExecutor:
@@ -90,6 +92,8 @@ def _pool() -> ThreadPoolExecutor:
     worker process inherits no threads) or when ``cpu_threads`` changes."""
     global _POOL
     threads = cpu_threads()
-    if _POOL is None or _POOL[0] != os.getpid() or _POOL[1] != threads:
-        _POOL = (os.getpid(), threads, ThreadPoolExecutor(max(threads - 1, 1), thread_name_prefix="warpcage-launch"))
-    return _POOL[2]
+    with _POOL_LOCK:
+        if _POOL is None or _POOL[0] != os.getpid() or _POOL[1] != threads:
+            pool = ThreadPoolExecutor(max(threads - 1, 1), thread_name_prefix="warpcage-launch")
+            _POOL = (os.getpid(), threads, pool)
+        return _POOL[2]

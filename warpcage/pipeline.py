@@ -14,7 +14,7 @@ import numpy as np
 import warp as wp
 
 from .deadline import spent, time_stop, unverified
-from .device import as_numpy_F, as_numpy_V, device_mesh, vec3d_array, vec3i_array
+from .device import as_numpy_F, as_numpy_V, device_mesh, use_device, vec3d_array, vec3i_array
 from .flips import remove_slivers
 from .geometry import bbox_diagonal, smallest_angles, unit_frame
 from .kernels.quality import MIN_ANGLE_DEGREES
@@ -175,7 +175,7 @@ def generate_cage(
     with watch.stage("load"):
         m = _load(V, F, given_options)
     o = m.options
-    with wp.ScopedDevice(o.device):
+    with use_device(o.device):
         with watch.stage("bvh"):
             model = device_mesh(m.V if m.points is None else m.points, m.F if m.tris is None else m.tris, winding=True)
             model.signed = m.cleanup.closed  # an open model has no inside: only its distance counts

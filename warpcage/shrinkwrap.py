@@ -15,6 +15,7 @@ import numpy as np
 
 from .device import DeviceMesh
 from .geometry import bbox_diagonal, total_area, unit_frame, vertex_normals
+from .locks import PYMESHLAB
 from .mesh import InputError
 from .queries import faces_hitting
 from .tighten import pull_in
@@ -36,11 +37,13 @@ def convex_hull(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     import pymeshlab
 
     def hull_of(P):
-        ms = pymeshlab.MeshSet()
-        ms.add_mesh(pymeshlab.Mesh(vertex_matrix=np.ascontiguousarray(P, dtype=np.float64)))
-        ms.generate_convex_hull()
-        out = ms.current_mesh()
-        hull_V, hull_F = np.asarray(out.vertex_matrix()), np.asarray(out.face_matrix(), dtype=np.int64)
+        with PYMESHLAB:  # not thread-safe (warpcage.locks)
+            ms = pymeshlab.MeshSet()
+            ms.add_mesh(pymeshlab.Mesh(vertex_matrix=np.ascontiguousarray(P, dtype=np.float64)))
+            ms.generate_convex_hull()
+            out = ms.current_mesh()
+            hull_V, hull_F = np.array(out.vertex_matrix()), np.array(out.face_matrix(), dtype=np.int64)
+            del out, ms
         used, hull_F = np.unique(hull_F, return_inverse=True)  # qhull's output keeps every input point
         return hull_V[used], hull_F.reshape(-1, 3)
 
@@ -82,16 +85,18 @@ def hull_cage(V: np.ndarray, F: np.ndarray, target_vertices: int) -> tuple[np.nd
     # a closed mesh of n vertices has about 2n faces; equilateral faces of side L have area L^2 sqrt(3)/4
     edge = np.sqrt(4.0 * area / (2.0 * max(target_vertices, 4) * np.sqrt(3.0)))
     for factor in (1.0, 0.95, 1.05, 0.9):
-        ms = pymeshlab.MeshSet()
-        ms.add_mesh(pymeshlab.Mesh(vertex_matrix=hV, face_matrix=np.asarray(hF, dtype=np.int32)))
         length = edge * factor
-        ms.meshing_isotropic_explicit_remeshing(
-            iterations=8, adaptive=False, selectedonly=False, targetlen=pymeshlab.PureValue(length), featuredeg=30.0,
-            checksurfdist=True, maxsurfdist=pymeshlab.PureValue(length / 4), splitflag=True, collapseflag=True,
-            swapflag=True, smoothflag=True, reprojectflag=True,
-        )
-        out = ms.current_mesh()
-        rV, rF = np.asarray(out.vertex_matrix(), dtype=np.float64), np.asarray(out.face_matrix(), dtype=np.int64)
+        with PYMESHLAB:  # not thread-safe (warpcage.locks)
+            ms = pymeshlab.MeshSet()
+            ms.add_mesh(pymeshlab.Mesh(vertex_matrix=hV, face_matrix=np.asarray(hF, dtype=np.int32)))
+            ms.meshing_isotropic_explicit_remeshing(
+                iterations=8, adaptive=False, selectedonly=False, targetlen=pymeshlab.PureValue(length),
+                featuredeg=30.0, checksurfdist=True, maxsurfdist=pymeshlab.PureValue(length / 4), splitflag=True,
+                collapseflag=True, swapflag=True, smoothflag=True, reprojectflag=True,
+            )
+            out = ms.current_mesh()
+            rV, rF = np.array(out.vertex_matrix(), dtype=np.float64), np.array(out.face_matrix(), dtype=np.int64)
+            del out, ms
         if is_closed_manifold(rF, len(rV)):
             return rV * scale + centre, rF
     return hV * scale + centre, hF

@@ -9,6 +9,7 @@ build a sort of the whole mesh; the counts let a stage report how many it made
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -38,12 +39,20 @@ class Counts:
         return dict(self.__dict__)
 
 
-_counts = Counts()
+_local = threading.local()  # the counts of each thread: a run's stages all run on the thread that
+# called generate_cage, so runs on other threads at the same time do not add to its records
+
+
+def _mine() -> Counts:
+    """The calling thread's counts."""
+    if not hasattr(_local, "counts"):
+        _local.counts = Counts()
+    return _local.counts
 
 
 def counts() -> Counts:
-    """A copy of the counts so far (subtract two with :meth:`Counts.minus`)."""
-    return Counts(**_counts.__dict__)
+    """A copy of the calling thread's counts so far (subtract two with :meth:`Counts.minus`)."""
+    return Counts(**_mine().__dict__)
 
 
 def upload(values, dtype, device=None) -> wp.array:
@@ -51,8 +60,8 @@ def upload(values, dtype, device=None) -> wp.array:
     the current one)."""
     scalar, components = _LAYOUT[dtype]
     host = np.ascontiguousarray(values, dtype=scalar).reshape((-1, components) if components > 1 else (-1,))
-    _counts.uploads += 1
-    _counts.uploaded_bytes += host.nbytes
+    _mine().uploads += 1
+    _mine().uploaded_bytes += host.nbytes
     return wp.array(host, dtype=dtype, device=wp.get_device(device))
 
 
@@ -93,21 +102,21 @@ def _views(whole: wp.array, sizes: list[int], dtypes: list) -> list[wp.array]:
 def download(array: wp.array) -> np.ndarray:
     """The contents of ``array`` as numpy (vectors as rows)."""
     host = array.numpy()
-    _counts.downloads += 1
-    _counts.downloaded_bytes += host.nbytes
+    _mine().downloads += 1
+    _mine().downloaded_bytes += host.nbytes
     return host
 
 
 def build_mesh(points: wp.array, indices: wp.array, winding: bool = False) -> wp.Mesh:
     """A ``wp.Mesh`` (BVH) over float32 ``points`` and flat int32 ``indices`` already on the device
     (the mesh lives on theirs)."""
-    _counts.bvh_builds += 1
+    _mine().bvh_builds += 1
     return wp.Mesh(points=points, indices=indices, support_winding_number=winding)
 
 
 def refit_mesh(mesh: wp.Mesh) -> None:
     """Refit ``mesh``'s BVH after its points changed in place (same triangles)."""
-    _counts.bvh_refits += 1
+    _mine().bvh_refits += 1
     mesh.refit()
 
 

@@ -23,13 +23,11 @@ def verify_files(model_path: str | os.PathLike, cage_path: str | os.PathLike,
     ValueError
         An unknown or unavailable device.
     """
-    import warp as wp
-
-    from .device import device_mesh, resolve_device
+    from .device import device_mesh, resolve_device, use_device
     from .verify import verify_cage
 
     model_V, model_F, _ = clean_mesh(*load_mesh(model_path))
     cage_V, cage_F = check_arrays(*load_mesh(cage_path))
-    with wp.ScopedDevice(resolve_device(device)):
+    with use_device(resolve_device(device)):
         model = device_mesh(model_V, model_F, winding=True)
         return verify_cage(cage_V, cage_F, model_V, model_F, model)
