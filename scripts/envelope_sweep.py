@@ -12,7 +12,13 @@ Usage::
 
     python scripts/envelope_sweep.py models [--out docs/benchmarks/envelope] [--models a,b]
     python scripts/envelope_sweep.py sweep [--out docs/benchmarks/envelope] [--no-peer]
+        [--nested-cages] [--variants holes,noise] [--peer-timeout S]
     python scripts/envelope_sweep.py large [--out docs/benchmarks/envelope] [--no-peer]
+
+``--nested-cages`` adds Nested Cages (Sacht et al. 2015, pip ``nested-cages``) as a second peer at the
+same face budget, each call in a subprocess under ``--peer-timeout`` (it crashes or hangs on some
+inputs: that is its result), and the summary's ``tightness`` compares the three: warpcage's max
+model-to-cage distance against Nested Cages' on the inputs it cages, and against lazy_cage's.
 
 ``large``: models of 24k-80k faces with thin parts and overlaps at 10000 cage faces, warpcage's
 best of three warm runs beside one lazy_cage run.
@@ -22,7 +28,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -88,20 +96,23 @@ def run_sweep(args) -> dict:
 
     warp_run = make_runner("warpcage-cpu")
     peer = None if args.no_peer else make_runner("lazy_cage")
+    nested = _nested_cages_runner(args.peer_timeout) if args.nested_cages else None
     names = [m["name"] for m in json.loads((MODELS / "manifest.json").read_text()) if m["faces"] <= args.max_faces]
+    variants = VARIANTS if args.variants is None else {k: VARIANTS[k] for k in args.variants.split(",") if k}
     rows = []
 
     def cases():
         for name, V, F in _cases_of_models(names):
             yield name, V, F
-            for variant, make in VARIANTS.items():
+            for variant, make in variants.items():
                 yield f"{name}/{variant}", *make(V, F)
-        yield from _sample_meshes()
+        if args.samples:
+            yield from _sample_meshes()
 
     for name, V, F in cases():
         faces = int(min(1000, 0.4 * len(F)))
         row = {"model": name, "faces": len(F), "cage_faces": faces}
-        for method, run in (("warpcage", warp_run), ("lazy_cage", peer)):
+        for method, run in (("warpcage", warp_run), ("lazy_cage", peer), ("nested_cages", nested)):
             if run is None:
                 continue
             tic = time.perf_counter()
@@ -120,7 +131,7 @@ def run_sweep(args) -> dict:
                                "error": f"{type(exc).__name__}: {str(exc)[:120]}"}
         rows.append(row)
         print(json.dumps(row), flush=True)
-    return {"rows": rows, "summary": summarize_sweep(rows)}
+    return {"rows": rows, "summary": summarize_sweep(rows), "tightness": summarize_tightness(rows)}
 
 
 LARGE_CASES = [("hook", "overlap"), ("beetle", None), ("hand_smpl", "overlap"), ("camelhead", "overlap"),
@@ -163,6 +174,52 @@ def run_large(args) -> dict:
         rows.append(row)
         print(json.dumps(row), flush=True)
     return {"rows": rows, "summary": summarize_sweep(rows)}
+
+
+def _nested_cages_runner(timeout: float):
+    """Nested Cages at one level, in a subprocess of its own under ``timeout`` seconds: ``run(V, F,
+    faces) -> (V, F, {})``, raising where it crashes, hangs or fails."""
+
+    code = ("import sys, numpy as np, nested_cages\n"
+            "d = np.load(sys.argv[1])\n"
+            "levels = nested_cages.nested_cages(np.asfortranarray(d['V'], dtype=np.float64),\n"
+            "    np.asfortranarray(d['F'], dtype=np.int32), num_faces=[int(d['faces'])])\n"
+            "np.savez(sys.argv[2], V=np.asarray(levels[0][0]), F=np.asarray(levels[0][1]))\n")
+
+    def run(V, F, faces):
+        with tempfile.TemporaryDirectory() as folder:
+            given, made = Path(folder) / "in.npz", Path(folder) / "out.npz"
+            np.savez(given, V=V, F=F, faces=faces)
+            try:
+                done = subprocess.run([sys.executable, "-c", code, str(given), str(made)], capture_output=True,
+                                      text=True, timeout=timeout)
+            except subprocess.TimeoutExpired:
+                raise TimeoutError(f"no cage within {timeout:g} s") from None
+            if done.returncode != 0 or not made.exists():
+                tail = (done.stderr.strip().splitlines() or [f"exit code {done.returncode}"])[-1]
+                raise RuntimeError(tail[:200])
+            out = np.load(made)
+            return out["V"], out["F"], {}
+
+    return run
+
+
+def summarize_tightness(rows) -> dict:
+    """warpcage's max model-to-cage distance against Nested Cages' (on the inputs it cages: valid by
+    the audit) and lazy_cage's, all valid cages of the same inputs and face budgets."""
+    ours = {r["model"]: r["warpcage"] for r in rows if r["warpcage"].get("valid")}
+    out = {"warpcage_median_max": float(np.median([o["max"] for o in ours.values()])) if ours else None}
+    for peer in ("nested_cages", "lazy_cage"):
+        pairs = [(ours[r["model"]]["max"], r[peer]["max"]) for r in rows
+                 if r["model"] in ours and r.get(peer, {}).get("valid")]
+        tried = sum(peer in r for r in rows)
+        if not tried:
+            continue
+        out[peer] = {"tried": tried, "valid": len(pairs),
+                     "median_max": float(np.median([p for _, p in pairs])) if pairs else None,
+                     "warpcage_median_max_on_these": float(np.median([w for w, _ in pairs])) if pairs else None,
+                     "warpcage_at_or_below": int(sum(w <= p for w, p in pairs))}
+    return out
 
 
 def summarize_sweep(rows) -> dict:
@@ -248,17 +305,20 @@ def write(out: Path, kind: str, payload: dict) -> None:
                          f"{r['model_to_cage_mean']:.4f} | {r['min_angle']:.1f} | {r['seconds']:.2f} |")
     else:
         s = payload["summary"]
-        lines += ["```", json.dumps(s, indent=1), "```", "",
+        lines += ["```", json.dumps({**s, **({"tightness": payload["tightness"]} if "tightness" in payload else {})},
+                                    indent=1), "```", "",
                   "| model | faces | cage faces | warpcage strategy | valid | max | exposed | s | lazy_cage valid "
-                  "| max | s |",
-                  "|---|---|---|---|---|---|---|---|---|---|---|"]
+                  "| max | s | nested_cages valid | max | s |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for r in payload["rows"]:
-            w, p = r["warpcage"], r.get("lazy_cage", {})
+            w, p, n = r["warpcage"], r.get("lazy_cage", {}), r.get("nested_cages", {})
             lines.append(f"| {r['model']} | {r['faces']} | {r['cage_faces']} | {w.get('strategy', '-')} | "
                          f"{w['valid']} | "
                          f"{w.get('max') or float('nan'):.4f} | {w.get('max_exposed') or float('nan'):.4f} | "
                          f"{w['seconds']:.2f} | {p.get('valid', '-')} | "
-                         f"{p.get('max') or float('nan'):.4f} | {p.get('seconds', float('nan')):.2f} |")
+                         f"{p.get('max') or float('nan'):.4f} | {p.get('seconds', float('nan')):.2f} | "
+                         f"{n.get('valid', '-')} | {n.get('max') or float('nan'):.4f} | "
+                         f"{n.get('seconds', float('nan')):.2f} |")
     (out / f"{kind}.md").write_text("\n".join(lines) + "\n")
 
 
@@ -269,6 +329,10 @@ def main() -> int:
     parser.add_argument("--models", default=None, help="comma-separated names (models run)")
     parser.add_argument("--no-peer", action="store_true", help="skip lazy_cage (sweep run)")
     parser.add_argument("--max-faces", type=int, default=60_000, help="largest shared model in the sweep")
+    parser.add_argument("--nested-cages", action="store_true", help="Nested Cages as a second peer (sweep run)")
+    parser.add_argument("--peer-timeout", type=float, default=300.0, help="seconds per Nested Cages call")
+    parser.add_argument("--variants", default=None, help="comma-separated variants of the sweep (default: all)")
+    parser.add_argument("--no-samples", dest="samples", action="store_false", help="leave out pymeshlab's samples")
     args = parser.parse_args()
     import warp as wp
 

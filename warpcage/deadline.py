@@ -37,5 +37,5 @@ def unverified(V: np.ndarray, F: np.ndarray, model_V: np.ndarray) -> Verificatio
     details = {"intersecting_faces": none, "self_intersecting_faces": none, "outside_vertices": none,
                "winding_method": "not counted: time limit reached"}
     distances = {key: None for key in ("model_to_cage_max", "model_to_cage_mean", "cage_to_model_max",
-                                       "cage_to_model_mean", "cage_volume_ratio")}
+                                       "cage_to_model_mean", "min_clearance", "cage_volume_ratio")}
     return Verification(False, counts, distances, {}, details)

@@ -39,7 +39,8 @@ SPLIT_MARGIN = 0.2  # the split point's barycentric coordinates are at least thi
 SPLIT_MIN_ANGLE = 2.0 * MIN_ANGLE_DEGREES  # a split whose faces have a smaller angle is not made
 
 
-def deepen_envelope(V, F, model: DeviceMesh, model_V: np.ndarray, distance: float):
+def deepen_envelope(V, F, model: DeviceMesh, model_V: np.ndarray, distance: float, touch: float | None = None,
+                    max_faces: int | None = None):
     """Split the faces of a valid envelope cage over the model's concavities and pull the new
     vertices in; the cage stays valid.
 
@@ -50,6 +51,8 @@ def deepen_envelope(V, F, model: DeviceMesh, model_V: np.ndarray, distance: floa
     model : DeviceMesh of the model
     model_V : (k, 3) float array, the model's vertices (``model.points`` on the host)
     distance : float, the paper's offset distance (as :func:`warpcage.tighten.tighten_envelope`)
+    touch : float, optional; no new vertex goes nearer the model than this (the clearance asked for)
+    max_faces : int, optional; no split is made that would take the cage past this many faces
 
     Returns
     -------
@@ -72,10 +75,13 @@ def deepen_envelope(V, F, model: DeviceMesh, model_V: np.ndarray, distance: floa
         far = far[np.linalg.norm(model_V[far] - nearest[far], axis=1) > DEEPEN_FAR * distance]
         far = far[_way_out_clear(model, model_V[far], nearest[far], aim)]
         record["far"].append(int(len(far)))
-        picks = _picks(cF, face, model_V, nearest, far, max(1, int(DEEPEN_SHARE * len(cF))))
+        limit = max(1, int(DEEPEN_SHARE * len(cF)))
+        if max_faces is not None:
+            limit = min(limit, (max_faces - len(cF)) // 2)  # two faces more per split
+        picks = _picks(cF, face, model_V, nearest, far, limit) if limit > 0 else far[:0]
         if len(picks) == 0:
             break
-        cV, cF, kept = _split_and_pull(cage, model, model_V, picks, face, nearest, aim)
+        cV, cF, kept = _split_and_pull(cage, model, model_V, picks, face, nearest, aim, touch)
         record["splits"].append(int(len(picks)))
         record["kept"] += kept
         if kept == 0:  # the cage is as it was
@@ -123,7 +129,7 @@ def _picks(cF: np.ndarray, face: np.ndarray, model_V, nearest, far: np.ndarray, 
     return np.asarray(picks, dtype=np.int64)
 
 
-def _split_and_pull(cage, model: DeviceMesh, model_V, picks, face, nearest, aim: float):
+def _split_and_pull(cage, model: DeviceMesh, model_V, picks, face, nearest, aim: float, touch: float | None):
     """Split the picks' faces, move the new vertices in, and take back the splits that did not
     move. Returns ``(V, F, kept)``."""
     cV, cF = cage.V, cage.F
@@ -148,7 +154,8 @@ def _split_and_pull(cage, model: DeviceMesh, model_V, picks, face, nearest, aim:
     movable, targets = new[shaped], targets[shaped]
     csr = vertex_face_csr(F2, len(V2))
     offsets, star = stars_of(*csr, movable)
-    furthest = furthest_clear_steps(trial, model, movable, offsets, star, targets, DEEPEN_STEPS, bbox_diagonal(V2))
+    furthest = furthest_clear_steps(trial, model, movable, offsets, star, targets, DEEPEN_STEPS, bbox_diagonal(V2),
+                                    touch)
     go = furthest > 0
     start = V2[movable]
     position = start + (targets - start) * (furthest / DEEPEN_STEPS)[:, None]

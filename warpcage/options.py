@@ -202,6 +202,20 @@ def _distance(name: str, value) -> Distance | None:
     return Distance(float(number), percent)
 
 
+#: The largest clearance, as a share of the model's bounding-box diagonal.
+MAX_CLEARANCE = 0.2
+
+
+def _clearance(name: str, value) -> Distance | None:
+    """A check: None, or a length as ``max_distance`` takes it, at most ``MAX_CLEARANCE`` of the
+    diagonal where it is a percentage (a length in model units is measured against the model when it
+    is loaded: :meth:`Distance.fraction`)."""
+    length = _distance(name, value)
+    if length is not None and length.percent and length.value > 100.0 * MAX_CLEARANCE:
+        raise _error(f"{name} must be at most {100.0 * MAX_CLEARANCE:g}% of the bounding-box diagonal; got {length}")
+    return length
+
+
 def _flag(name: str, value) -> bool:
     import numpy as np
 
@@ -292,6 +306,10 @@ OPTIONS: tuple[Option, ...] = (
            help="the coarsest cage (fewest faces, to within 10%%) whose largest distance from the model is at most "
                 "X: a number in model units, or a percentage of the bounding-box diagonal such as 2%%; a size given "
                 "too is the search's first guess"),
+    Option("clearance", None, _clearance, flag="--clearance", metavar="X",
+           help="the least distance the cage keeps from the model (a collision margin): a number in model units, or "
+                "a percentage of the bounding-box diagonal such as 0.5%%; default: none, the cage is shrunk onto the "
+                "model as far as its size allows"),
 )
 
 #: Each option by name.
@@ -324,6 +342,7 @@ class CageOptions:
     tighten: bool
     progress: object
     max_distance: Distance | None
+    clearance: Distance | None
 
     @property
     def target_vertices(self) -> int | None:
@@ -338,6 +357,7 @@ class CageOptions:
         out = {option.name: getattr(self, option.name) for option in OPTIONS if option.report}
         out["vertices"] = self.target_vertices
         out["weights"] = list(self.weights)
+        out["clearance"] = None if self.clearance is None else str(self.clearance)
         return out
 
 

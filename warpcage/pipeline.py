@@ -19,9 +19,9 @@ from .flips import remove_slivers
 from .geometry import bbox_diagonal, smallest_angles, unit_frame
 from .kernels.quality import MIN_ANGLE_DEGREES
 from .device_cleanup import clean_device_mesh, device_arrays, to_unit_frame
-from .mesh import check_arrays, clean_mesh, closed_cage, mesh_arrays
+from .mesh import InputError, check_arrays, clean_mesh, closed_cage, mesh_arrays
 from .offset import offset_cage, shorten_offsets, untangle
-from .options import DEFAULTS, OPTIONS, CageOptions, check_options
+from .options import DEFAULTS, MAX_CLEARANCE, OPTIONS, CageOptions, check_options
 from .queries import faces_hitting
 from .report import Report, peak_memory
 from .resolve import ResolveOptions, Stop, StopKind, resolve_intersections
@@ -35,6 +35,7 @@ from .starts import (PREVIEW_CROSSING, PREVIEW_FACES, ROUGH_FOLDS, THIN_AREA, TH
 from .thickness import thin_fraction
 from .tighten import tighten_envelope, tighten_outliers
 from .deepen import deepen_envelope
+from .hug import FACE_SLACK, hug_cage
 from .transfers import download
 from .verify import model_facts, verify_cage
 
@@ -107,6 +108,7 @@ def generate_cage(
     tighten: bool = DEFAULTS["tighten"],
     progress=DEFAULTS["progress"],
     max_distance=DEFAULTS["max_distance"],
+    clearance=DEFAULTS["clearance"],
 ) -> CageResult:
     """Build a cage around the triangle mesh ``(V, F)``.
 
@@ -142,14 +144,20 @@ def generate_cage(
         Try the next start of the plan when one gives no valid cage; off tries only the first.
     tighten : bool
         After step 3, pull in the vertices that stand more than three times the cage's median
-        clearance away from the model, to that clearance (each move checked). Off gives the
-        paper's cage as step 3 left it.
+        clearance away from the model, to that clearance, and then shrink the whole cage onto the
+        model as far as its size allows (step 5, :mod:`warpcage.hug`; each move checked). Off gives
+        the paper's cage as step 3 left it.
     progress : callable(str), optional
         Told one line per stage and per iteration of step 3.
     max_distance : float or str, optional
         The coarsest cage whose largest distance from the model is at most this: a number in model
         units, or a percentage of the bounding-box diagonal (``"2%"``); a size given too is the
         first guess of the search. A :class:`warpcage.bound.BoundResult` is returned.
+    clearance : float or str, optional
+        The least distance the cage keeps from the model, a collision margin: a number in model
+        units, or a percentage of the diagonal (``"0.5%"``), at most 20% of it. Step 5 keeps every
+        vertex it moves at least this far from the model; the report's ``distances`` give the
+        distance reached (``min_clearance``), which a cage whose steps 2-3 came nearer falls short of.
 
     Returns
     -------
@@ -162,7 +170,7 @@ def generate_cage(
     """
     given_options = dict(zip((option.name for option in OPTIONS), (
         vertices, faces, weights, strategy, max_steps, max_iterations, max_growth, time_limit, device, initial_cage,
-        offset, fallback, tighten, progress, max_distance), strict=True))  # the declaration's order
+        offset, fallback, tighten, progress, max_distance, clearance), strict=True))  # the declaration's order
     if max_distance is not None:  # several runs of this function: the search of a size
         from .bound import cage_within
 
@@ -182,7 +190,7 @@ def generate_cage(
             facts = model_facts(m.V, m.F, closed=m.cleanup.closed, volume=m.cleanup.volume)
             m.report.input["components"] = facts.components
             wp.synchronize_device(o.device)  # CUDA builds the BVH asynchronously: charge it to this stage
-        run = Run(m.V, m.F, model, facts, m.given, o, watch, progress or (lambda message: None))
+        run = Run(m.V, m.F, model, facts, m.given, o, watch, progress or (lambda message: None), clearance=m.clearance)
         starts = ["given"] if m.given is not None else _plan(run, m.cleanup, m.report)
         kept = _try_starts(run, starts if o.fallback else starts[:1], m.report)
         kept.V = np.asarray(kept.V, dtype=np.float64) * m.scale + m.centre
@@ -213,6 +221,7 @@ class Loaded:
     centre: np.ndarray
     scale: float
     device_input: bool
+    clearance: float | None  # the clearance asked for, in the unit frame
 
 
 def _load(V, F, given_options: dict) -> Loaded:
@@ -228,13 +237,17 @@ def _load(V, F, given_options: dict) -> Loaded:
     report.input = {"vertices": len(model_V), "faces": len(model_F), "bbox_diagonal": bbox_diagonal(model_V),
                     **cleanup.as_dict()}
     centre, scale = unit_frame(model_V)
+    if o.clearance is not None and not o.clearance.percent and o.clearance.value > MAX_CLEARANCE * scale:
+        raise InputError(f"clearance must be at most {100 * MAX_CLEARANCE:g}% of the bounding-box diagonal "
+                         f"({MAX_CLEARANCE * scale:.6g} for this model); got {o.clearance}")
     if points is not None:  # cleaned on the device: its unit-frame copy made there, bit for bit the same
         points = to_unit_frame(points, centre, scale)
     cleanup.volume, cleanup.area = cleanup.volume / scale ** 3, cleanup.area / scale ** 2
     if given is not None:
         given = ((given[0] - centre) / scale, given[1])
+    clearance = None if o.clearance is None else o.clearance.fraction(scale)
     return Loaded(o, report, (model_V - centre) / scale, model_F, points, tris, cleanup, given, model_V, centre,
-                  scale, isinstance(V, wp.array))
+                  scale, isinstance(V, wp.array), clearance)
 
 
 def _clean(V, F, device: str):
@@ -269,6 +282,7 @@ class Run:
     watch: Stopwatch
     say: object
     shells: dict = field(default_factory=dict)  # the envelope's shells, kept for its later tries
+    clearance: float | None = None  # the clearance asked for, in the unit frame
 
     def __post_init__(self):
         o = self.options
@@ -374,6 +388,7 @@ class Attempt:
     check: object = None  # Verification
     watch: Stopwatch = field(default_factory=Stopwatch)
     out_of_time: bool = False  # the time limit was found spent: the cage is left unverified
+    unhugged: tuple | None = None  # the cage before step 5, taken where the hugged one fails
 
     def problem_count(self) -> int:
         return sum(v for v in self.check.counts.values()
@@ -403,6 +418,10 @@ def _attempt(run: Run, attempt: Attempt) -> None:
         with mine.stage("verify"):
             run.say("verifying")
             attempt.check = verify_cage(attempt.V, attempt.F, run.model_V, run.model_F, run.model, run.facts)
+            if not attempt.check.valid and attempt.unhugged is not None:  # step 5 made it worse: undone
+                attempt.tighten["hug"]["taken_back"] = attempt.check.problems()
+                attempt.V, attempt.F = attempt.unhugged
+                attempt.check = verify_cage(attempt.V, attempt.F, run.model_V, run.model_F, run.model, run.facts)
     attempt.F = np.asarray(attempt.F, dtype=np.int64)
     if start == "envelope":  # the start is the shell, then its decimation
         mine.seconds["envelope"] = attempt.initial_cage["envelope"]["seconds"]
@@ -470,6 +489,16 @@ def _tighten(run: Run, attempt: Attempt, V, F):
             if tightened["deepen"]["kept"]:
                 run.say(f"split {tightened['deepen']['kept']} envelope cage faces over the model's concavities")
     attempt.tighten = tightened
+    if "paper_distance" in initial and run.options.offset and not _out_of_time(run, attempt, "step 5"):
+        attempt.unhugged = (V, F)
+        with mine.stage("hug"):
+            target = initial.get("target_faces")
+            V, F, hugged = hug_cage(V, F, run.model, run.model_V, initial["paper_distance"] * run.diag, run.clearance,
+                                    max_faces=None if target is None else int(FACE_SLACK * target),
+                                    weights=run.options.weights)
+        tightened["hug"] = {**hugged, "aim": hugged["aim"] / run.diag,
+                            "clearance": None if run.clearance is None else run.clearance / run.diag}
+        run.say(f"shrank the cage onto the model: {hugged['moved']} moves, {hugged['splits']} faces split")
     return V, F
 
 

@@ -122,12 +122,20 @@ class Report:
         if self.tighten.get("moved"):
             t = self.tighten
             lines.append(f"tightened: {t['moved']} of {t['outliers']} outlying vertices pulled in")
-        if self.distances:
+        hug = self.tighten.get("hug")
+        if hug:
+            lines.append(f"step 5: shrunk onto the model, {hug['moved']} vertex moves, {hug['splits']} face splits"
+                         + (" (taken back: the shrunk cage failed its checks)" if hug.get("taken_back") else ""))
+        if self.distances and self.distances.get("model_to_cage_max") is not None:
             d = self.distances
             lines.append(
-                f"distance model->cage max {d['model_to_cage_max']:.4f}, mean {d['model_to_cage_mean']:.4f} "
-                f"(of bbox diagonal)"
+                f"distance model->cage max {d['model_to_cage_max']:.4f}, mean {d['model_to_cage_mean']:.4f}, "
+                f"least {d['min_clearance']:.4f} (of bbox diagonal)"
             )
+            asked = (hug or {}).get("clearance")
+            if asked is not None and d["min_clearance"] < asked * (1 - 1e-9):
+                lines.append(f"clearance not reached: {d['min_clearance']:.4f} of the {asked:.4f} asked "
+                             "(where steps 2-3 came nearer, pushing the cage out is checked and can stop short)")
         if self.strategy:
             earlier = [f"{a['strategy']}: {', '.join(a['problems']) or a['stopped']}" for a in self.attempts
                        if a["strategy"] != self.strategy]

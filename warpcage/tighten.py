@@ -224,7 +224,8 @@ def tighten_envelope(V, F, model: DeviceMesh, distance: float):
 
 
 def pull_together(cage: DeviceCage, model: DeviceMesh, clearance: float, movable: np.ndarray, *, rounds: int,
-                  steps: int, slack: float = 1.0, log: TransferLog | None = None) -> tuple[DeviceCage, int]:
+                  steps: int, slack: float = 1.0, log: TransferLog | None = None,
+                  touch: float | None = None) -> tuple[DeviceCage, int]:
     """Move the ``movable`` vertices of a valid cage in along its normals to ``clearance`` from the
     model (:func:`traced_targets`), all at once; the cage stays valid (its BVH is refitted, the faces
     are the same).
@@ -235,6 +236,7 @@ def pull_together(cage: DeviceCage, model: DeviceMesh, clearance: float, movable
     position (none on top of another vertex); the faces around the moved vertices are tested
     against the model and the cage and for slivers, and the moved vertices of the faces that fail
     go back, up to ``MAX_RETESTS`` times (then the round's moves are undone). Deterministic.
+    ``touch``: no vertex goes nearer the model than this (default: touching, ``TOUCH_TOLERANCE``).
 
     Returns the moved cage and the number of moves made (``cage`` must not be queried afterwards).
     """
@@ -250,7 +252,7 @@ def pull_together(cage: DeviceCage, model: DeviceMesh, clearance: float, movable
         csr = vertex_face_csr(cage.F, len(cage.V))
         star_offsets, star = stars_of(*csr, movable)
         targets = traced_targets(cage, model, movable, clearance, fallback=nearest + clearance * normal)
-        furthest = furthest_clear_steps(cage, model, movable, star_offsets, star, targets, steps, extent)
+        furthest = furthest_clear_steps(cage, model, movable, star_offsets, star, targets, steps, extent, touch)
         go = furthest > 0
         start = cage.V[movable]
         position = start + (targets - start) * (furthest / steps)[:, None]
@@ -288,15 +290,17 @@ def traced_targets(cage: DeviceCage, model: DeviceMesh, vertices: np.ndarray, cl
 
 
 def furthest_clear_steps(cage: DeviceCage, model: DeviceMesh, vertices, star_offsets, star, targets, steps: int,
-                    extent: float) -> np.ndarray:
-    """``(k,)`` int: per vertex of :func:`pull_together`, the furthest clear step (0: none)."""
+                         extent: float, touch: float | None = None) -> np.ndarray:
+    """``(k,)`` int: per vertex of :func:`pull_together`, the furthest clear step (0: none); a
+    position nearer the model than ``touch`` is not clear (default ``TOUCH_TOLERANCE * extent``)."""
     device = cage.device
     vertices_d, offsets_d, star_d = upload_together(
         [(vertices, wp.int32), (star_offsets, wp.int32), (star, wp.int32)], device)
     (targets_d,) = upload_together([(targets, wp.vec3d)], device)
     out = wp.empty(len(vertices), dtype=wp.int32, device=device)
+    touch = max(float(touch or 0.0), TOUCH_TOLERANCE * extent)
     launch_rows(furthest_clear, len(vertices),
-                [model.view, cage.view, TOUCH_TOLERANCE * extent, vertices_d, offsets_d, star_d, targets_d,
+                [model.view, cage.view, touch, vertices_d, offsets_d, star_d, targets_d,
                  int(steps), 0], [out],
                 rows=(), first="first_vertex", device=device, min_rows=MIN_COSTLY_ROWS_PER_CHUNK // 8)
     return download(out).astype(np.int64)

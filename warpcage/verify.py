@@ -170,6 +170,8 @@ def verify_cage(V: np.ndarray, F: np.ndarray, model_V: np.ndarray, model_F: np.n
         "model_to_cage_mean": float(to_cage.mean() / diag),
         "cage_to_model_max": float(to_model.max() / diag),
         "cage_to_model_mean": float(to_model.mean() / diag),
+        # the least distance between the two, measured at both meshes' vertices: the clearance kept
+        "min_clearance": float(min(to_cage.min(), to_model.min()) / diag),
         "cage_volume_ratio": float(volume / model_volume) if model_volume > 0 else None,
     }
     valid = (
@@ -197,6 +199,7 @@ def _no_cage(V: np.ndarray, F: np.ndarray, model_V: np.ndarray) -> Verification:
                "outside_vertices": np.arange(len(model_V)), "winding_method": "not counted: no cage"}
     distances = {key: float("inf") for key in ("model_to_cage_max", "model_to_cage_mean", "cage_to_model_max",
                                                "cage_to_model_mean")}
+    distances["min_clearance"] = 0.0
     distances["cage_volume_ratio"] = None
     return Verification(False, counts, distances, {}, details)
 
