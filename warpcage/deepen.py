@@ -189,10 +189,13 @@ def _sweeps_nothing(corners: np.ndarray, apex: np.ndarray, model_V: np.ndarray) 
     low = np.minimum(corners.min(axis=1), apex).min(axis=0)
     high = np.maximum(corners.max(axis=1), apex).max(axis=0)
     model_V = model_V[np.all((model_V >= low) & (model_V <= high), axis=1)]
+    model_V = model_V[np.argsort(model_V[:, 0], kind="stable")]  # each tetrahedron looks in its slab of x
+    xs = model_V[:, 0]
     for i in range(len(apex)):
         tet = np.vstack([corners[i], apex[i][None]])
         low, high = tet.min(axis=0), tet.max(axis=0)
-        near = model_V[np.all((model_V >= low) & (model_V <= high), axis=1)]
+        slab = model_V[np.searchsorted(xs, low[0], "left"):np.searchsorted(xs, high[0], "right")]
+        near = slab[np.all((slab >= low) & (slab <= high), axis=1)]
         if len(near) == 0:
             continue
         T = (tet[:3] - tet[3]).T
