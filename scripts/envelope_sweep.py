@@ -97,7 +97,8 @@ def run_sweep(args) -> dict:
     warp_run = make_runner("warpcage-cpu")
     peer = None if args.no_peer else make_runner("lazy_cage")
     nested = _nested_cages_runner(args.peer_timeout) if args.nested_cages else None
-    names = [m["name"] for m in json.loads((MODELS / "manifest.json").read_text()) if m["faces"] <= args.max_faces]
+    names = [m["name"] for m in json.loads((MODELS / "manifest.json").read_text()) if m["faces"] <= args.max_faces
+             and (args.models is None or m["name"] in args.models.split(","))]
     variants = VARIANTS if args.variants is None else {k: VARIANTS[k] for k in args.variants.split(",") if k}
     rows = []
 
@@ -326,7 +327,7 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("kind", choices=["models", "sweep", "large"])
     parser.add_argument("--out", type=Path, default=ROOT / "docs" / "benchmarks" / "envelope")
-    parser.add_argument("--models", default=None, help="comma-separated names (models run)")
+    parser.add_argument("--models", default=None, help="comma-separated names (models and sweep runs)")
     parser.add_argument("--no-peer", action="store_true", help="skip lazy_cage (sweep run)")
     parser.add_argument("--max-faces", type=int, default=60_000, help="largest shared model in the sweep")
     parser.add_argument("--nested-cages", action="store_true", help="Nested Cages as a second peer (sweep run)")

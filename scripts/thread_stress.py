@@ -3,21 +3,30 @@
 Usage::
 
     python scripts/thread_stress.py [--threads 4,8] [--minutes 10] [--out docs/benchmarks/threads]
+                                    [--dask 50]
 
 Mixed models (the shared models that take the paper's start and the envelope's, an open variant
 and an overlapping copy made in code, at 300 cage faces) are made once each on the main thread:
 those cages are the reference. Then, for each thread count, that many threads take the models
 round and round for the given minutes; every cage is compared with its reference, byte for byte,
 and the process's resident memory is sampled once a second (flat: no leak). Also timed: the models
-once through on 2 threads against the same on one thread (the wall time of concurrency). Written
-to ``--out/results.json`` and ``results.md`` with the machine.
+once through on 2 threads against the same on one thread (the wall time of concurrency).
+``--dask N``: a batch of N models (the cases above, copied under new names) through ``warpcage batch
+--scheduler`` on a real cluster, a scheduler and 2 worker processes of 2 threads each started as
+``dask scheduler`` and ``dask worker`` would be: every cage valid, and no worker restarted (the same
+process ids before and after). Written to ``--out/results.json`` and ``results.md`` with the machine.
 """
 
 from __future__ import annotations
 
 import argparse
+import csv
 import json
+import os
+import signal
+import subprocess
 import sys
+import tempfile
 import threading
 import time
 from pathlib import Path
@@ -118,11 +127,58 @@ def once_through(models: dict, threads: int) -> float:
     return best
 
 
+def dask_batch(models: dict, count: int) -> dict:
+    """``count`` models through ``warpcage batch --scheduler`` on 2 workers of 2 threads each."""
+    from dask.distributed import Client
+
+    import warpcage
+
+    with tempfile.TemporaryDirectory() as folder:
+        folder = Path(folder)
+        (folder / "in").mkdir()
+        names = list(models)
+        for k in range(count):
+            warpcage.save_mesh(folder / "in" / f"m{k:03d}.ply", *models[names[k % len(names)]])
+        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+        scheduler = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1",
+                                      "--port", "0", "--no-dashboard", "--scheduler-file", str(folder / "s.json")],
+                                     env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                     start_new_session=True)
+        workers = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker", "--scheduler-file",
+                                    str(folder / "s.json"), "--nworkers", "2", "--nthreads", "2", "--host", "127.0.0.1",
+                                    "--no-dashboard"], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                   start_new_session=True)
+        try:
+            while not (folder / "s.json").exists():
+                time.sleep(0.1)
+            client = Client(scheduler_file=str(folder / "s.json"), timeout=120)
+            client.wait_for_workers(2, timeout=120)
+            before = client.run(os.getpid)
+            tic = time.perf_counter()
+            done = subprocess.run([sys.executable, "-m", "warpcage.cli", "batch", str(folder / "in"), "-o",
+                                   str(folder / "out"), "--faces", str(FACES), "--device", "cpu", "-q",
+                                   "--scheduler", client.scheduler.address], capture_output=True, text=True)
+            seconds = time.perf_counter() - tic
+            after = client.run(os.getpid)
+            client.close()
+            with open(folder / "out" / "summary.csv", newline="") as handle:
+                rows = list(csv.DictReader(handle))
+        finally:
+            for process in (workers, scheduler):
+                os.killpg(process.pid, signal.SIGTERM)
+                process.wait(timeout=60)
+    return {"models": count, "workers": 2, "threads_per_worker": 2, "exit": done.returncode,
+            "valid": sum(r["status"] == "valid" for r in rows), "rows": len(rows),
+            "workers_restarted": sum(before.get(a) != after.get(a) for a in before) + abs(len(after) - len(before)),
+            "seconds": round(seconds, 1)}
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--threads", default="4,8")
     parser.add_argument("--minutes", type=float, default=10.0)
     parser.add_argument("--out", type=Path, default=ROOT / "docs" / "benchmarks" / "threads")
+    parser.add_argument("--dask", type=int, default=0, metavar="N", help="also a Dask batch of N models")
     args = parser.parse_args()
     import warpcage
 
@@ -133,8 +189,9 @@ def main() -> int:
     for run in runs:
         print(json.dumps({k: v for k, v in run.items() if k != "rss_samples"}), flush=True)
     wall = {"one_thread_s": round(once_through(models, 1), 3), "two_threads_s": round(once_through(models, 2), 3)}
+    dask = dask_batch(models, args.dask) if args.dask else None
     payload = {"machine": machine_info(), "date": time.strftime("%Y-%m-%d"), "models": list(models), "faces": FACES,
-               "runs": runs, "wall": wall}
+               "runs": runs, "wall": wall, "dask": dask}
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "results.json").write_text(json.dumps(payload, indent=1) + "\n")
     lines = ["# generate_cage from many threads", "",
@@ -149,8 +206,13 @@ def main() -> int:
                      f"{m['end']} |")
     lines += ["", f"Every model once: {wall['one_thread_s']} s on one thread, {wall['two_threads_s']} s on two "
               f"({wall['one_thread_s'] / wall['two_threads_s']:.2f}x)."]
+    if dask:
+        lines += ["", f"Dask: {dask['models']} models on {dask['workers']} workers of {dask['threads_per_worker']} "
+                  f"threads: {dask['valid']} of {dask['rows']} cages valid, {dask['workers_restarted']} workers "
+                  f"restarted, {dask['seconds']} s (batch exit {dask['exit']})."]
     (args.out / "results.md").write_text("\n".join(lines) + "\n")
-    return 0 if all(not r["mismatches"] and not r["errors"] for r in runs) else 1
+    ok = all(not r["mismatches"] and not r["errors"] for r in runs)
+    return 0 if ok and (not dask or (dask["valid"] == dask["models"] and not dask["workers_restarted"])) else 1
 
 
 if __name__ == "__main__":

@@ -271,4 +271,4 @@ def test_first_use_on_threads_that_end_leaves_a_sound_process(tmp_path):
     script.write_text(FIRST_USE_ON_A_THREAD)
     done = subprocess.run([sys.executable, str(script), TEST_DEVICE], capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr[-2000:]
-    assert done.stdout.split() == ["valid", "valid"] and "malloc" not in done.stderr
+    assert done.stdout.split() == ["valid", "valid"] and "malloc" not in done.stderr, done.stderr[-2000:]

@@ -42,7 +42,7 @@ from .topology import vertex_face_csr
 
 FACE_SLACK = 1.1  # the splits keep the cage within this many times the faces asked for
 HUG_AIM = 0.25  # vertices are pulled in to this part of the paper's distance above the model
-HUG_ROUNDS = 3  # rounds of the pull before the splits (each moves the vertices its neighbours held back)
+HUG_ROUNDS = 2  # rounds of the pull before the splits (each moves the vertices its neighbours held back)
 HUG_STEPS = 6  # positions tried on each vertex's way in
 HUG_LAST_ROUNDS = 1  # rounds of the pull after the splits
 CLEARANCE_ROUNDS = 6  # rounds of pushing out the parts of the cage nearer the model than the clearance

@@ -12,8 +12,8 @@
 #   gpu-b/source.txt              the commit the staged tree was made from
 #   gpu-b/source.tar.gz           that commit's files (git archive): what run.sh runs
 # The payload is xz streams one after another: Warp (without its CPU compiler, tests and examples;
-# the GPU run is CUDA only), pymeshlab reduced to what quadric edge collapse and the audit's
-# self-intersection selection load (two of its ~60 plugins, 22 of its ~120 libraries, and the system
+# the GPU run is CUDA only), pymeshlab reduced to what quadric edge collapse, the hull, the audit's self-intersection
+# selection and the tests' Hausdorff distance load (four of its ~60 plugins, the libraries they load, and the system
 # libraries they need that a bare machine may lack), the test models, and the wheels of trimesh
 # and fast-simplification.
 # Then, on the GPU machine, two copies back to back (see docs/performance.md, "Running on a GPU"):
@@ -61,7 +61,7 @@ if [ ! -s "$warp_stream" ]; then
     fi
 fi
 
-# 2. pymeshlab: the extension, the two plugins warpcage uses and the libraries they load
+# 2. pymeshlab: the extension, the four plugins warpcage and its tests use and the libraries they load
 pml_stream=$D/stage/pymeshlab-$PYMESHLAB_VERSION-cp$pyver.tar.xz
 if [ -z "${NO_PYMESHLAB:-}" ] && [ -n "$PYMESHLAB_VERSION" ] && [ ! -s "$pml_stream" ]; then
     echo "staging pymeshlab $PYMESHLAB_VERSION for Python $GPU_PYTHON ..."
@@ -71,9 +71,10 @@ if [ -z "${NO_PYMESHLAB:-}" ] && [ -n "$PYMESHLAB_VERSION" ] && [ ! -s "$pml_str
     src=$(dirname "$(find $tmp/wheel -name '__init__.py' -path '*/pymeshlab/__init__.py' | head -1)")
     dst=$tmp/out/pymeshlab
     cp "$src"/*.py "$src"/keys.txt "$src"/pmeshlab.cpython-*.so "$dst"/
-    # filter_meshing: meshing_decimation_quadric_edge_collapse; filter_select: the audit's
-    # compute_selection_by_self_intersections_per_face
-    cp "$src"/lib/plugins/libfilter_meshing.so "$src"/lib/plugins/libfilter_select.so "$dst"/lib/plugins/
+    # filter_meshing: meshing_decimation_quadric_edge_collapse and the hull's isotropic remeshing;
+    # filter_select: the audit's compute_selection_by_self_intersections_per_face; filter_qhull: the
+    # hull start's generate_convex_hull; filter_sampling: get_hausdorff_distance (tests)
+    for plugin in meshing select qhull sampling; do cp "$src"/lib/plugins/libfilter_$plugin.so "$dst"/lib/plugins/; done
     $PYTHON - "$src" "$dst" <<'PY'
 import os, re, shutil, subprocess, sys
 src, dst = sys.argv[1:]
