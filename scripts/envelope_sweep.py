@@ -291,6 +291,8 @@ def write(out: Path, kind: str, payload: dict) -> None:
     (out / f"{kind}.json").write_text(json.dumps(payload, indent=1) + "\n")
     title = {"models": "Shared models at every size", "sweep": "Sweep against lazy_cage",
              "large": "Models of 24k-80k faces at 10000 cage faces, against lazy_cage"}[kind]
+    if "tightness" in payload:
+        title += " and Nested Cages"
     lines = [f"# {title}", "",
              f"Machine: {payload['machine']}. Date: {payload['date']}. Distances: max/mean from the model's vertices "
              "to the cage, of the bounding-box diagonal (`exposed`: the max over the vertices inside no other part "

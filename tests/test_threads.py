@@ -272,3 +272,21 @@ def test_first_use_on_threads_that_end_leaves_a_sound_process(tmp_path):
     done = subprocess.run([sys.executable, str(script), TEST_DEVICE], capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr[-2000:]
     assert done.stdout.split() == ["valid", "valid"] and "malloc" not in done.stderr, done.stderr[-2000:]
+
+
+def test_every_kernel_module_a_run_launches_is_loaded_before_it(alone):
+    """Warp loads a module on its first launch, and two threads loading one at once break the
+    launches of the first (``device.load_kernels``): every module the cases above launched (both
+    starts, binding and deformation by both methods) is one that the entry points load first."""
+    try:
+        from warp._src.context import user_modules
+    except ImportError:
+        pytest.skip("this Warp keeps its modules elsewhere")
+    V, F, _ = CASES["spot"]
+    cage_V, cage_F = alone["spot"].numpy()
+    for method in ("mvc", "green"):
+        warpcage.deform(warpcage.bind(V, cage_V, cage_F, method=method, device=TEST_DEVICE), cage_V)
+    launched = {name for name, module in user_modules.items() if module.execs}
+    preloaded = {m for m in launched if m.startswith("warpcage.kernels.")} | set(device_module.WARP_KERNEL_MODULES)
+    assert launched and launched <= preloaded, launched - preloaded
+    assert device_module.wp.get_device(TEST_DEVICE).alias in device_module._kernels_loaded

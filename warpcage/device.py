@@ -200,11 +200,46 @@ class _Lease:
 _lease = _Lease()
 
 
+#: Warp's own kernel modules that warpcage launches, beside its own (``warpcage.kernels``).
+WARP_KERNEL_MODULES = ("warp.geometry.sparse_marching_cubes",)
+_kernels_lock = threading.Lock()
+_kernels_loaded: set[str] = set()  # the devices every kernel module is loaded on
+
+
+def load_kernels(device) -> None:
+    """Compile (once; Warp caches them on disk) and load every kernel module warpcage launches on
+    ``device``, one thread at a time. Warp loads a module on its first launch, and two threads
+    loading one module at once leave a launch on a module that the other load has just replaced
+    and unloaded (on CUDA: an illegal memory access, seen with two threads' first cages)."""
+    device = wp.get_device(device)
+    if device.alias in _kernels_loaded:
+        return
+    with _kernels_lock:
+        if device.alias in _kernels_loaded:
+            return
+        import importlib
+        import pkgutil
+
+        import warp.geometry  # noqa: F401 - registers WARP_KERNEL_MODULES
+
+        from . import kernels
+
+        for info in sorted(pkgutil.iter_modules(kernels.__path__), key=lambda i: i.name):
+            module = importlib.import_module(f"{kernels.__name__}.{info.name}")
+            if any(isinstance(v, wp.Kernel) and v.module.name == module.__name__ for v in vars(module).values()):
+                wp.load_module(module, device=device)
+        for name in WARP_KERNEL_MODULES:
+            wp.load_module(name, device=device)
+        _kernels_loaded.add(device.alias)
+
+
 @contextmanager
 def use_device(device):
     """``with use_device("cuda:0"):`` makes ``device`` Warp's current device, as ``wp.ScopedDevice``
-    does, but safely from several threads at once (:class:`_Lease`); the entry points use it."""
+    does, but safely from several threads at once (:class:`_Lease`), with every kernel module loaded
+    on it (:func:`load_kernels`); the entry points use it."""
     device = wp.get_device(device)
+    load_kernels(device)
     previous = _lease.enter(device)
     try:
         if device.is_cuda:  # the device's context current on this thread (per thread in CUDA)

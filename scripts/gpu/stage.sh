@@ -34,7 +34,7 @@ GPU_PYTHON=${GPU_PYTHON:-3.12}
 CUDA_ARCH=${CUDA_ARCH:-90}
 MODELS=${WARPCAGE_MODELS:-$root/../shared/models}
 LIMIT_MIB=${LIMIT_MIB:-64}
-MARGIN_MIB=2  # room for the tree to grow between staging and copying
+MARGIN_MIB=${MARGIN_MIB:-2}  # room for the tree to grow between staging and copying
 D=.device
 mkdir -p $D/stage $D/gpu-a $D/gpu-b
 git check-ignore -q $D || { echo "$D/ is not ignored by git here; add /$D/ to .gitignore" >&2; exit 2; }
