@@ -50,6 +50,11 @@ def _rss_mb() -> float:
     return float("nan")
 
 
+def _machine_line(info: dict) -> str:
+    return (f"{info['cpu']}, {info['usable_cores']} cores, {info['ram_gib']} GiB, Python {info['python']}, "
+            f"Warp {info['warp']} (CPU device)")
+
+
 def cases() -> dict:
     out = {}
     for name in MODELS:
@@ -195,8 +200,9 @@ def main() -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "results.json").write_text(json.dumps(payload, indent=1) + "\n")
     lines = ["# generate_cage from many threads", "",
-             f"Machine: {payload['machine']}. Date: {payload['date']}. Models: {', '.join(models)} at {FACES} "
-             "faces, taken round and round; every cage compared byte for byte with the one the main thread made.",
+             f"Machine: {_machine_line(payload['machine'])}. Date: {payload['date']}. "
+             f"Models: {', '.join(models)} at {FACES} faces, taken round and round; every cage compared byte for "
+             "byte with the one the main thread made.",
              "", "| threads | minutes | cages | not identical | errors | RSS start | max, first half | "
              "max, second half | end (MB) |", "|---|---|---|---|---|---|---|---|---|"]
     for r in runs:

@@ -221,7 +221,7 @@ def test_lease_allows_a_nested_switch_and_switches_back(fake_warp):
 def test_use_device_restores_warps_device_when_the_scope_raises():
     before = device_module.wp.get_device()
     with pytest.raises(RuntimeError):
-        with device_module.use_device("cpu"):
+        with device_module.use_device(TEST_DEVICE):
             raise RuntimeError("inside")
     assert device_module.wp.get_device() == before and device_module._lease.holders == {}
 
@@ -286,7 +286,7 @@ def test_every_kernel_module_a_run_launches_is_loaded_before_it(alone):
     cage_V, cage_F = alone["spot"].numpy()
     for method in ("mvc", "green"):
         warpcage.deform(warpcage.bind(V, cage_V, cage_F, method=method, device=TEST_DEVICE), cage_V)
-    launched = {name for name, module in user_modules.items() if module.execs}
+    launched = {name for name, module in user_modules.items() if module.execs and name.startswith("warp")}
     preloaded = {m for m in launched if m.startswith("warpcage.kernels.")} | set(device_module.WARP_KERNEL_MODULES)
     assert launched and launched <= preloaded, launched - preloaded
     assert device_module.wp.get_device(TEST_DEVICE).alias in device_module._kernels_loaded

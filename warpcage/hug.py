@@ -40,7 +40,8 @@ from .queries import nearest_face_points, nearest_on
 from .tighten import ENVELOPE_AIM, move_together, pull_together
 from .topology import vertex_face_csr
 
-FACE_SLACK = 1.1  # the splits keep the cage within this many times the faces asked for
+FACE_SLACK = 1.1  # the splits keep the cage within this many times the faces asked for ...
+MIN_SPLIT_GROWTH = 0.06  # ... or, where step 3 has grown it past that, add at most this share of its faces
 HUG_AIM = 0.25  # vertices are pulled in to this part of the paper's distance above the model
 HUG_ROUNDS = 2  # rounds of the pull before the splits (each moves the vertices its neighbours held back)
 HUG_STEPS = 6  # positions tried on each vertex's way in
@@ -77,7 +78,9 @@ def hug_cage(V, F, model: DeviceMesh, model_V: np.ndarray, paper_distance: float
     clearance : float, optional
         The least distance a vertex keeps from the model (the collision margin asked for).
     max_faces : int, optional
-        The splits stop short of this many faces (the asked size's ``FACE_SLACK``).
+        The splits stop short of this many faces (the asked size's ``FACE_SLACK``), or of
+        ``MIN_SPLIT_GROWTH`` more than the cage has, whichever is more: a cage that step 3 grew
+        past the budget still gets the splits over its furthest model points.
     weights : the run's face-point weights (:func:`hug_share`)
 
     Returns
@@ -93,6 +96,8 @@ def hug_cage(V, F, model: DeviceMesh, model_V: np.ndarray, paper_distance: float
     faces_before = len(cage.F)
     cage, moved = pull_together(cage, model, aim, np.arange(len(cage.V)), rounds=HUG_ROUNDS, steps=HUG_STEPS,
                                 touch=touch)
+    if max_faces is not None:
+        max_faces = max(int(max_faces), int((1.0 + MIN_SPLIT_GROWTH) * faces_before))
     cV, cF, deepened = deepen_envelope(cage.V, cage.F, model, model_V, aim / ENVELOPE_AIM, touch=touch,
                                        max_faces=max_faces)
     if deepened["kept"]:
