@@ -16,11 +16,13 @@ thread, nothing else running). Loaded on the main thread, or on a thread that ne
 are safe. :func:`native_libraries_first` loads them so, once, on the first look-up of a public name
 (``warpcage.generate_cage``) and before warpcage starts Warp.
 
-Warp itself is safe: its CPU launches run on the calling thread (and :mod:`warpcage.launch`
-already runs chunks of one launch from several), and it compiles and loads a kernel module under
-its own lock. Its *current device* is one per process; :func:`warpcage.device.use_device` shares it
-between threads (see there). A lock here is held for the dependency's call alone: the Warp stages
-around it stay concurrent.
+Warp's launches are safe: a CPU launch runs on the calling thread (and :mod:`warpcage.launch`
+already runs chunks of one launch from several). Two things of Warp's are not, and are handled
+where the device is: it loads a kernel module on its first launch, and two threads loading one
+module at once break the other's launches (:func:`warpcage.device.load_kernels` loads every module
+first, one thread at a time); and its *current device* is one per process
+(:func:`warpcage.device.use_device` shares it between threads). A lock here is held for the
+dependency's call alone: the Warp stages around it stay concurrent.
 """
 
 from __future__ import annotations
