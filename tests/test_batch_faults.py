@@ -173,7 +173,8 @@ def test_lock_of_a_dead_batch_is_taken(models, tmp_path):
     """A lock file left by a killed batch (its pid long gone) holds nothing: flock died with it."""
     out = tmp_path / "out"
     out.mkdir()
-    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True,
+                          cwd=tmp_path)
     (out / LOCK_NAME).write_text(dead.stdout)
     done = run_batch_process(models, out, "--workers", "1", cwd=tmp_path)
     assert done.returncode == 0, done.stderr
@@ -210,7 +211,7 @@ def _tmpfs_prefix(mount: Path, options: str) -> list[str]:
     """A command prefix running the rest in a user and mount namespace with a tmpfs at ``mount``,
     or skip where the system refuses one."""
     probe = subprocess.run(["unshare", "--user", "--map-root-user", "--mount", "sh", "-c",
-                            f"mount -t tmpfs -o {options} tmpfs '{mount}'"], capture_output=True)
+                            f"mount -t tmpfs -o {options} tmpfs '{mount}'"], capture_output=True, cwd=mount)
     if probe.returncode != 0:
         pytest.skip(f"no tmpfs in a user namespace here: {probe.stderr.decode(errors='replace').strip()}")
     return ["unshare", "--user", "--map-root-user", "--mount", "sh", "-c",

@@ -99,7 +99,9 @@ def batch(models: Path, out: Path, *extra: str, address: str | None = None) -> s
     argv = [sys.executable, "-m", "warpcage.cli", "batch", str(models), "-o", str(out), *OPTIONS, *extra]
     if address:
         argv += ["--scheduler", address]
-    return subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # Run outside the checkout: ``-m`` puts the working directory first on sys.path, and the checkout's
+    # ``warpcage/`` (without ``kernels/``, which installs as ``warpcage.kernels``) would shadow the install.
+    return subprocess.Popen(argv, cwd=out.parent, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
 def rows(out: Path) -> list[dict]:

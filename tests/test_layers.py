@@ -148,3 +148,20 @@ def test_render_needs_no_warp_and_only_cli_imports_it():
 def test_the_command_line_and_the_facade_import_little_at_module_level():
     assert _uses("warpcage.cli", inner=False) <= {"warpcage", "warpcage.data"}
     assert _uses("warpcage", inner=False) == set()
+
+
+def _calls_without_cwd(tree: ast.AST) -> list[int]:
+    """Lines of the ``subprocess.<name>(...)`` calls that pass no ``cwd=``."""
+    return [node.lineno for node in ast.walk(tree)
+            if isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute)
+            and isinstance(node.func.value, ast.Name) and node.func.value.id == "subprocess"
+            and not any(keyword.arg == "cwd" for keyword in node.keywords)]
+
+
+def test_every_process_a_test_starts_runs_outside_the_checkout():
+    """``python -m warpcage.cli`` (or ``-c``) puts its working directory first on sys.path; started in
+    the checkout, its ``warpcage/`` (without ``kernels/``, installed as ``warpcage.kernels``) shadows
+    the install, and only a non-editable install (CI's) fails on it."""
+    calls = {p.name: _calls_without_cwd(ast.parse(p.read_text())) for p in sorted((ROOT / "tests").glob("*.py"))}
+    assert not {name: lines for name, lines in calls.items() if lines}
+    assert _calls_without_cwd(ast.parse("import subprocess\nsubprocess.run(['python', '-m', 'x'])")) == [2]

@@ -269,7 +269,8 @@ def test_first_use_on_threads_that_end_leaves_a_sound_process(tmp_path):
 
     script = tmp_path / "first_use.py"
     script.write_text(FIRST_USE_ON_A_THREAD)
-    done = subprocess.run([sys.executable, str(script), TEST_DEVICE], capture_output=True, text=True, timeout=600)
+    done = subprocess.run([sys.executable, str(script), TEST_DEVICE], capture_output=True, text=True, timeout=600,
+                          cwd=tmp_path)
     assert done.returncode == 0, done.stderr[-2000:]
     assert done.stdout.split() == ["valid", "valid"] and "malloc" not in done.stderr, done.stderr[-2000:]
 
