@@ -159,7 +159,11 @@ def test_second_batch_on_one_folder_is_refused(models, tmp_path):
     out = tmp_path / "out"
     first = start_batch(models, out, "--workers", "1", cwd=tmp_path)
     wait_for(lambda: (out / LOCK_NAME).exists() and (out / LOCK_NAME).read_text().strip().isdigit(), first)
-    second = run_batch_process(models, out, "--workers", "1", cwd=tmp_path)
+    os.killpg(first.pid, signal.SIGSTOP)  # paused, holding the lock: it cannot finish before the second starts
+    try:
+        second = run_batch_process(models, out, "--workers", "1", cwd=tmp_path)
+    finally:
+        os.killpg(first.pid, signal.SIGCONT)
     assert second.returncode == 2
     message = second.stderr.strip()
     assert len(message.splitlines()) == 1 and "in use by another warpcage batch" in message
