@@ -12,13 +12,18 @@ Usage::
 
     python scripts/envelope_sweep.py models [--out docs/benchmarks/envelope] [--models a,b]
     python scripts/envelope_sweep.py sweep [--out docs/benchmarks/envelope] [--no-peer]
-        [--nested-cages] [--variants holes,noise] [--peer-timeout S]
+        [--nested-cages | --nested-cages-from JSON] [--variants holes,noise] [--peer-timeout S]
+        [--repeats N]
     python scripts/envelope_sweep.py large [--out docs/benchmarks/envelope] [--no-peer]
 
 ``--nested-cages`` adds Nested Cages (Sacht et al. 2015, pip ``nested-cages``) as a second peer at the
 same face budget, each call in a subprocess under ``--peer-timeout`` (it crashes or hangs on some
 inputs: that is its result), and the summary's ``tightness`` compares the three: warpcage's max
 model-to-cage distance against Nested Cages' on the inputs it cages, and against lazy_cage's.
+``--nested-cages-from`` takes Nested Cages' records of the same inputs from an earlier sweep's JSON
+instead of running it again (its result on an input does not change). warpcage and lazy_cage are
+each timed as the fastest of ``--repeats`` calls (default 2): one call alone was seen to take twice
+as long right after a peer's.
 
 ``large``: models of 24k-80k faces with thin parts and overlaps at 10000 cage faces, warpcage's
 best of three warm runs beside one lazy_cage run.
@@ -110,6 +115,7 @@ def run_sweep(args) -> dict:
         if args.samples:
             yield from _sample_meshes()
 
+    earlier = _earlier_rows(args.nested_cages_from)
     for name, V, F in cases():
         faces = int(min(1000, 0.4 * len(F)))
         row = {"model": name, "faces": len(F), "cage_faces": faces}
@@ -118,8 +124,8 @@ def run_sweep(args) -> dict:
                 continue
             tic = time.perf_counter()
             try:
-                cage_V, cage_F, extra = run(V, F, faces)
-                seconds = time.perf_counter() - tic
+                seconds, (cage_V, cage_F, extra) = _fastest(run, V, F, faces,
+                                                            1 if method == "nested_cages" else args.repeats)
                 evaluation = evaluate_cage(cage_V, cage_F, V, F)
                 row[method] = {"seconds": round(seconds, 3), "valid": evaluation["audit"]["valid"],
                                "max": evaluation.get("model_to_cage_max"), "mean": evaluation.get("model_to_cage_mean"),
@@ -130,9 +136,31 @@ def run_sweep(args) -> dict:
             except Exception as exc:  # a peer that fails is a result too
                 row[method] = {"seconds": round(time.perf_counter() - tic, 3), "valid": False,
                                "error": f"{type(exc).__name__}: {str(exc)[:120]}"}
+        if nested is None and (name, len(F), faces) in earlier:
+            row["nested_cages"] = {**earlier[name, len(F), faces], "from": str(args.nested_cages_from)}
         rows.append(row)
         print(json.dumps(row), flush=True)
     return {"rows": rows, "summary": summarize_sweep(rows), "tightness": summarize_tightness(rows)}
+
+
+def _fastest(run, V, F, faces: int, repeats: int):
+    """``(seconds, result)`` of the fastest of ``repeats`` calls ``run(V, F, faces)`` (the last result)."""
+    times = []
+    for _ in range(repeats):
+        tic = time.perf_counter()
+        result = run(V, F, faces)
+        times.append(time.perf_counter() - tic)
+    return min(times), result
+
+
+def _earlier_rows(path: Path | None) -> dict:
+    """Nested Cages' records of an earlier sweep (``--nested-cages-from``), by (model, faces, cage
+    faces): its result on an input is the same in every run, so a sweep of warpcage alone can still
+    be compared with it."""
+    if path is None:
+        return {}
+    rows = json.loads(Path(path).read_text())["rows"]
+    return {(r["model"], r["faces"], r["cage_faces"]): r["nested_cages"] for r in rows if "nested_cages" in r}
 
 
 LARGE_CASES = [("hook", "overlap"), ("beetle", None), ("hand_smpl", "overlap"), ("camelhead", "overlap"),
@@ -150,13 +178,9 @@ def run_large(args) -> dict:
         if variant:
             V, F = VARIANTS[variant](V, F)
         row = {"model": f"{name}/{variant}" if variant else name, "faces": len(F), "cage_faces": 10_000}
-        times = []
-        for _ in range(3):
-            tic = time.perf_counter()
-            cage_V, cage_F, extra = warp_run(V, F, 10_000)
-            times.append(time.perf_counter() - tic)
+        seconds, (cage_V, cage_F, extra) = _fastest(warp_run, V, F, 10_000, 3)
         evaluation = evaluate_cage(cage_V, cage_F, V, F)
-        row["warpcage"] = {"seconds": round(min(times), 3), "valid": evaluation["audit"]["valid"],
+        row["warpcage"] = {"seconds": round(seconds, 3), "valid": evaluation["audit"]["valid"],
                            "max": evaluation.get("model_to_cage_max"), "mean": evaluation.get("model_to_cage_mean"),
                            "strategy": extra["strategy"], "self_valid": extra["self_valid"],
                            "stages": {k: round(v, 3) for k, v in extra["stages"].items()}}
@@ -334,6 +358,10 @@ def main() -> int:
     parser.add_argument("--max-faces", type=int, default=60_000, help="largest shared model in the sweep")
     parser.add_argument("--nested-cages", action="store_true", help="Nested Cages as a second peer (sweep run)")
     parser.add_argument("--peer-timeout", type=float, default=300.0, help="seconds per Nested Cages call")
+    parser.add_argument("--repeats", type=int, default=2,
+                        help="warpcage and lazy_cage: the fastest of this many calls (Nested Cages: one)")
+    parser.add_argument("--nested-cages-from", type=Path, default=None, metavar="JSON",
+                        help="Nested Cages' records from an earlier sweep's JSON, for the same inputs (sweep run)")
     parser.add_argument("--variants", default=None, help="comma-separated variants of the sweep (default: all)")
     parser.add_argument("--no-samples", dest="samples", action="store_false", help="leave out pymeshlab's samples")
     args = parser.parse_args()
