@@ -191,3 +191,31 @@ def test_sliver_repair_keeps_a_closed_manifold(device):
     assert before > 0 and record["flips"] > 0
     assert is_closed_manifold(F2, len(V2)) and signed_volume(V2, F2) > 0
     assert record["slivers_left"] < before
+
+
+def _pinched_fan(bend: float):
+    """A hexagon fan whose centre is pulled almost onto the edge of two ring vertices (its faces
+    slivers), folded along the line through the centre parallel to that edge, ``z = bend * (distance
+    from the line)``."""
+    ring = np.array([[np.cos(a), np.sin(a), 0.0] for a in np.radians(np.arange(0, 360, 60))])
+    centre = 0.97 * 0.5 * (ring[0] + ring[1])
+    V = np.vstack([centre, ring])
+    across = np.array([np.cos(np.radians(30.0)), np.sin(np.radians(30.0)), 0.0])  # the edge runs at 120 degrees
+    V[:, 2] = bend * np.abs((V - centre) @ across)
+    F = np.array([[0, 1 + k, 1 + (k + 1) % 6] for k in range(6)])
+    return V, F
+
+
+def test_relaxation_moves_a_flat_sliver_vertex_and_keeps_a_crease():
+    """Relaxed in its tangent plane, a vertex on a flat region opens its slivers; one on a crease
+    (its faces' normals 90 degrees apart) stays where it is: moved, it would leave the surface."""
+    from warpcage.flips import relax_slivers
+    from warpcage.geometry import smallest_angles
+
+    V, F = _pinched_fan(bend=0.0)
+    relaxed, moved = relax_slivers(V, F)
+    assert moved > 0 and not np.allclose(relaxed[0], V[0])
+    assert smallest_angles(relaxed, F).min() > smallest_angles(V, F).min()
+    V, F = _pinched_fan(bend=1.0)
+    relaxed, _ = relax_slivers(V, F)
+    assert np.array_equal(relaxed[0], V[0])

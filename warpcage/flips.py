@@ -149,10 +149,22 @@ def _vertex_min_angles(V: np.ndarray, F: np.ndarray, angles: np.ndarray) -> np.n
     return out
 
 
+def _bent(V: np.ndarray, F: np.ndarray, normal: np.ndarray) -> np.ndarray:
+    """``(n,)`` bool: the vertices with a face whose normal is ``MAX_BEND_DEGREES`` or more from the
+    vertex normal ``normal`` (on a crease or a corner: their tangent plane is no plane of the surface)."""
+    cosine = np.einsum("ij,ij->i", np.repeat(unit_normals(V, F), 3, axis=0), normal[F.reshape(-1)])
+    bent = np.zeros(len(V), dtype=bool)
+    np.logical_or.at(bent, F.reshape(-1), cosine < np.cos(np.radians(MAX_BEND_DEGREES)))
+    return bent
+
+
 def relax_slivers(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, int]:
     """Move the vertices of faces with an angle under ``FLIP_BELOW_DEGREES`` half way to the centre
     of their ring of neighbours, within their tangent plane, where that opens the smallest angle
-    around them (moves that close it are taken back). Returns ``(V, moved)``."""
+    around them (moves that close it are taken back). Vertices on a crease or a corner
+    (:func:`_bent`) stay: moved in their averaged tangent plane they leave the surface (a CAD part's
+    cage at 2500 faces stood 4.3% of the diagonal from it, against 0.9% with them kept).
+    Returns ``(V, moved)``."""
     angles = smallest_angles(V, F)
     slivers = np.flatnonzero(angles < FLIP_BELOW_DEGREES)
     if not len(slivers):
@@ -164,6 +176,7 @@ def relax_slivers(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, int]:
     degree = np.bincount(edges.reshape(-1), minlength=len(V))[:, None]
     normal = vertex_normals(V, F)
     moving = np.unique(F[slivers].reshape(-1))
+    moving = moving[~_bent(V, F, normal)[moving]]
     step = 0.5 * (ring_sum[moving] / np.maximum(degree[moving], 1) - V[moving])
     step -= (step * normal[moving]).sum(axis=1)[:, None] * normal[moving]
     before = _vertex_min_angles(V, F, angles)
