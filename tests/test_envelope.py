@@ -19,52 +19,9 @@ from warpcage.queries import faces_hitting, nearest_on
 from warpcage.topology import is_closed_manifold
 from warpcage.queries import exact_winding
 
-from synthetic import box, icosphere
+from synthetic import INPUTS, box, hollow_sphere, icosphere
 
 pytestmark = pytest.mark.every_device
-
-
-def open_sphere():
-    V, F = icosphere(3)
-    F = F[V[F].mean(axis=1)[:, 2] < 0.6]  # a cap cut off: one boundary loop
-    used, F = np.unique(F, return_inverse=True)
-    return V[used], F.reshape(-1, 3)
-
-
-def overlapping_spheres():
-    V, F = icosphere(2)
-    return np.concatenate([V, V * 0.7 + [0.9, 0.2, 0.0]]), np.concatenate([F, F + len(V)])
-
-
-def book():
-    """Three square pages on one spine: a non-manifold edge, every page open."""
-    V = np.array([[0.0, 0, 0], [0, 0, 1], [1, 0, 0], [1, 0, 1], [-0.5, 0.87, 0], [-0.5, 0.87, 1],
-                  [-0.5, -0.87, 0], [-0.5, -0.87, 1]])
-    F = np.array([[0, 2, 3], [0, 3, 1], [0, 4, 5], [0, 5, 1], [0, 6, 7], [0, 7, 1]])
-    return V, F
-
-
-def sheet(n=12):
-    """A flat square sheet of 2 n^2 triangles, tilted out of every coordinate plane."""
-    u, v = np.meshgrid(np.linspace(0, 1, n + 1), np.linspace(0, 1, n + 1), indexing="ij")
-    V = np.stack([u, v, 0 * u], -1).reshape(-1, 3) @ np.linalg.qr(np.random.default_rng(1).normal(size=(3, 3)))[0]
-    i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
-    a, b, c, d = i * (n + 1) + j, (i + 1) * (n + 1) + j, (i + 1) * (n + 1) + j + 1, i * (n + 1) + j + 1
-    return V, np.concatenate([np.stack([a, b, c], -1).reshape(-1, 3), np.stack([a, c, d], -1).reshape(-1, 3)])
-
-
-def single_triangle():
-    return np.array([[0.0, 0, 0], [1, 0.5, 0.2], [0.3, 1, 0.7]]), np.array([[0, 1, 2]])
-
-
-def hollow_sphere():
-    """A closed shell with a cavity: the outer sphere outward, the inner one facing in."""
-    V, F = icosphere(2)
-    return np.concatenate([V, 0.6 * V]), np.concatenate([F, F[:, ::-1] + len(V)])
-
-
-INPUTS = {"open": open_sphere, "overlapping": overlapping_spheres, "non-manifold": book, "flat": sheet,
-          "single-triangle": single_triangle, "hollow": hollow_sphere}
 
 
 @pytest.mark.parametrize("name", INPUTS)

@@ -222,3 +222,44 @@ def test_no_start_begins_after_the_time_limit(verify_fails, device):
     assert "time limit of 0.001 s spent, no further start tried" in result.report.status
     everything = warpcage.generate_cage(V, F, vertices=60, device=device)
     assert len(everything.report.attempts) > 1
+
+
+@pytest.mark.parametrize("times", [1, 4])
+def test_an_offset_cage_is_hopeless_from_hopeless_min_faces_up(times):
+    """Below ``HOPELESS_MIN_FACES`` faces the crossing is not even counted; from there on, the cage
+    is given up where more than ``HOPELESS_CROSSING`` of its faces cross the model."""
+    from warpcage.pipeline import HOPELESS_CROSSING, HOPELESS_MIN_FACES, _hopeless
+
+    def never():
+        raise AssertionError("counted below HOPELESS_MIN_FACES")
+
+    assert _hopeless(HOPELESS_MIN_FACES - 1, never) is None
+    for faces in (times * HOPELESS_MIN_FACES, times * HOPELESS_MIN_FACES + 1):
+        most = int(HOPELESS_CROSSING * faces)  # the most crossing faces a cage may have and go on
+        assert _hopeless(faces, lambda count=most - 1: count) is None
+        assert _hopeless(faces, lambda count=most: count) is None
+        stop = _hopeless(faces, lambda count=most + 1: count)
+        assert stop is not None and stop.kind.value == "the offset cage crosses the model"
+        assert f"{most + 1} of {faces} faces" in str(stop)
+
+
+def test_a_start_with_another_after_it_has_short_patience(monkeypatch, device):
+    """Step 3 of an attempt that is not the plan's last gives up after ``SHORT_PATIENCE``
+    iterations without progress; the last one keeps the full patience."""
+    import warpcage.pipeline as pipeline
+    from warpcage.resolve import NO_PROGRESS_ITERATIONS
+
+    seen = []
+    real = pipeline.resolve_intersections
+
+    def spy(V, F, model, options=None, progress=None):
+        seen.append(options.patience)
+        return real(V, F, model, options, progress=progress)
+
+    monkeypatch.setattr(pipeline, "resolve_intersections", spy)
+    V, F = perturbed_sphere(3, subdivisions=3)
+    assert warpcage.generate_cage(V, F, vertices=80, device=device).report.attempts[0]["strategy"] == "paper"
+    assert seen[0] == pipeline.SHORT_PATIENCE < NO_PROGRESS_ITERATIONS  # the envelope is left after it
+    seen.clear()
+    warpcage.generate_cage(V, F, vertices=80, strategy="paper", device=device)
+    assert seen[0] == NO_PROGRESS_ITERATIONS  # the only start

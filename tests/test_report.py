@@ -132,4 +132,22 @@ def test_report_gives_peak_memory(result, device):
 def test_no_empty_fallback_field(result):
     """The attempts say what was tried; there is no ``fallback`` field that nothing fills."""
     assert "fallback" not in result.report.to_dict() and result.report.to_dict()["attempts"]
-    assert result.report.to_dict()["schema_version"] == 2
+    assert result.report.to_dict()["schema_version"] == 3
+
+
+def test_the_plan_is_reported_with_its_reason_and_measurements(result):
+    """``plan``: the starts in order, why, what was measured; the summary says it in one line, and
+    the measurements are no longer in ``input``."""
+    plan = result.report.to_dict()["plan"]
+    assert plan["starts"] == ["paper", "envelope", "envelope", "envelope", "hull"]
+    assert plan["reason"].startswith("paper first")
+    assert set(plan["measurements"]) == {"folded_fraction", "thin_fraction", "target_faces"}  # no preview this small
+    assert not {"folded_fraction", "thin_fraction", "preview_crossing"} & set(result.report.input)
+    lines = result.report.summary().splitlines()
+    assert f"plan: paper, envelope x3, hull ({plan['reason']})" in lines
+
+
+def test_a_given_cage_is_the_whole_plan(device):
+    V, F = icosphere(3)
+    report = warpcage.generate_cage(V, F, initial_cage=(1.5 * V, F), device=device).report
+    assert report.plan == {"starts": ["given"], "reason": "an initial cage was given", "measurements": {}}

@@ -61,8 +61,11 @@ def test_a_mesh_without_paired_edges_has_no_folds():
 
 
 def test_a_rough_model_starts_from_the_envelope():
-    assert plan("auto", True, False, 1, 10_000, rough=True) == ["envelope", "paper", "envelope", "envelope", "hull"]
-    assert plan("paper", True, False, 1, 10_000, rough=True) == ["paper"]
+    def rough(name):
+        return {"folded_fraction": 0.5}[name]  # asked first; nothing else is asked of a rough model
+
+    assert plan("auto", True, False, 1, 10_000, rough).starts == ["envelope", "paper", "envelope", "envelope", "hull"]
+    assert plan("paper", True, False, 1, 10_000, rough).starts == ["paper"]
 
 
 def test_auto_records_the_roughness_and_plans_on_it():
@@ -74,7 +77,8 @@ def test_auto_records_the_roughness_and_plans_on_it():
     smooth = warpcage.generate_cage(V, F, faces=200, device=TEST_DEVICE)
     rough_V = _noisy(V, 0.004)
     rough = warpcage.generate_cage(rough_V, F, faces=200, device=TEST_DEVICE)
-    assert smooth.report.input["folded_fraction"] < ROUGH_FOLDS < rough.report.input["folded_fraction"]
+    assert smooth.report.plan["measurements"]["folded_fraction"] < ROUGH_FOLDS
+    assert rough.report.plan["measurements"]["folded_fraction"] > ROUGH_FOLDS
     assert smooth.report.attempts[0]["strategy"] == "paper"
     assert rough.report.attempts[0]["strategy"] == "envelope"
     for result, model_V in ((smooth, V), (rough, rough_V)):

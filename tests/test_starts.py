@@ -7,56 +7,159 @@ import numpy as np
 import pytest
 
 import warpcage
+import warpcage.starts as starts
 from warpcage.audit import audit_cage
 from warpcage.mesh import InputError
 from warpcage.starts import plan
 
-from synthetic import perturbed_sphere
-from test_envelope import INPUTS
+from synthetic import INPUTS, box, icosphere, perturbed_sphere
 from conftest import TEST_DEVICE
 
 pytest.importorskip("pymeshlab")
 
 
+PAPER_FIRST = ["paper", "envelope", "envelope", "envelope", "hull"]
+ENVELOPE_FIRST = ["envelope", "paper", "envelope", "envelope", "hull"]
+NO_PAPER = ["envelope", "envelope", "envelope", "hull"]
+
+
 @pytest.mark.parametrize(
     "closed, flat, components, faces, expected",
     [
-        (True, False, 1, 10_000, ["paper", "envelope", "envelope", "envelope", "hull"]),
-        (False, False, 1, 10_000, ["envelope", "envelope", "envelope", "hull"]),  # open: the paper's start cannot work
-        (True, False, 3, 10_000, ["envelope", "envelope", "envelope", "hull"]),  # several parts
-        (True, True, 1, 10_000, ["envelope", "envelope", "envelope", "hull"]),
-        # decimating the model costs more
-        (True, False, 1, 5_000_000, ["envelope", "paper", "envelope", "envelope", "hull"]),
+        (True, False, 1, 10_000, PAPER_FIRST),
+        (False, False, 1, 10_000, NO_PAPER),  # open: the paper's start cannot work
+        (True, False, 3, 10_000, NO_PAPER),  # several parts
+        (True, True, 1, 10_000, NO_PAPER),
+        (True, False, 1, 5_000_000, ENVELOPE_FIRST),  # decimating the model costs more
     ],
 )
 def test_auto_plan(closed, flat, components, faces, expected):
-    assert plan("auto", closed, flat, components, faces) == expected
+    assert plan("auto", closed, flat, components, faces).starts == expected
+
+
+def _evidence(asked: list | None = None, **values):
+    """A stand-in for :class:`warpcage.starts.Evidence`: nothing against the paper's start but
+    ``values``; the names asked for go into ``asked``."""
+    values = {"folded_fraction": 0.0, "thin_fraction": 0.0, "target_faces": 1000, "preview_crossing": 0.0, **values}
+
+    def measure(name):
+        if asked is not None:
+            asked.append(name)
+        return values[name]
+
+    return measure
+
+
+def _around(limit: float) -> tuple[float, float, float]:
+    """The float just below ``limit``, the limit, and the float just above."""
+    return float(np.nextafter(limit, -np.inf)), limit, float(np.nextafter(limit, np.inf))
+
+
+@pytest.mark.parametrize("name, threshold", [("folded_fraction", "ROUGH_FOLDS"), ("thin_fraction", "THIN_AREA"),
+                                             ("preview_crossing", "PREVIEW_CROSSING")])
+def test_each_measured_threshold_is_the_last_value_that_lets_the_paper_go_first(name, threshold):
+    below, at, above = _around(getattr(starts, threshold))
+    assert plan("auto", True, False, 1, 10_000, _evidence(**{name: below})).starts == PAPER_FIRST
+    assert plan("auto", True, False, 1, 10_000, _evidence(**{name: at})).starts == PAPER_FIRST
+    planned = plan("auto", True, False, 1, 10_000, _evidence(**{name: above}))
+    assert planned.starts == ENVELOPE_FIRST
+    assert planned.measurements[name] == above and planned.reason.startswith("envelope first")
+
+
+def test_envelope_first_faces_is_the_largest_model_the_paper_goes_first_on():
+    limit = starts.ENVELOPE_FIRST_FACES
+    assert plan("auto", True, False, 1, limit - 1, _evidence()).starts == PAPER_FIRST
+    assert plan("auto", True, False, 1, limit, _evidence()).starts == PAPER_FIRST
+    asked = []
+    assert plan("auto", True, False, 1, limit + 1, _evidence(asked)).starts == ENVELOPE_FIRST
+    assert asked == []  # nothing measured on a large model
+
+
+def test_preview_faces_is_the_smallest_target_previewed():
+    """Below ``PREVIEW_FACES`` the preview is not made, however much it would cross."""
+    limit = starts.PREVIEW_FACES
+    asked = []
+    planned = plan("auto", True, False, 1, 10_000, _evidence(asked, target_faces=limit - 1, preview_crossing=1.0))
+    assert planned.starts == PAPER_FIRST and "preview_crossing" not in asked
+    assert "no preview" in planned.reason
+    for target in (limit, limit + 1):
+        planned = plan("auto", True, False, 1, 10_000, _evidence(target_faces=target, preview_crossing=1.0))
+        assert planned.starts == ENVELOPE_FIRST and planned.measurements["target_faces"] == target
+
+
+def test_the_plan_measures_in_its_order_and_stops_at_the_first_test_that_holds():
+    asked = []
+    plan("auto", True, False, 1, 10_000, _evidence(asked, folded_fraction=1.0, thin_fraction=1.0))
+    assert asked == ["folded_fraction"]
+    asked.clear()
+    plan("auto", True, False, 1, 10_000, _evidence(asked, thin_fraction=1.0))
+    assert asked == ["folded_fraction", "thin_fraction"]
+    asked.clear()
+    planned = plan("auto", True, False, 1, 10_000, _evidence(asked))
+    assert asked == ["folded_fraction", "thin_fraction", "target_faces", "preview_crossing"]
+    assert planned.starts == PAPER_FIRST and planned.reason == "paper first: nothing against it"
+    asked.clear()
+    assert plan("auto", False, False, 1, 10_000, _evidence(asked)).starts == NO_PAPER and asked == []
+    assert plan("auto", True, False, 1, 10_000, _evidence(preview_crossing=None)).starts == PAPER_FIRST  # no evidence
 
 
 def test_a_thin_model_starts_from_the_envelope():
-    assert plan("auto", True, False, 1, 10_000, thin=True) == ["envelope", "paper", "envelope", "envelope", "hull"]
-    assert plan("paper", True, False, 1, 10_000, thin=True) == ["paper"]  # a named strategy is what was asked
+    assert plan("auto", True, False, 1, 10_000, _evidence(thin_fraction=0.5)).starts == ENVELOPE_FIRST
+    # a named strategy is what was asked, and nothing is measured for it
+    asked = []
+    assert plan("paper", True, False, 1, 10_000, _evidence(asked, thin_fraction=0.5)).starts == ["paper"]
+    assert asked == []
+
+
+def test_thin_is_thinner_than_a_part_of_the_cage_edge_length():
+    """:class:`warpcage.starts.Evidence` measures thinness against ``THIN_EDGE_FRACTION`` of the
+    edge length of a cage of the size asked for over the model's area: a plate 0.01 thick is thin on
+    nearly all its area where that length is 10% over its thickness, and nowhere 10% under it."""
+    from warpcage.device import device_mesh
+    from warpcage.starts import THIN_EDGE_FRACTION, Evidence
+
+    thickness, size = 0.01, 100
+    V, F = box(hi=(1.0, 1.0, thickness))
+    model = device_mesh(V, F, winding=True)
+
+    def thin(length):
+        area = (length / THIN_EDGE_FRACTION) ** 2 * size * np.sqrt(3.0) / 2.0  # a cage edge of length / fraction
+        return Evidence(model, V, F, area, size, None, "tight")("thin_fraction")
+
+    assert thin(1.1 * thickness) > 0.9
+    assert thin(thickness / 1.1) == 0.0
+
+
+@pytest.mark.parametrize("over, usable", [(-1, True), (0, True), (1, False)])
+def test_a_papers_start_crossing_itself_on_more_than_max_tangled_of_its_faces_is_unusable(monkeypatch, over, usable):
+    """``MAX_TANGLED``: a decimated model with that share of its faces crossing others is still a
+    start, with one face more it is not."""
+    V, F = icosphere(3)
+    monkeypatch.setattr(starts, "_tangled", lambda V, F: int(starts.MAX_TANGLED * len(F)) + over)
+    _, cage_F, record = starts.paper_start(V, F, 60, None)
+    assert record["usable"] is usable and record["tangled_faces"] == int(starts.MAX_TANGLED * len(cage_F)) + over
+    assert ("why_not" in record) is not usable
 
 
 def test_a_small_cage_is_planned_without_the_preview():
     """Below ``PREVIEW_FACES`` the preview is not made (small cages cross a lot and are repaired)."""
     from warpcage.starts import PREVIEW_FACES
-    from synthetic import icosphere
 
     V, F = icosphere(4)
-    assert "preview_crossing" not in warpcage.generate_cage(V, F, faces=PREVIEW_FACES - 100, device="cpu").report.input
+    report = warpcage.generate_cage(V, F, faces=PREVIEW_FACES - 100, device=TEST_DEVICE).report
+    assert "preview_crossing" not in report.plan["measurements"]
+    assert report.plan["measurements"]["target_faces"] == PREVIEW_FACES - 100
+    assert report.plan["starts"] == PAPER_FIRST and "no preview" in report.plan["reason"]
 
 
 def test_a_model_whose_preview_crosses_it_starts_from_the_envelope():
-    assert plan("auto", True, False, 1, 10_000, crossing=True) == ["envelope", "paper", "envelope", "envelope", "hull"]
-    assert plan("auto", True, False, 1, 10_000, crossing=False)[0] == "paper"
+    assert plan("auto", True, False, 1, 10_000, _evidence(preview_crossing=0.5)).starts == ENVELOPE_FIRST
+    assert plan("auto", True, False, 1, 10_000, _evidence(preview_crossing=0.0)).starts[0] == "paper"
 
 
 def _spiky_ball(spikes: int, seed: int = 0):
     """An icosphere of 5120 faces with ``spikes`` of its vertices pulled out to narrow cones half its
     radius high: features that a 600-face decimation loses."""
-    from synthetic import icosphere
-
     V, F = icosphere(4)
     V = V.copy()
     V[np.random.default_rng(seed).choice(len(V), spikes, replace=False)] *= 1.5
@@ -72,27 +175,23 @@ def test_the_preview_of_the_papers_start_sees_lost_features(monkeypatch):
     from warpcage.device import device_mesh
     from warpcage.preview import offset_crossing_fraction
     from warpcage.starts import PREVIEW_CROSSING
-    from synthetic import icosphere
-
     V, F = icosphere(4)
     smooth = offset_crossing_fraction(device_mesh(V, F, winding=True), V, F, 600, "tight")
     V, F = _spiky_ball(40)
     spiky = offset_crossing_fraction(device_mesh(V, F, winding=True), V, F, 600, "tight")
     assert smooth < PREVIEW_CROSSING < spiky
     pytest.importorskip("pymeshlab", reason="the starts decimate with pymeshlab")
-    import warpcage.pipeline
 
-    monkeypatch.setattr(warpcage.pipeline, "THIN_AREA", 2.0)
-    monkeypatch.setattr(warpcage.pipeline, "ROUGH_FOLDS", 2.0)
-    result = warpcage.generate_cage(V, F, faces=600, device="cpu")
-    assert result.report.input["preview_crossing"] == pytest.approx(spiky, abs=1e-4)
+    monkeypatch.setattr(starts, "THIN_AREA", 2.0)
+    monkeypatch.setattr(starts, "ROUGH_FOLDS", 2.0)
+    result = warpcage.generate_cage(V, F, faces=600, device=TEST_DEVICE)
+    assert result.report.plan["measurements"]["preview_crossing"] == pytest.approx(spiky, abs=1e-4)
+    assert result.report.plan["starts"] == ENVELOPE_FIRST and "preview" in result.report.plan["reason"]
     assert result.report.attempts[0]["strategy"] == "envelope"
 
 
 def _plate(thickness=0.01):
     """A closed, single, non-flat disc: an icosphere squashed to ``thickness`` along z."""
-    from synthetic import icosphere
-
     V, F = icosphere(3)
     return V * np.array([1.0, 1.0, 0.5 * thickness]), F
 
@@ -102,8 +201,6 @@ def test_thin_fraction_tells_a_plate_from_a_ball():
     a ball of radius 1 nowhere; every ray through the ball is shorter than 2.5."""
     from warpcage.device import device_mesh
     from warpcage.thickness import thin_fraction
-    from synthetic import icosphere
-
     V, F = _plate(0.02)
     assert thin_fraction(device_mesh(V, F), V, F, 0.25 * 0.5) > 0.9
     V, F = icosphere(3)
@@ -116,14 +213,15 @@ def test_auto_skips_the_papers_start_on_a_thin_plate():
     the paper's start is not paid for."""
     V, F = _plate(0.01)
     result = warpcage.generate_cage(V, F, faces=200, device=TEST_DEVICE)
-    assert result.report.input["thin_fraction"] > 0.5
+    assert result.report.plan["measurements"]["thin_fraction"] > 0.5
     assert [a["strategy"] for a in result.report.attempts] == ["envelope"]
     assert result.valid
 
 
 def test_named_strategy_is_tried_alone():
-    assert plan("hull", True, False, 1, 100) == ["hull"]
-    assert plan("envelope", True, False, 1, 100) == ["envelope", "envelope", "envelope"]  # its three tries
+    assert plan("hull", True, False, 1, 100).starts == ["hull"]
+    assert plan("envelope", True, False, 1, 100).starts == ["envelope", "envelope", "envelope"]  # its three tries
+    assert plan("auto", True, False, 1, 100, given=True).starts == ["given"]
 
 
 def test_unknown_strategy_is_an_input_error():
@@ -233,8 +331,6 @@ def test_a_shell_decimated_across_itself_is_decimated_for_shape_instead(monkeypa
     clearance reuses the shell (its time is not paid twice)."""
     import warpcage.starts as starts
     from warpcage.device import device_mesh
-    from synthetic import icosphere
-
     real = starts.decimate
 
     def crossing(V, F, target, shapely=False, **kwargs):

@@ -26,13 +26,7 @@ from .queries import faces_hitting
 from .report import Report, peak_memory
 from .resolve import ResolveOptions, Stop, StopKind, resolve_intersections
 from .shrinkwrap import shrinkwrap_cage
-from .envelope import cage_edge_length
-from .roughness import folded_fraction
-from .decimate import target_faces
-from .preview import offset_crossing_fraction
-from .starts import (PREVIEW_CROSSING, PREVIEW_FACES, ROUGH_FOLDS, THIN_AREA, THIN_EDGE_FRACTION, envelope_start,
-                     paper_start, plan)
-from .thickness import thin_fraction
+from .starts import Evidence, envelope_start, paper_start, plan
 from .tighten import tighten_envelope, tighten_outliers
 from .deepen import deepen_envelope
 from .hug import FACE_SLACK, hug_cage
@@ -191,8 +185,9 @@ def generate_cage(
             m.report.input["components"] = facts.components
             wp.synchronize_device(o.device)  # CUDA builds the BVH asynchronously: charge it to this stage
         run = Run(m.V, m.F, model, facts, m.given, o, watch, progress or (lambda message: None), clearance=m.clearance)
-        starts = ["given"] if m.given is not None else _plan(run, m.cleanup, m.report)
-        kept = _try_starts(run, starts if o.fallback else starts[:1], m.report)
+        planned = _plan(run, m.cleanup)
+        m.report.plan = planned.as_dict()
+        kept = _try_starts(run, planned.starts if o.fallback else planned.starts[:1], m.report)
         kept.V = np.asarray(kept.V, dtype=np.float64) * m.scale + m.centre
         out_V, out_F = (vec3d_array(kept.V), vec3i_array(kept.F)) if m.device_input else (kept.V, kept.F)
 
@@ -320,28 +315,12 @@ class StartRecord:
         return self.stopped
 
 
-def _plan(run: Run, cleanup, report: Report) -> list[str]:
-    """:func:`warpcage.starts.plan` for this model; where ``auto`` would try the paper's start
-    first, the model's roughness, its thinness against the cage's edge length and the share of the
-    faces of a quick preview of the paper's start that cross it are measured first (recorded in
-    ``report.input["folded_fraction"]``, ``["thin_fraction"]`` and ``["preview_crossing"]``)."""
-    strategy = run.options.strategy
-    args = (strategy, cleanup.closed, cleanup.flat, run.facts.components, len(run.model_F))
-    if plan(*args)[0] != "paper" or strategy != "auto":
-        return plan(*args)
-    folds = folded_fraction(run.model_V, run.model_F)
-    report.input["folded_fraction"] = round(folds, 4)
-    if folds > ROUGH_FOLDS:
-        return plan(*args, rough=True)
-    edge = cage_edge_length(cleanup.area, run.size)
-    thin = thin_fraction(run.model, run.model_V, run.model_F, THIN_EDGE_FRACTION * edge)
-    report.input["thin_fraction"] = round(thin, 4)
-    target = target_faces(run.model_F, run.options.target_vertices, run.options.faces)
-    if thin > THIN_AREA or target < PREVIEW_FACES:
-        return plan(*args, thin=thin > THIN_AREA)
-    crossing = offset_crossing_fraction(run.model, run.model_V, run.model_F, target, run.options.weights)
-    report.input["preview_crossing"] = None if crossing is None else round(crossing, 4)
-    return plan(*args, crossing=crossing is not None and crossing > PREVIEW_CROSSING)
+def _plan(run: Run, cleanup):
+    """:func:`warpcage.starts.plan` for this model: the starts to try, why, and what was measured."""
+    o = run.options
+    evidence = Evidence(run.model, run.model_V, run.model_F, cleanup.area, o.target_vertices, o.faces, o.weights)
+    return plan(o.strategy, cleanup.closed, cleanup.flat, run.facts.components, len(run.model_F), evidence,
+                given=run.given is not None)
 
 
 def _try_starts(run: Run, starts: list[str], report: Report) -> Attempt:
@@ -445,12 +424,10 @@ def _steps(run: Run, attempt: Attempt) -> None:
         if o.offset:  # a cage taken as it is is not re-meshed either
             V, F, initial["sliver_repair"] = remove_slivers(V, F)
     attempt.V, attempt.F = V, F
-    if not attempt.last and len(F) >= HOPELESS_MIN_FACES:  # else step 3's own first test is the only one
-        crossing = int((faces_hitting(run.model, V, F) >= 0).sum())
-        if crossing > HOPELESS_CROSSING * len(F):
-            attempt.stopped = Stop(StopKind.HOPELESS,
-                                   f"the offset cage crosses the model on {crossing} of {len(F)} faces")
-            return
+    hopeless = None if attempt.last else _hopeless(len(F), lambda: int((faces_hitting(run.model, V, F) >= 0).sum()))
+    if hopeless is not None:  # else step 3's own first test is the only one
+        attempt.stopped = hopeless
+        return
     with mine.stage("resolve"):
         run.say(f"resolving intersections of a {len(V)}-vertex cage")
         left = None if o.time_limit is None else max(0.0, o.time_limit - run.watch.total() - mine.total())
@@ -466,6 +443,18 @@ def _steps(run: Run, attempt: Attempt) -> None:
         with mine.stage("resolve"):  # slivers the first repair could not remove: repair, then step 3 again
             V, F, initial["sliver_repair_again"] = _repair_again(V, F, run.model, run.resolve)
     attempt.V, attempt.F = V, F
+
+
+def _hopeless(faces: int, crossing) -> Stop | None:
+    """Why an offset cage of ``faces`` faces is given up before step 3 (None: it is not): it has
+    ``HOPELESS_MIN_FACES`` faces or more and more than ``HOPELESS_CROSSING`` of them cross the model
+    (``crossing()`` counts them, asked only from that size up)."""
+    if faces < HOPELESS_MIN_FACES:
+        return None
+    count = crossing()
+    if count <= HOPELESS_CROSSING * faces:
+        return None
+    return Stop(StopKind.HOPELESS, f"the offset cage crosses the model on {count} of {faces} faces")
 
 
 def _tighten(run: Run, attempt: Attempt, V, F):

@@ -8,10 +8,13 @@ import math
 import os
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
+from itertools import groupby
 
 import numpy as np
 
-SCHEMA_VERSION = 2  # of the JSON form: raised when a field is removed or changes meaning (2: no "fallback")
+# of the JSON form: raised when a field is removed or changes meaning (2: no "fallback"; 3: the plan's
+# measurements in "plan", no longer in "input")
+SCHEMA_VERSION = 3
 
 
 def _package_version() -> str:
@@ -52,6 +55,7 @@ class Report:
     attempts: list = field(default_factory=list)  # each strategy tried, with its verdict
     options: dict = field(default_factory=dict)
     input: dict = field(default_factory=dict)  # counts of the model and its clean-up
+    plan: dict = field(default_factory=dict)  # the starts to try in order, why, and what was measured for it
     initial_cage: dict = field(default_factory=dict)  # vertices, faces, target, source
     final_cage: dict = field(default_factory=dict)
     resolve: dict = field(default_factory=dict)  # iterations, splits, moves, stop reason
@@ -136,6 +140,8 @@ class Report:
             if asked is not None and d["min_clearance"] < asked * (1 - 1e-9):
                 lines.append(f"clearance not reached: {d['min_clearance']:.4f} of the {asked:.4f} asked "
                              "(where steps 2-3 came nearer, pushing the cage out is checked and can stop short)")
+        if self.plan.get("starts"):
+            lines.append(f"plan: {_runs(self.plan['starts'])} ({self.plan['reason']})")
         if self.strategy:
             earlier = [f"{a['strategy']}: {', '.join(a['problems']) or a['stopped']}" for a in self.attempts
                        if a["strategy"] != self.strategy]
@@ -152,6 +158,12 @@ class Report:
         if not self.valid:
             lines.append(f"failed: {self.status}")
         return "\n".join(lines)
+
+
+def _runs(names: list[str]) -> str:
+    """``paper, envelope x3, hull`` for ``["paper", "envelope", "envelope", "envelope", "hull"]``."""
+    counted = [(name, len(list(run))) for name, run in groupby(names)]
+    return ", ".join(name if count == 1 else f"{name} x{count}" for name, count in counted)
 
 
 def peak_memory(device: str) -> dict:

@@ -15,57 +15,159 @@
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from .decimate import decimate, prereduced, target_faces
-from .envelope import envelope
+from .device import DeviceMesh
+from .envelope import cage_edge_length, envelope
 from .geometry import smallest_angles
 from .flips import remove_slivers
 from .kernels.quality import MIN_ANGLE_DEGREES
 from .mesh import InputError
+from .preview import offset_crossing_fraction
 from .queries import self_hits
+from .roughness import folded_fraction
+from .thickness import thin_fraction
 from .topology import is_closed_manifold
 
 STRATEGIES = ("auto", "paper", "envelope", "hull")
-MAX_TANGLED = 0.05  # a decimated model with more of its faces crossing others is not a usable start
-ENVELOPE_FIRST_FACES = 100_000  # above this many model faces decimating the model costs more than the envelope
-THIN_EDGE_FRACTION = 0.25  # a model is thin where it is thinner than this part of the cage's edge length ...
-THIN_AREA = 0.01  # ... and thin overall where more of its area is
-ROUGH_FOLDS = 0.2  # a model is rough (a noisy scan) where more of its edge length folds inwards
-# the paper's start is likely to fail where more of the faces of its quick preview cross the model:
-# on 17 closed models, those that failed crossed on 7-29%, those that passed on 6% at most (two
-# within 1%: the evidence is a likelihood, and the envelope after it makes a valid cage either way)
-PREVIEW_CROSSING = 0.06
-PREVIEW_FACES = 500  # ... for targets of at least this many faces: below, the paper's small cages cross on
-# 7-30% (they lose most features) and step 3 still repairs them
+MAX_TANGLED = 0.05  # a decimated model with more of its faces crossing others is not a usable start (0e3ca01:
+# the adis16480 board's decimation crossed itself all over, and its attempt cost 15 s for nothing)
 # the paper's start pre-reduces a large model to this many times the target before pymeshlab: on the
 # sweep's closed models, 36% less time and the same median max distance (at 4 times: 1.67% -> 1.74%)
 PAPER_PREREDUCE = 8
 
+# The plan of ``auto`` (:func:`plan`): its tests in this order, each with its threshold and the
+# evidence for it. A measurement is made only where the tests before it let the paper's start go
+# first; a test that holds puts the envelope first.
+#
+# 1. The model's faces: decimating the model costs more than the envelope, whose cost follows the
+#    shell's area, not the model's faces. 400k with the first envelope (4d0d7d9), 100k once the
+#    shell was made at the cage's scale (5ec93bc); no crossover is recorded (the models of
+#    docs/benchmarks/large, 1M faces and more, start from the envelope).
+ENVELOPE_FIRST_FACES = 100_000
+# 2. Roughness, the share of edge length folded inwards (:func:`warpcage.roughness.folded_fraction`):
+#    at most 0.16 on the clean shared models and pymeshlab's samples (a cow 0.16, a bunny 0.10, CAD
+#    parts 0.01), at least 0.23 with Gaussian noise of 0.2% of the diagonal added (a6a9d7a).
+ROUGH_FOLDS = 0.2
+# 3. Thinness, the share of the area thinner than a part of the cage's edge length
+#    (:func:`warpcage.thickness.thin_fraction`): the paper's offset is about a third of the cage's
+#    edge length and loses parts thinner than a quarter of it (5ec93bc). The area was 5% when set
+#    (5ec93bc) and is 1% since 10e9bc7; neither commit names the models behind it.
+THIN_EDGE_FRACTION = 0.25
+THIN_AREA = 0.01
+# 4. The cage's target: the preview is made for targets of at least this many faces; below, the
+#    paper's small cages cross the model on 7-30% of their faces (they lose most features) and step
+#    3 still repairs them (spot, hand, three_holes at 100-150 vertices; b66e670).
+PREVIEW_FACES = 500
+# 5. The share of the faces of a quick preview of the paper's start that cross the model
+#    (:func:`warpcage.preview.offset_crossing_fraction`): on 17 closed models, those whose paper's
+#    start failed crossed on 7-29%, those that passed on 6% at most (two within 1%: the evidence is a
+#    likelihood, and the envelope after it makes a valid cage either way; 16cb0b2, docs/performance.md).
+PREVIEW_CROSSING = 0.06
 
-def plan(strategy: str, closed: bool, flat: bool, components: int, faces: int, thin: bool = False,
-         rough: bool = False, crossing: bool = False) -> list[str]:
-    """The starts to try, in order, for a model with these properties.
+
+@dataclass
+class Plan:
+    """The starts to try, in order, why that order, and what was measured for it (the report's
+    ``plan``: ``starts``, ``reason``, ``measurements``)."""
+
+    starts: list[str]
+    reason: str
+    measurements: dict = field(default_factory=dict)
+
+    def as_dict(self) -> dict:
+        return {"starts": list(self.starts), "reason": self.reason,
+                "measurements": {k: None if v is None else round(v, 4) for k, v in self.measurements.items()}}
+
+
+@dataclass
+class Evidence:
+    """What :func:`plan` measures of one model, by name (``evidence("thin_fraction")``): the model
+    (on the device and on the host, in the unit frame), its area, the cage's size asked for
+    (``vertices`` or ``faces``) and step 2's weights. ``"target_faces"`` is the paper's start's
+    target, counted from the model's Euler characteristic where the size is in vertices."""
+
+    model: DeviceMesh
+    V: np.ndarray
+    F: np.ndarray
+    area: float
+    vertices: int | None
+    faces: int | None
+    weights: object
+
+    def __call__(self, name: str) -> float | int | None:
+        if name == "target_faces":
+            return target_faces(self.F, self.vertices, self.faces)
+        if name == "folded_fraction":
+            return folded_fraction(self.V, self.F)
+        if name == "thin_fraction":
+            size = self.vertices if self.vertices is not None else max(int(self.faces) // 2, 4)
+            return thin_fraction(self.model, self.V, self.F, THIN_EDGE_FRACTION * cage_edge_length(self.area, size))
+        if name == "preview_crossing":
+            return offset_crossing_fraction(self.model, self.V, self.F, self("target_faces"), self.weights)
+        raise KeyError(name)
+
+
+def plan(strategy: str, closed: bool, flat: bool, components: int, faces: int, measure=None,
+         given: bool = False) -> Plan:
+    """The starts to try, in order, for a model with these properties, and why.
 
     ``auto`` tries the paper's start only where it can work (one closed, non-flat component) and
-    where it is not the costlier or the likely failing one (large models, models thin against the
-    cage's edges, :func:`warpcage.thickness.thin_fraction`, and rough ones, noisy scans,
-    :func:`warpcage.roughness.folded_fraction`, and those whose quick preview of the paper's start
-    crosses the model too much, :func:`warpcage.preview.offset_crossing_fraction`, go to the
-    envelope first), then the envelope, then
-    the hull. A named strategy is tried alone (the envelope in each of its tries).
+    where it is not the costlier or the likely failing one (the numbered tests above this function,
+    in their order, each measured by ``measure(name)`` only where the ones before it passed), then
+    the envelope in each of its tries, then the hull. ``measure`` is an :class:`Evidence`, or any
+    callable from ``"folded_fraction"``, ``"thin_fraction"``, ``"target_faces"`` and
+    ``"preview_crossing"`` to a number or None (None: nothing measured). A named
+    strategy is tried alone (the envelope in each of its tries), and a cage given (``given``) is the
+    only start.
     """
+    if given:
+        return Plan(["given"], "an initial cage was given")
     if strategy not in STRATEGIES:
         raise InputError(f"unknown strategy '{strategy}': use one of {', '.join(STRATEGIES)}")
     envelopes = ["envelope"] * len(ENVELOPE_TRIES)
     if strategy != "auto":
-        return envelopes if strategy == "envelope" else [strategy]
-    if not closed or flat or components > 1:
-        return envelopes + ["hull"]
-    if faces > ENVELOPE_FIRST_FACES or thin or rough or crossing:
-        return envelopes[:1] + ["paper"] + envelopes[1:] + ["hull"]
-    return ["paper"] + envelopes + ["hull"]
+        return Plan(envelopes if strategy == "envelope" else [strategy], f"strategy '{strategy}' asked for")
+    cannot = [why for why, holds in (("open", not closed), ("flat", flat), (f"{components} components", components > 1))
+              if holds]
+    if cannot:
+        return Plan(envelopes + ["hull"], f"the paper's start cannot work: the model is {', '.join(cannot)}")
+    measured = {}
+    why = _envelope_first(faces, measure, measured)
+    if why is not None:
+        return Plan(envelopes[:1] + ["paper"] + envelopes[1:] + ["hull"], f"envelope first: {why}", measured)
+    if measure is None:
+        why = "nothing measured"
+    elif "preview_crossing" not in measured:
+        why = f"nothing against it (no preview below {PREVIEW_FACES} target faces)"
+    else:
+        why = "nothing against it"
+    return Plan(["paper"] + envelopes + ["hull"], f"paper first: {why}", measured)
+
+
+def _envelope_first(faces: int, measure, measured: dict) -> str | None:
+    """Why the envelope goes before the paper's start (None: it does not), by the plan's tests in
+    their order; what each measured goes into ``measured``."""
+    if faces > ENVELOPE_FIRST_FACES:
+        return f"{faces} model faces, more than {ENVELOPE_FIRST_FACES}"
+    if measure is None:
+        return None
+    folds = measured["folded_fraction"] = measure("folded_fraction")
+    if folds > ROUGH_FOLDS:
+        return f"rough, {folds:.4f} of its edge length folds inwards (more than {ROUGH_FOLDS})"
+    thin = measured["thin_fraction"] = measure("thin_fraction")
+    if thin > THIN_AREA:
+        return f"thin against the cage's edges on {thin:.4f} of its area (more than {THIN_AREA})"
+    target = measured["target_faces"] = measure("target_faces")
+    if target < PREVIEW_FACES:
+        return None
+    crossing = measured["preview_crossing"] = measure("preview_crossing")
+    if crossing is not None and crossing > PREVIEW_CROSSING:
+        return f"{crossing:.4f} of the preview's faces cross the model (more than {PREVIEW_CROSSING})"
+    return None
 
 
 def paper_start(model_V, model_F, vertices, faces) -> tuple[np.ndarray, np.ndarray, dict]:
