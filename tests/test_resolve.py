@@ -195,3 +195,63 @@ def test_resolve_options_defaults_are_the_declared_ones():
     options = ResolveOptions()
     for name in ("max_steps", "max_iterations", "max_growth", "time_limit"):
         assert getattr(options, name) == DEFAULTS[name], name
+
+
+def _state(faces: int = 10, problems: int = 1, **fields) -> resolve.ResolveState:
+    """A step 3 state of a cage of ``faces`` faces with ``problems`` faces meeting the model."""
+    from types import SimpleNamespace
+
+    face_hit = np.where(np.arange(faces) < problems, 0, -1)
+    none = np.full(faces, -1)
+    return resolve.ResolveState(SimpleNamespace(F=np.zeros((faces, 3), dtype=np.int64)), face_hit, none,
+                                np.zeros(4, dtype=bool), np.zeros(faces), np.zeros(faces), 1e-6,
+                                fields.pop("face_limit", 100), fields.pop("began", 0.0), **fields)
+
+
+def test_the_stop_tests_run_in_their_order():
+    """Before an iteration: nothing left, then the iteration budget, the growth, the time; a state
+    that passes them all goes on."""
+    options = ResolveOptions(max_iterations=5, time_limit=None)
+
+    def first(state, iterations):
+        return resolve._first_stop(resolve.BEFORE_ITERATION, state, options, iterations)
+
+    assert first(_state(problems=0, face_limit=1), 5).kind is StopKind.DONE
+    assert first(_state(face_limit=1), 5).kind is StopKind.ITERATIONS
+    assert first(_state(face_limit=1), 4).kind is StopKind.GROWTH
+    assert first(_state(face_limit=11), 4) is None
+    timed = ResolveOptions(time_limit=0.0)
+    assert resolve._out_of_time(_state(began=-1.0), timed, 0).kind is StopKind.TIME
+    assert resolve._out_of_time(_state(began=float("inf")), timed, 0) is None
+
+
+def test_growth_stops_at_the_face_limit():
+    options = ResolveOptions()
+    assert resolve._grown(_state(faces=10, face_limit=11), options, 0) is None
+    assert resolve._grown(_state(faces=10, face_limit=10), options, 0).kind is StopKind.GROWTH
+
+
+def test_a_stall_stops_after_twice_max_failures_and_two_idle_iterations():
+    limit = 2 * resolve.MAX_FAILURES + 2
+    options = ResolveOptions()
+    assert resolve._stalled(_state(stalled=limit), options, 0) is None
+    assert resolve._stalled(_state(stalled=limit + 1), options, 0).kind is StopKind.STALLED
+
+
+@pytest.mark.parametrize("patience", ["SHORT_PATIENCE", "NO_PROGRESS_ITERATIONS"])
+def test_no_progress_stops_after_patience_iterations_without_a_new_low(patience):
+    """``SHORT_PATIENCE`` (a start with another after it) and the default patience: ``patience``
+    iterations past the last new low go on, one more stops, with the patience in its message."""
+    from warpcage import pipeline
+
+    patience = getattr(pipeline if patience == "SHORT_PATIENCE" else resolve, patience)
+    options = ResolveOptions(patience=patience)
+    state = _state(problems=3)
+    state.note_problems(2)
+    assert state.fewest == 3 and state.fewest_at == 2
+    state.note_problems(7)  # as many problems: no new low
+    assert state.fewest_at == 2
+    assert resolve._no_progress(state, options, 2 + patience - 1) is None
+    assert resolve._no_progress(state, options, 2 + patience) is None
+    stop = resolve._no_progress(state, options, 2 + patience + 1)
+    assert stop.kind is StopKind.NO_PROGRESS and str(stop) == f"no progress in {patience} iterations"

@@ -123,6 +123,85 @@ class ResolveRecord:
         return {**self.__dict__, "stopped": "" if self.stopped is None else str(self.stopped)}
 
 
+@dataclass
+class ResolveState:
+    """What step 3 carries from one iteration to the next.
+
+    ``cage`` is the cage now (on the device, with its host copies); per cage face, ``face_hit`` and
+    ``self_hit`` (>= 0: the face meets the model, the cage), ``failures`` (failed corrections) and
+    ``depth`` (refinements of its lineage); per cage vertex, ``inside`` (inside or touching the
+    model). ``touch`` is the distance that counts as touching, ``face_limit`` the growth budget in
+    faces, ``began`` the clock at the start; ``stalled`` counts the iterations in a row that changed
+    nothing, and ``fewest`` is the fewest problems seen, first at iteration ``fewest_at``.
+    """
+
+    cage: DeviceCage
+    face_hit: np.ndarray
+    self_hit: np.ndarray
+    inside: np.ndarray
+    failures: np.ndarray
+    depth: np.ndarray
+    touch: float
+    face_limit: int
+    began: float
+    stalled: int = 0
+    fewest: float = np.inf
+    fewest_at: int = 0
+
+    def problems(self) -> int:
+        """Faces meeting the model, faces meeting the cage and vertices inside the model."""
+        return int((self.face_hit >= 0).sum() + (self.self_hit >= 0).sum() + self.inside.sum())
+
+    def note_problems(self, iteration: int) -> None:
+        """Remember the problem count of ``iteration`` if it is a new low."""
+        problems = self.problems()
+        if problems < self.fewest:
+            self.fewest, self.fewest_at = problems, iteration
+
+
+# Why step 3 stops: each test looks at the state, the options and the iterations begun, and gives a
+# Stop or None. Those of BEFORE_ITERATION come before an iteration is counted, those of
+# IN_ITERATION after (and NOTHING_TO_TRY when an iteration finds no fan to try).
+def _nothing_left(state: ResolveState, options: ResolveOptions, iterations: int) -> Stop | None:
+    return Stop(StopKind.DONE) if state.problems() == 0 else None
+
+
+def _out_of_iterations(state: ResolveState, options: ResolveOptions, iterations: int) -> Stop | None:
+    return Stop(StopKind.ITERATIONS) if iterations >= options.max_iterations else None
+
+
+def _grown(state: ResolveState, options: ResolveOptions, iterations: int) -> Stop | None:
+    return Stop(StopKind.GROWTH) if len(state.cage.F) >= state.face_limit else None
+
+
+def _out_of_time(state: ResolveState, options: ResolveOptions, iterations: int) -> Stop | None:
+    limit = options.time_limit
+    return Stop(StopKind.TIME) if limit is not None and time.perf_counter() - state.began > limit else None
+
+
+def _stalled(state: ResolveState, options: ResolveOptions, iterations: int) -> Stop | None:
+    return Stop(StopKind.STALLED) if state.stalled > 2 * MAX_FAILURES + 2 else None
+
+
+def _no_progress(state: ResolveState, options: ResolveOptions, iterations: int) -> Stop | None:
+    if iterations - state.fewest_at <= options.patience:
+        return None
+    return Stop(StopKind.NO_PROGRESS, f"no progress in {options.patience} iterations")
+
+
+BEFORE_ITERATION = (_nothing_left, _out_of_iterations, _grown, _out_of_time)
+IN_ITERATION = (_stalled, _no_progress)
+
+
+def _first_stop(tests, state: ResolveState, options: ResolveOptions, iterations: int) -> Stop | None:
+    """The stop of the first of ``tests`` that stops, or None."""
+    for test in tests:
+        stop = test(state, options, iterations)
+        if stop is not None:
+            return stop
+    return None
+
+
 def resolve_intersections(V, F, model: DeviceMesh, options: ResolveOptions | None = None, progress=None):
     """Make the cage ``(V, F)`` free of intersections with ``model`` by local splits and moves.
 
@@ -147,9 +226,41 @@ def resolve_intersections(V, F, model: DeviceMesh, options: ResolveOptions | Non
     options = options or ResolveOptions()
     record = ResolveRecord()
     transfers = TransferLog()
-    t_begin = time.perf_counter()
+    state = _first_state(V, F, model, options, record)
+    transfers.start()
+    rng = np.random.default_rng(0)
+    while True:
+        record.stopped = _first_stop(BEFORE_ITERATION, state, options, record.iterations)
+        if record.stopped is not None:
+            break
+        record.iterations += 1
+        state.note_problems(record.iterations)
+        record.stopped = _first_stop(IN_ITERATION, state, options, record.iterations)
+        if record.stopped is not None:
+            break
+        if not _iterate(state, model, options, record, rng):
+            record.stopped = Stop(StopKind.NOTHING_TO_TRY)
+            break
+        transfers.iteration()
+        if progress is not None:
+            progress(
+                f"iteration {record.iterations}: {int((state.face_hit >= 0).sum())} intersecting faces, "
+                f"{int(state.inside.sum())} vertices inside, cage {len(state.cage.V)} vertices / "
+                f"{len(state.cage.F)} faces"
+            )
 
-    tic = time.perf_counter()
+    record.remaining_faces = int((state.face_hit >= 0).sum())
+    record.remaining_self_intersections = int((state.self_hit >= 0).sum())
+    record.remaining_inside_vertices = int(state.inside.sum())
+    record.transfers = transfers.as_dict()
+    if isinstance(V, wp.array):
+        return state.cage.points, state.cage.tris, record
+    return state.cage.V, state.cage.F, record
+
+
+def _first_state(V, F, model: DeviceMesh, options: ResolveOptions, record: ResolveRecord) -> ResolveState:
+    """The cage on the device and everything detected on it from scratch; the counts go into ``record``."""
+    began = tic = time.perf_counter()
     cage = device_cage(V, F, model.device)
     face_limit = int(options.max_growth * len(cage.F))
     face_hit = faces_hitting(model, None, None, points=cage.points, tris=cage.tris)
@@ -162,100 +273,74 @@ def resolve_intersections(V, F, model: DeviceMesh, options: ResolveOptions | Non
     record.initial_bad_faces = int((face_hit >= 0).sum())
     record.initial_inside_vertices = int(inside.sum())
     record.initial_self_intersections = int((self_hit >= 0).sum())
-    transfers.start()
-    rng = np.random.default_rng(0)
-    stalled = 0  # iterations in a row that changed nothing
-    fewest, fewest_at = np.inf, 0  # fewest problems seen, and when
+    return ResolveState(cage, face_hit, self_hit, inside, failures, depth, touch, face_limit, began)
 
-    while True:
-        retry = failures < MAX_FAILURES
-        model_bad = np.flatnonzero((face_hit >= 0) & retry)
-        self_bad = np.flatnonzero((self_hit >= 0) & retry)
-        to_refine = np.flatnonzero((face_hit >= 0) & ~retry & (depth < MAX_DEPTH))
-        if not np.any(face_hit >= 0) and not np.any(self_hit >= 0) and not inside.any():
-            record.stopped = Stop(StopKind.DONE)
-            break
-        if record.iterations >= options.max_iterations:
-            record.stopped = Stop(StopKind.ITERATIONS)
-            break
-        if len(cage.F) >= face_limit:
-            record.stopped = Stop(StopKind.GROWTH)
-            break
-        if options.time_limit is not None and time.perf_counter() - t_begin > options.time_limit:
-            record.stopped = Stop(StopKind.TIME)
-            break
-        record.iterations += 1
-        if stalled > 2 * MAX_FAILURES + 2:
-            record.stopped = Stop(StopKind.STALLED)
-            break
-        problems = int((face_hit >= 0).sum() + (self_hit >= 0).sum() + inside.sum())
-        if problems < fewest:
-            fewest, fewest_at = problems, record.iterations
-        if record.iterations - fewest_at > options.patience:
-            record.stopped = Stop(StopKind.NO_PROGRESS, f"no progress in {options.patience} iterations")
-            break
 
-        tic = time.perf_counter()
-        fans, rank = _propose(cage, model_bad, self_bad, to_refine, inside, failures, model)
-        record.seconds["detect"] += time.perf_counter() - tic
-        if len(fans) == 0:
-            record.stopped = Stop(StopKind.NOTHING_TO_TRY)
-            break
-        chosen = independent_fans(fans, rank, len(cage.V), rng)
-        fans, rank = fans.subset(chosen), rank[chosen]
+def _iterate(state: ResolveState, model: DeviceMesh, options: ResolveOptions, record: ResolveRecord, rng) -> bool:
+    """One iteration on ``state``, in place: propose fans for the problems, choose independent ones,
+    evaluate their candidates, apply those that are clear of each other, and re-detect what they
+    changed. False where there was no fan to propose (nothing is changed then)."""
+    face_bad = state.face_hit >= 0
+    retry = state.failures < MAX_FAILURES
+    model_bad = np.flatnonzero(face_bad & retry)
+    self_bad = np.flatnonzero((state.self_hit >= 0) & retry)
+    to_refine = np.flatnonzero(face_bad & ~retry & (state.depth < MAX_DEPTH))
+    cage = state.cage
+    tic = time.perf_counter()
+    fans, rank = _propose(cage, model_bad, self_bad, to_refine, state.inside, state.failures, model)
+    record.seconds["detect"] += time.perf_counter() - tic
+    if len(fans) == 0:
+        return False
+    chosen = independent_fans(fans, rank, len(cage.V), rng)
+    fans, rank = fans.subset(chosen), rank[chosen]
 
-        tic = time.perf_counter()
-        forced = rank != 1
-        apex, accepted, partial = _evaluate(cage, fans, model, options.max_steps, (face_hit >= 0) | (self_hit >= 0),
-                                            forced)
-        record.seconds["evaluate"] += time.perf_counter() - tic
+    tic = time.perf_counter()
+    forced = rank != 1
+    apex, accepted, partial = _evaluate(cage, fans, model, options.max_steps, face_bad | (state.self_hit >= 0), forced)
+    record.seconds["evaluate"] += time.perf_counter() - tic
 
-        tic = time.perf_counter()
-        tried_faces = fans.replaced
-        fans, apex, partial, forced = (fans.subset(np.flatnonzero(accepted)), apex[accepted], partial[accepted],
-                                       forced[accepted])
-        applied, new_cage, created = applicable_fans(cage, fans, apex, record)
-        fans, partial, forced = fans.subset(applied), partial[applied] & ~forced[applied], forced[applied]
-        keep = np.ones(len(cage.F), dtype=bool)
-        keep[fans.replaced] = False
-        # failures follow faces: kept faces keep theirs, faces of failed attempts count one more
-        failed = np.zeros(len(cage.F), dtype=bool)
-        failed[tried_faces] = True
-        failures = np.concatenate([(failures + failed)[keep],
-                                   _inherited(fans, np.where(partial, 1, np.where(forced, -1, 0)), failures)])
-        depth = np.concatenate([depth[keep], _inherited(fans, forced.astype(np.int64), depth)])
-        face_hit = np.concatenate([face_hit[keep], np.full(int(created.sum()), -1)])
-        self_hit = np.concatenate([self_hit[keep], np.full(int(created.sum()), -1)])
-        record.seconds["apply"] += time.perf_counter() - tic
+    tic = time.perf_counter()
+    tried_faces = fans.replaced
+    fans, apex, partial, forced = (fans.subset(np.flatnonzero(accepted)), apex[accepted], partial[accepted],
+                                   forced[accepted])
+    applied, new_cage, created = applicable_fans(cage, fans, apex, record)
+    fans, partial, forced = fans.subset(applied), partial[applied] & ~forced[applied], forced[applied]
+    _carry_over(state, fans, tried_faces, partial, forced, created)
+    record.seconds["apply"] += time.perf_counter() - tic
 
-        tic = time.perf_counter()
-        if len(fans):
-            inside = np.concatenate([inside, np.zeros(len(new_cage.V) - len(cage.V), dtype=bool)])
-            _detect_changed(new_cage, np.flatnonzero(created), model, touch, face_hit, self_hit, inside)
-        cage = new_cage
-        record.seconds["detect"] += time.perf_counter() - tic
+    tic = time.perf_counter()
+    if len(fans):
+        state.inside = np.concatenate([state.inside, np.zeros(len(new_cage.V) - len(cage.V), dtype=bool)])
+        _detect_changed(new_cage, np.flatnonzero(created), model, state.touch, state.face_hit, state.self_hit,
+                        state.inside)
+    state.cage = new_cage
+    record.seconds["detect"] += time.perf_counter() - tic
 
-        kinds = np.bincount(fans.kind, minlength=3)
-        record.vertex_moves += int(kinds[0])
-        record.edge_splits += int(kinds[1])
-        record.face_splits += int(kinds[2])
-        record.partial_corrections += int(partial.sum())
-        record.refinements += int(forced.sum())
-        stalled = 0 if len(fans) else stalled + 1
-        transfers.iteration()
-        if progress is not None:
-            progress(
-                f"iteration {record.iterations}: {int((face_hit >= 0).sum())} intersecting faces, "
-                f"{int(inside.sum())} vertices inside, cage {len(cage.V)} vertices / {len(cage.F)} faces"
-            )
+    kinds = np.bincount(fans.kind, minlength=3)
+    record.vertex_moves += int(kinds[0])
+    record.edge_splits += int(kinds[1])
+    record.face_splits += int(kinds[2])
+    record.partial_corrections += int(partial.sum())
+    record.refinements += int(forced.sum())
+    state.stalled = 0 if len(fans) else state.stalled + 1
+    return True
 
-    record.remaining_faces = int((face_hit >= 0).sum())
-    record.remaining_self_intersections = int((self_hit >= 0).sum())
-    record.remaining_inside_vertices = int(inside.sum())
-    record.transfers = transfers.as_dict()
-    if isinstance(V, wp.array):
-        return cage.points, cage.tris, record
-    return cage.V, cage.F, record
+
+def _carry_over(state: ResolveState, fans: Fans, tried_faces: np.ndarray, partial: np.ndarray, forced: np.ndarray,
+                created: np.ndarray) -> None:
+    """The per-face arrays of ``state`` for the cage with ``fans`` applied: the kept faces keep
+    theirs (failures: one more on the faces of failed attempts), the faces the fans create inherit
+    (:func:`_inherited`) or start untested (``face_hit`` and ``self_hit`` -1 until re-detected)."""
+    keep = np.ones(len(state.cage.F), dtype=bool)
+    keep[fans.replaced] = False
+    # failures follow faces: kept faces keep theirs, faces of failed attempts count one more
+    failed = np.zeros(len(state.cage.F), dtype=bool)
+    failed[tried_faces] = True
+    state.failures = np.concatenate([(state.failures + failed)[keep],
+                                     _inherited(fans, np.where(partial, 1, np.where(forced, -1, 0)), state.failures)])
+    state.depth = np.concatenate([state.depth[keep], _inherited(fans, forced.astype(np.int64), state.depth)])
+    state.face_hit = np.concatenate([state.face_hit[keep], np.full(int(created.sum()), -1)])
+    state.self_hit = np.concatenate([state.self_hit[keep], np.full(int(created.sum()), -1)])
 
 
 def _detect_changed(cage: DeviceCage, created: np.ndarray, model: DeviceMesh, touch: float,
