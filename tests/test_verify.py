@@ -233,3 +233,13 @@ def test_no_cage_is_a_verdict_not_a_crash():
     assert check.problems() == ["0 cage faces, too few for a closed cage", f"{len(V)} model vertices outside the cage"]
     with pytest.raises(ValueError, match="at least one face"):
         device_mesh(np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64))
+
+
+def test_every_required_count_is_named_by_problems():
+    """``REQUIRED_ZERO`` is the one list of what ``valid`` needs at 0 and what the summaries name."""
+    from warpcage.verify import REQUIRED_ZERO, Verification
+
+    passing = {key: 0 for key, _ in REQUIRED_ZERO} | {"outward": True}
+    assert Verification(True, passing, {}).problems() == []
+    for key, words in REQUIRED_ZERO:
+        assert Verification(False, {**passing, key: 2}, {}).problems() == [f"2 {words}"]

@@ -61,6 +61,25 @@ def model_facts(model_V: np.ndarray, model_F: np.ndarray, closed: bool | None = 
     return ModelFacts(closed, connected_components(model_F, len(model_V)), float(volume) if closed else 0.0)
 
 
+# The counts a valid cage has at 0 (and it is ``outward``), with the words the one-line summaries
+# name a failed one in (:meth:`Verification.problems`), in that order; those of CLOSED say the cage
+# is closed.
+CLOSED = (
+    ("boundary_edges", "open edges"),
+    ("non_manifold_edges", "non-manifold edges"),
+    ("inconsistent_edges", "inconsistently oriented edges"),
+)
+REQUIRED_ZERO = CLOSED + (
+    ("non_manifold_vertices", "non-manifold vertices"),
+    ("cage_model_intersections", "cage faces intersecting the model"),
+    ("model_vertices_outside", "model vertices outside the cage"),
+    ("self_intersections", "self-intersecting cage faces"),
+    ("degenerate_faces", "degenerate faces"),
+    ("sliver_faces", f"faces with an angle under {MIN_ANGLE_DEGREES} degrees"),
+    ("duplicate_vertices", "vertices at a duplicate position"),
+)
+
+
 @dataclass
 class Verification:
     valid: bool
@@ -72,25 +91,13 @@ class Verification:
     def problems(self) -> list[str]:
         """One phrase per failed check, for a one-line summary."""
         c = self.counts
-        names = {
-            "boundary_edges": "open edges",
-            "non_manifold_edges": "non-manifold edges",
-            "inconsistent_edges": "inconsistently oriented edges",
-            "non_manifold_vertices": "non-manifold vertices",
-            "cage_model_intersections": "cage faces intersecting the model",
-            "model_vertices_outside": "model vertices outside the cage",
-            "self_intersections": "self-intersecting cage faces",
-            "degenerate_faces": "degenerate faces",
-            "sliver_faces": f"faces with an angle under {MIN_ANGLE_DEGREES} degrees",
-            "duplicate_vertices": "vertices at a duplicate position",
-        }
         if c.get("not_verified"):  # the time limit came first (warpcage.deadline)
             return ["not verified: time limit reached"]
         if c.get("too_few_faces", 0) > 0:  # no cage: nothing else to judge
             return [f"{4 - c['too_few_faces']} cage faces, too few for a closed cage",
                     f"{c['model_vertices_outside']} model vertices outside the cage"]
-        out = [f"{c[key]} {label}" for key, label in names.items() if c.get(key, 0) > 0]
-        closed = not any(c.get(key, 0) for key in ("boundary_edges", "non_manifold_edges", "inconsistent_edges"))
+        out = [f"{c[key]} {label}" for key, label in REQUIRED_ZERO if c.get(key, 0) > 0]
+        closed = not any(c.get(key, 0) for key, _ in CLOSED)
         if closed and not c.get("outward", True):  # an open or inconsistent cage has no orientation to judge
             out.append("faces oriented inward (the cage encloses a negative volume)")
         return out
@@ -120,7 +127,7 @@ def verify_cage(V: np.ndarray, F: np.ndarray, model_V: np.ndarray, model_F: np.n
     counts["non_manifold_edges"] = int((edge_count > 2).sum())
     _, directed_count = edge_counts(F, directed=True)
     counts["inconsistent_edges"] = int((directed_count > 1).sum())
-    closed = counts["boundary_edges"] == 0 and counts["non_manifold_edges"] == 0 and counts["inconsistent_edges"] == 0
+    closed = all(counts[key] == 0 for key, _ in CLOSED)
     if closed:
         fans = vertex_fan_count(F, len(V))
         counts["non_manifold_vertices"] = int((fans > 1).sum())
@@ -174,17 +181,7 @@ def verify_cage(V: np.ndarray, F: np.ndarray, model_V: np.ndarray, model_F: np.n
         "min_clearance": float(min(to_cage.min(), to_model.min()) / diag),
         "cage_volume_ratio": float(volume / model_volume) if model_volume > 0 else None,
     }
-    valid = (
-        closed
-        and counts["non_manifold_vertices"] == 0
-        and counts["outward"]
-        and counts["cage_model_intersections"] == 0
-        and counts["self_intersections"] == 0
-        and counts["model_vertices_outside"] == 0
-        and counts["degenerate_faces"] == 0
-        and counts["sliver_faces"] == 0
-        and counts["duplicate_vertices"] == 0
-    )
+    valid = counts["outward"] and all(counts[key] == 0 for key, _ in REQUIRED_ZERO)
     return Verification(bool(valid), counts, distances, quality, details)
 
 
