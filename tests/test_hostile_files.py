@@ -21,6 +21,7 @@ import pytest
 import trimesh  # imported before any measure: its import is not the reading's memory
 
 from commands import run_command
+from conftest import TEST_DEVICE
 from snapshots import folder_snapshot
 from synthetic import box
 from warpcage.mesh import InputError, clean_mesh, load_mesh, save_mesh
@@ -208,7 +209,7 @@ def test_generate_refuses_hostile_file(capsys, tmp_path, name, data, fragment):
     out.mkdir()
     before = folder_snapshot(tmp_path)
     code, stdout, err = run_command(capsys, "generate", path, "-o", str(out / "cage.obj"), "--report",
-                                    str(out / "report.json"), "-q", "--device", "cpu")
+                                    str(out / "report.json"), "-q", "--device", TEST_DEVICE)
     assert code == 2
     assert fragment in one_error_line(err) and stdout == ""
     assert folder_snapshot(tmp_path) == before  # nothing written, no temporary file left
@@ -224,7 +225,7 @@ def test_verify_refuses_hostile_file(capsys, tmp_path, role, name, data, fragmen
         os.mkdir(path)
     before = folder_snapshot(tmp_path)
     files = [path, str(good)] if role == "model" else [str(good), path]
-    code, stdout, err = run_command(capsys, "verify", *files, "--device", "cpu")
+    code, stdout, err = run_command(capsys, "verify", *files, "--device", TEST_DEVICE)
     assert code == 2
     assert fragment in one_error_line(err) and stdout == ""
     assert folder_snapshot(tmp_path) == before
@@ -237,7 +238,7 @@ def test_batch_records_hostile_files_and_writes_no_cage(capsys, tmp_path):
         write_case(inputs, name, data)
     out = tmp_path / "out"
     code, _, err = run_command(capsys, "batch", str(inputs), "-o", str(out), "--workers", "1", "-q",
-                               "--device", "cpu", "--timeout-per-model", "60")
+                               "--device", TEST_DEVICE, "--timeout-per-model", "60")
     assert "Traceback" not in err
     assert code != 0
     with open(out / "summary.csv", newline="") as handle:

@@ -7,6 +7,7 @@ import pytest
 
 import warpcage
 from synthetic import icosphere
+from conftest import TEST_DEVICE
 from warpcage.cli import main
 from warpcage.verify_files import verify_files
 
@@ -24,7 +25,7 @@ def files(tmp_path_factory):
 def _problems(folder, model, V, F) -> list[str]:
     path = folder / "broken.ply"
     warpcage.save_mesh(path, V, F)
-    return verify_files(model, path, "cpu").problems()
+    return verify_files(model, path, TEST_DEVICE).problems()
 
 
 def test_an_open_cage_or_a_flipped_face_is_not_called_inward(files):
@@ -44,7 +45,8 @@ def test_deform_on_the_command_line_names_its_own_option(files, tmp_path, capsys
     folder, _, cage = files
     big = tmp_path / "big.ply"
     warpcage.save_mesh(big, *icosphere(2, radius=2.0))
-    assert main(["deform", str(big), str(cage), str(cage), "-o", str(tmp_path / "out.ply"), "--device", "cpu"]) == 2
+    out = str(tmp_path / "out.ply")
+    assert main(["deform", str(big), str(cage), str(cage), "-o", out, "--device", TEST_DEVICE]) == 2
     err = capsys.readouterr().err
     assert "--allow-outside" in err and "outside='allow'" not in err, err
 

@@ -18,6 +18,7 @@ import warpcage  # noqa: E402
 from warpcage import usd  # noqa: E402
 from warpcage.data import bundled_model  # noqa: E402
 from commands import run_command  # noqa: E402
+from conftest import TEST_DEVICE  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -158,7 +159,7 @@ def spot_cage(tmp_path_factory):
     """Spot, a valid cage of about 100 vertices, and two poses of the cage, as files."""
     folder = tmp_path_factory.mktemp("anim")
     V, F = warpcage.load_mesh(bundled_model())
-    result = warpcage.generate_cage(V, F, vertices=100, device="cpu")
+    result = warpcage.generate_cage(V, F, vertices=100, device=TEST_DEVICE)
     assert result.valid
     cage_V, cage_F = result.numpy()
     warpcage.save_mesh(folder / "cage.ply", cage_V, cage_F)
@@ -179,13 +180,13 @@ def test_deform_through_poses_writes_a_time_sampled_animation(spot_cage, capsys,
     folder, V, F, cage_V, cage_F, poses = spot_cage
     monkeypatch.chdir(folder)
     code, out, err = run_command(capsys, "deform", bundled_model(), "cage.ply", "pose0.ply", "pose1.ply",
-                                 "-o", "anim.usda", "--fps", "12")
+                                 "-o", "anim.usda", "--fps", "12", "--device", TEST_DEVICE)
     assert code == 0, err
     assert "through 2 cage poses" in out
     stage, times, frames = _frames("anim.usda")
     assert times == [1.0, 2.0] and stage.GetTimeCodesPerSecond() == 12
     assert (stage.GetStartTimeCode(), stage.GetEndTimeCode()) == (1.0, 2.0)
-    binding = warpcage.bind(V, cage_V, cage_F, device="cpu")
+    binding = warpcage.bind(V, cage_V, cage_F, device=TEST_DEVICE)
     diagonal = np.linalg.norm(V.max(0) - V.min(0))
     for P, frame in zip(poses, frames):
         assert np.abs(frame - warpcage.deform(binding, P)).max() < 1e-6 * diagonal
