@@ -1,4 +1,4 @@
-"""Running ``warpcage`` commands in the test process."""
+"""Running ``warpcage`` commands in the test process, and reading the one error line they print."""
 
 from __future__ import annotations
 
@@ -22,3 +22,22 @@ def run_command(capsys, *argv: str) -> tuple[int, str, str]:
         code = exc.code
     out, err = capsys.readouterr()
     return code, out, err
+
+
+def error_line(err: str) -> str:
+    """The single error line of ``err``, after checking that there is exactly one and no traceback.
+
+    argparse prints its usage before the error; the pipeline's errors are the only line printed
+    under ``-q``.
+    """
+    assert "Traceback" not in err
+    lines = err.strip().splitlines()
+    assert lines, "nothing printed on stderr"
+    errors = [line for line in lines if "error:" in line]
+    assert len(errors) == 1, err
+    assert lines[-1] == errors[0], err
+    if lines[-1].startswith(("warpcage generate: error:", "warpcage render: error:")):  # argparse: usage, error
+        assert lines[0].startswith("usage:") and all(line.startswith(" ") for line in lines[1:-1]), err
+    else:
+        assert lines[-1].startswith("warpcage: error: ") and len(lines) == 1, err
+    return lines[-1]

@@ -13,11 +13,10 @@ import pytest
 import trimesh
 
 import warpcage
-from commands import run_command
+from commands import error_line, run_command
 from conftest import TEST_DEVICE
 from snapshots import folder_snapshot
 from synthetic import perturbed_sphere
-from test_cli import error_line
 from warpcage import cli
 from warpcage.audit import audit_cage
 from warpcage.bound import CLOSE_ENOUGH, MAX_TRIES, BoundResult, Try, next_size

@@ -13,7 +13,7 @@ import pytest
 import trimesh
 import warp as wp
 
-from commands import run_command
+from commands import error_line, run_command
 import warpcage.mesh
 import warpcage.pipeline
 from snapshots import folder_snapshot
@@ -34,25 +34,6 @@ OPTIONS = ("--vertices", "--faces", "--weights", "--strategy", "--max-steps", "-
 def run_cli(capsys, *argv: str) -> tuple[int, str, str]:
     """Run ``warpcage generate ARGV`` in this process (see :func:`commands.run_command`)."""
     return run_command(capsys, "generate", *argv)
-
-
-def error_line(err: str) -> str:
-    """The single error line of ``err``, after checking that there is exactly one and no traceback.
-
-    argparse prints its usage before the error; the pipeline's errors are the only line printed
-    under ``-q``.
-    """
-    assert "Traceback" not in err
-    lines = err.strip().splitlines()
-    assert lines, "nothing printed on stderr"
-    errors = [line for line in lines if "error:" in line]
-    assert len(errors) == 1, err
-    assert lines[-1] == errors[0], err
-    if lines[-1].startswith(("warpcage generate: error:", "warpcage render: error:")):  # argparse: usage, error
-        assert lines[0].startswith("usage:") and all(line.startswith(" ") for line in lines[1:-1]), err
-    else:
-        assert lines[-1].startswith("warpcage: error: ") and len(lines) == 1, err
-    return lines[-1]
 
 
 def assert_valid_cage(cage_path, model_path) -> None:

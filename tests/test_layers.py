@@ -165,3 +165,29 @@ def test_every_process_a_test_starts_runs_outside_the_checkout():
     calls = {p.name: _calls_without_cwd(ast.parse(p.read_text())) for p in sorted((ROOT / "tests").glob("*.py"))}
     assert not {name: lines for name, lines in calls.items() if lines}
     assert _calls_without_cwd(ast.parse("import subprocess\nsubprocess.run(['python', '-m', 'x'])")) == [2]
+
+
+def _test_modules_imported(tree: ast.AST, test_modules: set[str]) -> list[str]:
+    """The test modules (``test_*``) a file imports, anywhere in it."""
+    found = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and node.module and not node.level:
+            names = [node.module]
+        elif isinstance(node, ast.Import):
+            names = [a.name for a in node.names]
+        else:
+            continue
+        found += [name for name in names if name.split(".")[0] in test_modules]
+    return sorted(found)
+
+
+def test_no_test_module_imports_another():
+    """Shared helpers live in the helper modules of ``tests/`` (``synthetic``, ``commands``,
+    ``snapshots``, ``fuzz_cases``, ``conftest``), so that no test module runs another's imports
+    and collection order cannot matter."""
+    paths = sorted((ROOT / "tests").glob("*.py"))
+    test_modules = {p.stem for p in paths if p.stem.startswith("test_")}
+    imports = {p.name: _test_modules_imported(ast.parse(p.read_text()), test_modules) for p in paths}
+    assert not {name: found for name, found in imports.items() if found}
+    assert _test_modules_imported(ast.parse("def f():\n    from test_cli import x\nimport test_a.b"),
+                                  {"test_cli", "test_a"}) == ["test_a.b", "test_cli"]

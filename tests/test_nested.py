@@ -13,11 +13,10 @@ import trimesh
 import warp as wp
 
 import warpcage
-from commands import run_command
+from commands import error_line, run_command
 from conftest import TEST_DEVICE
 from snapshots import folder_snapshot
 from synthetic import perturbed_sphere
-from test_cli import error_line
 from warpcage import cli
 from warpcage.audit import audit_cage
 from warpcage.data import bundled_model
