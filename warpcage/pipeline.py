@@ -26,7 +26,7 @@ from .queries import faces_hitting
 from .report import Report, peak_memory
 from .resolve import ResolveOptions, Stop, StopKind, resolve_intersections
 from .shrinkwrap import shrinkwrap_cage
-from .starts import Evidence, envelope_start, paper_start, plan
+from .starts import Evidence, cage_size, envelope_start, paper_start, plan
 from .tighten import tighten_envelope, tighten_outliers
 from .deepen import deepen_envelope
 from .hug import FACE_SLACK, hug_cage
@@ -287,8 +287,7 @@ class Run:
     @property
     def size(self) -> int:
         """The start's target in vertices: the vertex target, else half the face target (at least 4)."""
-        vertices = self.options.target_vertices
-        return vertices if vertices is not None else max(int(self.options.faces) // 2, 4)
+        return cage_size(self.options.target_vertices, self.options.faces)
 
 
 @dataclass

@@ -1,4 +1,5 @@
-"""Initial cages (step 1), one function per start, and the order in which ``auto`` tries them.
+"""Initial cages (step 1), one function per start, and the order in which ``auto`` tries them
+(:func:`plan`, with its thresholds and their evidence).
 
 - ``paper``: quadric edge collapse of the model itself (Toth and Kunkli). It needs a model that
   decimates to a closed manifold around it: one closed, manifold, non-flat component.
@@ -104,11 +105,16 @@ class Evidence:
         if name == "folded_fraction":
             return folded_fraction(self.V, self.F)
         if name == "thin_fraction":
-            size = self.vertices if self.vertices is not None else max(int(self.faces) // 2, 4)
-            return thin_fraction(self.model, self.V, self.F, THIN_EDGE_FRACTION * cage_edge_length(self.area, size))
+            edge = cage_edge_length(self.area, cage_size(self.vertices, self.faces))
+            return thin_fraction(self.model, self.V, self.F, THIN_EDGE_FRACTION * edge)
         if name == "preview_crossing":
             return offset_crossing_fraction(self.model, self.V, self.F, self("target_faces"), self.weights)
         raise KeyError(name)
+
+
+def cage_size(vertices: int | None, faces: int | None) -> int:
+    """The cage's size in vertices: the vertex target, else half the face target (at least 4)."""
+    return vertices if vertices is not None else max(int(faces) // 2, 4)
 
 
 def plan(strategy: str, closed: bool, flat: bool, components: int, faces: int, measure=None,
@@ -208,7 +214,7 @@ def envelope_start(model, model_V, model_F, vertices, faces, attempt: int = 0,
     keeps each shell and its pre-reduction for the tries after, which use the same clearance.
     Returns ``(V, F, record)``."""
     widen, for_shape = ENVELOPE_TRIES[min(attempt, len(ENVELOPE_TRIES) - 1)]
-    size = vertices if vertices is not None else max(int(faces) // 2, 4)
+    size = cage_size(vertices, faces)
     shells = {} if shells is None else shells
     if widen not in shells:
         tic = time.perf_counter()
