@@ -40,7 +40,7 @@ SPLIT_MIN_ANGLE = 2.0 * MIN_ANGLE_DEGREES  # a split whose faces have a smaller 
 
 
 def deepen_envelope(V, F, model: DeviceMesh, model_V: np.ndarray, distance: float, touch: float | None = None,
-                    max_faces: int | None = None):
+                    max_faces: int | None = None, rounds: int = DEEPEN_ROUNDS):
     """Split the faces of a valid envelope cage over the model's concavities and pull the new
     vertices in; the cage stays valid.
 
@@ -53,6 +53,7 @@ def deepen_envelope(V, F, model: DeviceMesh, model_V: np.ndarray, distance: floa
     distance : float, the paper's offset distance (as :func:`warpcage.tighten.tighten_envelope`)
     touch : float, optional; no new vertex goes nearer the model than this (the clearance asked for)
     max_faces : int, optional; no split is made that would take the cage past this many faces
+    rounds : int; rounds of splits at most (each stops the deepening where it keeps none)
 
     Returns
     -------
@@ -68,7 +69,7 @@ def deepen_envelope(V, F, model: DeviceMesh, model_V: np.ndarray, distance: floa
     far = np.arange(len(model_V))
     face = np.zeros(len(model_V), dtype=np.int64)
     nearest = model_V.copy()
-    for round_ in range(DEEPEN_ROUNDS):
+    for round_ in range(rounds):
         # a split only takes space from inside the cage, so no model point comes further from it:
         # after the first round only the points that were far are measured again
         face[far], nearest[far] = nearest_face_points(cage, model.points if round_ == 0 else model_V[far])

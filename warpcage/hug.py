@@ -13,7 +13,8 @@ user's clearance where that is larger:
    its star meets neither the model nor the cage and makes no sliver, and no nearer the model than
    the clearance; the faces moved together are tested again, exactly, and moves that fail go back;
 2. the faces over model points still far from the cage are split and their new vertex pulled in
-   (:func:`warpcage.deepen.deepen_envelope`, with the hug's aim), a few per round;
+   (:func:`warpcage.deepen.deepen_envelope`, with the hug's aim), a few per round, ``HUG_DEEPEN_ROUNDS``
+   rounds at most;
 3. one more round of the pull, for the vertices around the splits;
 4. with a clearance asked for, the vertices nearer the model than it, and the corners of the faces
    nearer than it to a model vertex, are pushed out along their normals (:func:`keep_clearance`):
@@ -46,6 +47,8 @@ HUG_AIM = 0.25  # vertices are pulled in to this part of the paper's distance ab
 HUG_ROUNDS = 2  # rounds of the pull before the splits (each moves the vertices its neighbours held back)
 HUG_STEPS = 6  # positions tried on each vertex's way in
 HUG_LAST_ROUNDS = 1  # rounds of the pull after the splits
+HUG_DEEPEN_ROUNDS = 8  # rounds of splits at most (the envelope's deepening makes 3): a CAD part at 2500 faces
+# went from 0.89% to 0.54% of the diagonal with 8, its far points under flat faces a few at a time
 CLEARANCE_ROUNDS = 6  # rounds of pushing out the parts of the cage nearer the model than the clearance
 CLEARANCE_MARGIN = 1.02  # ... each pushed out to this many times the clearance
 
@@ -99,7 +102,7 @@ def hug_cage(V, F, model: DeviceMesh, model_V: np.ndarray, paper_distance: float
     if max_faces is not None:
         max_faces = max(int(max_faces), int((1.0 + MIN_SPLIT_GROWTH) * faces_before))
     cV, cF, deepened = deepen_envelope(cage.V, cage.F, model, model_V, aim / ENVELOPE_AIM, touch=touch,
-                                       max_faces=max_faces)
+                                       max_faces=max_faces, rounds=HUG_DEEPEN_ROUNDS)
     if deepened["kept"]:
         cage, more = pull_together(device_cage(cV, cF, model.device), model, aim, np.arange(len(cV)),
                                    rounds=HUG_LAST_ROUNDS, steps=HUG_STEPS, touch=touch)
