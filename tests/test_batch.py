@@ -206,10 +206,11 @@ def test_resume_compares_the_resolved_options_not_the_words(capsys, models, tmp_
         assert code == cli.EXIT_VALID, err
         assert summary(outdir)["sphere"]["resumed"] == "True", same
         assert "1 models unchanged since the last run, kept" in err
-    code, _, err = run_batch_cli(capsys, sphere, "-o", str(outdir), "--resume", "-q", "--device", TEST_DEVICE,
+    code, _, err = run_batch_cli(capsys, sphere, "-o", str(outdir), "--resume", "--device", TEST_DEVICE,
                                  "--vertices", "499")
     assert code == cli.EXIT_VALID, err
     assert summary(outdir)["sphere"]["resumed"] == "False"
+    assert "1 models were made before with other options (vertices): made again, their cages replaced" in err
     report = json.loads((outdir / "sphere.report.json").read_text())
     assert report["request"]["vertices"] == 499 and report["options"]["vertices"] == 499
 

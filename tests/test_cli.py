@@ -248,8 +248,10 @@ BAD_INPUTS = [
                  marks=pytest.mark.skipif(IS_ROOT, reason="permissions do not bind root")),
     pytest.param(lambda d, m: [_unreadable_file(d), "-o", _out(d)], "not readable", id="unreadable-input",
                  marks=pytest.mark.skipif(IS_ROOT, reason="permissions do not bind root")),
-    pytest.param(lambda d, m: [m, "-o", str(d / "no" / "such" / "cage.obj")], "does not exist",
-                 id="output-folder-missing"),
+    pytest.param(lambda d, m: [m, "-o", str(d / "model.ply" / "cage.obj")], "output folder is a file",
+                 id="output-folder-is-a-file"),
+    pytest.param(lambda d, m: [m, "-o", str(d / "no" / "such" / "cage.obj"), "--vertices", "3"], "at least 4",
+                 id="output-folder-missing-and-bad-size"),
     pytest.param(lambda d, m: [m, "-o", m], "input file", id="output-is-input"),
     pytest.param(lambda d, m: [m, "-o", _mkdir(d / "sub") and str(d / "sub" / ".." / "model.ply")], "input file",
                  id="output-is-input-other-spelling"),
@@ -292,8 +294,8 @@ BAD_INPUTS = [
     pytest.param(lambda d, m: [m, "-o", _out(d), "--time-limit", "nan"], "must be a finite number; got nan",
                  id="time-limit-nan"),
     pytest.param(lambda d, m: [m], "required", id="no-output"),
-    pytest.param(lambda d, m: [m, "-o", _out(d), "--report", str(d / "no" / "report.json")], "report folder",
-                 id="report-folder-missing"),
+    pytest.param(lambda d, m: [m, "-o", _out(d), "--report", str(d / "model.ply" / "report.json")],
+                 "output folder is a file", id="report-folder-is-a-file"),
     pytest.param(lambda d, m: [m, "-o", _out(d), "--report", _mkdir(d / "report.json")], "directory",
                  id="report-is-directory"),
     pytest.param(lambda d, m: [m, "-o", _out(d), "--report", m], "input file", id="report-is-input"),
@@ -347,6 +349,72 @@ def test_bad_options_and_outputs_are_found_before_the_model_is_read(capsys, tmp_
 
 # ---------------------------------------------------------------------------------------------
 # no valid cage: exit 1
+
+
+def test_missing_output_folders_are_made(capsys, tmp_path, model):
+    """``-o DIR/cage.obj`` and ``-o DIR/cage_{level}.obj`` make DIR, as ``batch -o`` makes its folder."""
+    cage = tmp_path / "new" / "deeper" / "cage.obj"
+    code, _, err = run_cli(capsys, model, "-o", str(cage), "--vertices", "60", "--device", TEST_DEVICE, "-q",
+                           "--report", str(tmp_path / "reports" / "cage.json"))
+    assert code == cli.EXIT_VALID, err
+    assert cage.exists() and (tmp_path / "reports" / "cage.json").exists()
+    code, _, err = run_cli(capsys, model, "-o", str(tmp_path / "levels" / "cage_{level}.obj"), "--vertices", "200,60",
+                           "--device", TEST_DEVICE, "-q")
+    assert code == cli.EXIT_VALID, err
+    assert sorted(os.listdir(tmp_path / "levels")) == ["cage_1.obj", "cage_2.obj"]
+
+
+def test_a_failed_run_leaves_no_folder_it_made(capsys, tmp_path, model, verify_fails):
+    before = folder_snapshot(tmp_path)
+    code, _, err = run_cli(capsys, model, "-o", str(tmp_path / "new" / "cage.obj"), "--vertices", "60",
+                           "--device", TEST_DEVICE, "-q", "--strategy", "paper")
+    assert code == cli.EXIT_INVALID, err
+    assert folder_snapshot(tmp_path) == before
+
+
+def test_a_large_max_distance_in_model_units_is_warned_of(capsys, tmp_path, model):
+    """``--max-distance 2`` on a model of diagonal about 3.5 is in model units: one warning line."""
+    code, _, err = run_cli(capsys, model, "-o", _out(tmp_path), "--max-distance", "2", "--vertices", "40",
+                           "--device", TEST_DEVICE)
+    assert code == cli.EXIT_VALID, err
+    warnings = [line for line in err.splitlines() if "warning" in line]
+    assert len(warnings) == 1 and "in model units" in warnings[0] and "2%" in warnings[0], err
+    code, _, err = run_cli(capsys, model, "-o", _out(tmp_path), "--max-distance", "5%", "--vertices", "40",
+                           "--device", TEST_DEVICE)
+    assert "warning" not in err
+
+
+def test_a_time_limit_failure_is_one_sentence(capsys, tmp_path, model):
+    code, _, err = run_cli(capsys, model, "-o", _out(tmp_path), "--time-limit", "1e-6", "--strategy", "paper",
+                           "--device", TEST_DEVICE, "-q")
+    assert code == cli.EXIT_INVALID, err
+    line = err.strip().splitlines()[-1]
+    assert line == ("warpcage: no valid cage: time limit reached: the 1e-06 s ran out before step 2 of the paper "
+                    "start, so no cage was verified; nothing written"), line
+
+
+def test_the_compile_line_comes_only_with_a_cold_kernel_cache(capsys, tmp_path, model, monkeypatch):
+    import warpcage.device
+
+    monkeypatch.setattr(warpcage.device, "kernels_compiled", lambda device: False)
+    code, _, err = run_cli(capsys, model, "-o", _out(tmp_path), "--vertices", "40", "--device", TEST_DEVICE)
+    assert code == cli.EXIT_VALID and sum("compiling the" in line for line in err.splitlines()) == 1, err
+    code, _, err = run_cli(capsys, model, "-o", _out(tmp_path), "--vertices", "40", "--device", TEST_DEVICE, "-q")
+    assert err == ""
+    monkeypatch.undo()
+    code, _, err = run_cli(capsys, model, "-o", _out(tmp_path), "--vertices", "40", "--device", TEST_DEVICE)
+    assert code == cli.EXIT_VALID and "compiling the" not in err, err  # loaded in this process already
+
+
+def test_kernels_compiled_finds_them_in_warps_cache(monkeypatch):
+    """After loading, every module's binary is in Warp's kernel cache, where the check looks (not only in
+    this process's record of what it loaded)."""
+    import warpcage.device
+    from warpcage.device import kernels_compiled, load_kernels
+
+    load_kernels(TEST_DEVICE)
+    monkeypatch.setattr(warpcage.device, "_kernels_loaded", set())
+    assert kernels_compiled(TEST_DEVICE) is True
 
 
 def test_no_valid_cage_exits_1_and_writes_no_cage(capsys, tmp_path, model, verify_fails):

@@ -176,6 +176,8 @@ BAD_RENDERS = [
     pytest.param(lambda d, m, c: [m, c, "-o", str(d / "p.png"), "--up", "w"], "invalid choice", id="up-unknown"),
     pytest.param(lambda d, m, c: [m, c, "-o", str(d / "p.png"), "--elev", "nan"], "finite", id="elev-nan"),
     pytest.param(lambda d, m, c: [m, c, "-o", str(d / "p.png"), "--azim", "left"], "a number", id="azim-word"),
+    pytest.param(lambda d, m, c: [m, _write_mesh(d / "small.obj", *icosphere(1, radius=0.5)), "-o", str(d / "p.png")],
+                 "does not enclose the model's bounding box", id="another-models-cage"),
     pytest.param(lambda d, m, c: [m, c], "required", id="no-output"),
     pytest.param(lambda d, m, c: [m, "-o", str(d / "p.png")], "required", id="no-cage"),
 ]

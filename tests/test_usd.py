@@ -168,9 +168,10 @@ def spot_cage(tmp_path_factory):
     return folder, V, F, cage_V, cage_F, poses
 
 
-def _frames(path):
+def _frames(path, prim="/spot"):
     stage = Usd.Stage.Open(str(path))
-    points = UsdGeom.Mesh(stage.GetPrimAtPath(usd.MESH_PATH)).GetPointsAttr()
+    assert [p.GetPath().pathString for p in stage.Traverse() if p.IsA(UsdGeom.Mesh)] == [prim]
+    points = UsdGeom.Mesh(stage.GetPrimAtPath(prim)).GetPointsAttr()
     times = points.GetTimeSamples()
     return stage, times, [np.array(points.Get(t), dtype=np.float64) for t in times]
 
@@ -203,6 +204,22 @@ def test_deform_through_poses_writes_a_time_sampled_animation(spot_cage, capsys,
     _, times, again = _frames("anim2.usdc")
     assert times == [10.0, 20.0]
     assert all(np.abs(a - b).max() < 1e-5 * diagonal for a, b in zip(again, frames))
+
+
+def test_a_moved_usd_model_keeps_its_prim_name(spot_cage, capsys, monkeypatch):
+    """The deformed model is named as the input's mesh prim (a file's stem where the input is no USD)."""
+    folder, V, F, cage_V, cage_F, poses = spot_cage
+    monkeypatch.chdir(folder)
+    stage = Usd.Stage.CreateNew(str(folder / "model.usda"))
+    UsdGeom.Xform.Define(stage, "/World")
+    _define(stage, "/World/Cow", V, [3] * len(F), F.reshape(-1).tolist())
+    stage.GetRootLayer().Save()
+    code, out, err = run_command(capsys, "deform", "model.usda", "cage.ply", "pose0.ply", "-o", "moved.usda")
+    assert code == 0, err
+    assert "through 1 cage pose " in out
+    _, times, frames = _frames("moved.usda", prim="/Cow")
+    assert times == [1.0] and np.abs(frames[0] - (V + [0.1, 0, 0])).max() < 1e-5 * np.linalg.norm(np.ptp(V, axis=0))
+    assert usd.mesh_name(folder / "my model.ply") == "my_model"
 
 
 def test_several_poses_need_a_usd_output_and_matching_cages(spot_cage, capsys, monkeypatch):

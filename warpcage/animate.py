@@ -100,7 +100,9 @@ def animate_files(model_path, cage_path, pose_paths, output_path, method: str = 
     frames = [deform(binding, P) for P in poses]
     is_usd_model = os.path.splitext(os.fspath(model_path))[1].lower() in USD_FORMATS
     units = _usd(usd.stage_units, model_path) if is_usd_model else None
-    data = _usd(usd.usd_bytes, V, F, units, ext, frames=frames, times=times, fps=fps)
+    name = _usd(usd.mesh_name, model_path)  # the model's prim name, or its file's stem
+    data = _usd(usd.usd_bytes, V, F, units, ext, frames=frames, times=times, fps=fps, name=name)
     atomic_write(output_path, lambda: data)
-    return (f"moved {len(V)} vertices of {os.path.basename(os.fspath(model_path))} through {len(frames)} cage poses "
+    poses = f"{len(frames)} cage pose{'' if len(frames) == 1 else 's'}"
+    return (f"moved {len(V)} vertices of {os.path.basename(os.fspath(model_path))} through {poses} "
             f"by {method} coordinates ({binding.nbytes / 2**20:.1f} MiB of weights on {binding.device})")

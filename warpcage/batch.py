@@ -148,22 +148,40 @@ def resumed_row(job: Job) -> dict | None:
     return row_from_report(job, report, report.get("seconds", {}).get("total", 0.0), resumed=True)
 
 
+def other_options(job: Job) -> list[str]:
+    """The options whose values differ from those in the report of an earlier run of ``job``
+    (empty where there is no such report, or the options resolve alike)."""
+    try:
+        with open(job.report, encoding="utf-8") as handle:
+            before = json.load(handle).get("options") or {}
+    except (OSError, ValueError, AttributeError):
+        return []
+    now = resolved_options(job.options)
+    return sorted(k for k in set(before) | set(now) if before.get(k) != now.get(k))
+
+
 def run_batch(jobs: list[Job], executor, *, timeout: float | None = None, resume: bool = False,
               quiet: bool = False) -> list[dict]:
     """Run every job (skipping, with ``resume``, those done before) and return their rows in the
     order of ``jobs``. Outputs of a job about to run are removed first, so that a failed run never
     leaves the cage of an earlier one beside its new report."""
     rows: dict[str, dict] = {}
-    todo = []
+    todo, changed, names = [], 0, set()
     for job in jobs:
         row = resumed_row(job) if resume else None
         if row is not None:
             rows[job.name] = row
         else:
+            differ = other_options(job) if resume else []
+            changed += bool(differ)
+            names.update(differ)
             for stale in (job.cage, job.report):
                 if os.path.isfile(stale):
                     os.unlink(stale)
             todo.append(job)
+    if changed and not quiet:
+        print(f"warpcage batch: {changed} models were made before with other options ({', '.join(sorted(names))}): "
+              "made again, their cages replaced", file=sys.stderr)
     progress = Progress(len(todo), len(rows), quiet)
     with contextlib.closing(executor.run(run_model, todo, timeout)) as outcomes:  # closing stops the workers
         for job, outcome in outcomes:

@@ -177,13 +177,17 @@ def _progress(quiet: bool):
 
 def _generate(args) -> int:
     from .mesh import InputError, check_output_path, load_mesh
+    from .outdir import make_folders, remove_empty
 
     progress = _progress(args.quiet)
     source = args.input or bundled_model()
     options = {**_cage_options(args), "device": args.device}
+    made: list[str] = []  # output folders this run makes, removed again if it writes nothing there
     try:
         # everything that can be wrong with the command is found before the model is read
-        for path in _level_paths(args.output, options):
+        paths = _level_paths(args.output, options)
+        made = make_folders(paths + ([args.report] if args.report else []))
+        for path in paths:
             check_output_path(path, source)
         if args.report:
             _check_report_path(args.report, source, args.output)
@@ -197,15 +201,71 @@ def _generate(args) -> int:
         V, F = load_mesh(source)
         if not args.quiet:
             print(f"warpcage: {source} ({len(V)} vertices, {len(F)} faces)", file=sys.stderr)
+            _warn_of_units(options.get("max_distance"), V)
+        _load_kernels(options["device"], args.quiet)
         result = generate_cage(V, F, **options, progress=progress)
     except InputError as exc:
+        remove_empty(made)
         return _fail(str(exc), EXIT_USAGE)
     except KeyboardInterrupt:
+        remove_empty(made)
         return _fail("interrupted; nothing written", EXIT_INVALID)
     except Exception as exc:  # a bug: still one line, and nothing written
+        remove_empty(made)
         return _fail(f"internal error ({_first_line(exc)}); nothing written", EXIT_INVALID)
 
-    return _write_cages(args, result, source, _level_paths(args.output, options))
+    code = _write_cages(args, result, source, paths)
+    remove_empty(made)  # only those still empty: nothing was written there
+    return code
+
+
+#: A ``--max-distance`` in model units above this share of the model's diagonal is worth a warning:
+#: a percentage was likely meant.
+UNITS_WARNING_SHARE = 0.1
+
+
+def _warn_of_units(max_distance, V) -> None:
+    """One line on stderr where ``--max-distance`` is in model units and over a tenth of the model's
+    bounding-box diagonal (``2`` where ``2%`` was meant)."""
+    from .geometry import bbox_diagonal
+    from .options import BY_NAME
+
+    max_distance = BY_NAME["max_distance"].check("max_distance", max_distance)  # "2" -> Distance(2, False)
+    if max_distance is None or max_distance.percent:
+        return
+    diagonal = bbox_diagonal(V)
+    share = max_distance.fraction(diagonal) if diagonal > 0 else math.inf
+    if share > UNITS_WARNING_SHARE:
+        print(f"warpcage: warning: --max-distance {max_distance} is in model units, {100 * share:.0f}% of the "
+              f"model's bounding-box diagonal ({diagonal:.4g}); write {max_distance}% for a share of the diagonal",
+              file=sys.stderr)
+
+
+def _load_kernels(device, quiet: bool) -> None:
+    """Load the kernels on the run's device before the run, saying so in one line where Warp will
+    compile them first (its kernel cache is cold: the first run after installing, about 16 s on a
+    2-core CPU); where the cache cannot be looked at, the line comes once loading has taken a
+    second. The library itself says nothing."""
+    import threading
+
+    from .device import kernels_compiled, load_kernels, resolve_device
+
+    device = resolve_device(device)
+    cuda = device.startswith("cuda")
+    line = (f"warpcage: compiling the {'CUDA' if cuda else 'CPU'} kernels once (about {'3 min' if cuda else '16 s'}; "
+            "later runs load them from Warp's cache)")
+    compiled = True if quiet else kernels_compiled(device)
+    if compiled is False:
+        print(line, file=sys.stderr, flush=True)
+    timer = threading.Timer(1.0, lambda: print(line, file=sys.stderr, flush=True)) if compiled is None else None
+    if timer is not None:
+        timer.daemon = True
+        timer.start()
+    try:
+        load_kernels(device)
+    finally:
+        if timer is not None:
+            timer.cancel()
 
 
 def _level_paths(output: str, options: dict) -> list[str]:
@@ -263,6 +323,7 @@ def _render(args) -> int:
         check_writable(args.output, [args.model, args.cage], what="picture")
         model = check_arrays(*load_mesh(args.model))
         cage = check_arrays(*load_mesh(args.cage))
+        _check_cage_of(model[0], cage[0], args.cage)
     except InputError as exc:
         return _fail(str(exc), EXIT_USAGE)
     try:
@@ -283,6 +344,27 @@ def _render(args) -> int:
     if not args.quiet:
         print(f"wrote {args.output} ({width}x{height})")
     return EXIT_VALID
+
+
+#: ``render``'s check that a cage belongs to its model: the model's bounding box inside the cage's,
+#: to this share of the model's diagonal.
+BOX_SLACK = 0.01
+
+
+def _check_cage_of(model_V, cage_V, cage_path: str) -> None:
+    """A cheap check that the cage is one of this model (not another model's): its bounding box
+    holds the model's. Raises ``InputError`` in one line."""
+    import numpy as np
+
+    from .mesh import InputError
+
+    low, high = model_V.min(axis=0), model_V.max(axis=0)
+    diagonal = float(np.linalg.norm(high - low))
+    short = float(max(np.max(cage_V.min(axis=0) - low), np.max(high - cage_V.max(axis=0)), 0.0))
+    if short > BOX_SLACK * diagonal:
+        share = 100 * short / diagonal
+        raise InputError(f"{cage_path} does not enclose the model's bounding box (short by {share:.0f}% of its "
+                         "diagonal): is it another model's cage?")
 
 
 def _first_line(exc: BaseException) -> str:

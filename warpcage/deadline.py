@@ -30,6 +30,17 @@ def time_stop(limit: float, before: str) -> Stop:
     return Stop(StopKind.TIME, f"time limit of {limit:g} s reached before {before}")
 
 
+def out_of_time_status(limit, stopped: str, strategy: str, last: bool) -> str:
+    """The run's status where the time limit left its only attempt unverified, as one sentence:
+    ``time limit reached: the 0.2 s ran out before step 2 of the paper start, so no cage was verified
+    and no other start was tried``."""
+    seconds = f"the {limit:g} s" if limit is not None else "the time"
+    prefix = f"time limit of {limit:g} s reached " if limit is not None else "time limit reached "
+    where = f"{stopped.removeprefix(prefix)} of" if stopped.startswith(prefix) else "in"
+    others = "" if last else " and no other start was tried"
+    return f"time limit reached: {seconds} ran out {where} the {strategy} start, so no cage was verified{others}"
+
+
 def unverified(V: np.ndarray, F: np.ndarray, model_V: np.ndarray) -> Verification:
     """The verdict on a cage the time limit left unchecked: not valid, nothing counted."""
     counts = {"not_verified": UNVERIFIED_RANK, "model_vertices_outside": -1}

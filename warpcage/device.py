@@ -206,6 +206,24 @@ _kernels_lock = threading.Lock()
 _kernels_loaded: set[str] = set()  # the devices every kernel module is loaded on
 
 
+def _kernel_modules() -> list[str]:
+    """The names of the Warp modules warpcage launches kernels of: its own kernel modules that
+    define a kernel, and :data:`WARP_KERNEL_MODULES`."""
+    import importlib
+    import pkgutil
+
+    import warp.geometry  # noqa: F401 - registers WARP_KERNEL_MODULES
+
+    from . import kernels
+
+    names = []
+    for info in sorted(pkgutil.iter_modules(kernels.__path__), key=lambda i: i.name):
+        module = importlib.import_module(f"{kernels.__name__}.{info.name}")
+        if any(isinstance(v, wp.Kernel) and v.module.name == module.__name__ for v in vars(module).values()):
+            names.append(module.__name__)
+    return names + list(WARP_KERNEL_MODULES)
+
+
 def load_kernels(device) -> None:
     """Compile (once; Warp caches them on disk) and load every kernel module warpcage launches on
     ``device``, one thread at a time. Warp loads a module on its first launch, and two threads
@@ -217,20 +235,29 @@ def load_kernels(device) -> None:
     with _kernels_lock:
         if device.alias in _kernels_loaded:
             return
-        import importlib
-        import pkgutil
-
-        import warp.geometry  # noqa: F401 - registers WARP_KERNEL_MODULES
-
-        from . import kernels
-
-        for info in sorted(pkgutil.iter_modules(kernels.__path__), key=lambda i: i.name):
-            module = importlib.import_module(f"{kernels.__name__}.{info.name}")
-            if any(isinstance(v, wp.Kernel) and v.module.name == module.__name__ for v in vars(module).values()):
-                wp.load_module(module, device=device)
-        for name in WARP_KERNEL_MODULES:
+        for name in _kernel_modules():
             wp.load_module(name, device=device)
         _kernels_loaded.add(device.alias)
+
+
+def kernels_compiled(device) -> bool | None:
+    """Whether :func:`load_kernels` will find every module already compiled for ``device`` in Warp's
+    kernel cache (then loading takes well under a second; otherwise Warp compiles them first, about
+    16 s on a 2-core CPU). None where this Warp keeps its cache in a way not known here. Prints nothing."""
+    device = wp.get_device(device)
+    if device.alias in _kernels_loaded:
+        return True
+    try:
+        for name in _kernel_modules():
+            module = wp.get_module(name)
+            dims = {1, module.options["block_dim"]} if device.is_cpu else {module.options["block_dim"]}
+            if not any(os.path.exists(os.path.join(wp.config.kernel_cache_dir, module.get_module_identifier(dim),
+                                                   module._get_compile_output_name(device, block_dim=dim)))
+                       for dim in dims):  # a CPU launch's block size is 1 unless Warp's CPU blocks are on
+                return False
+        return True
+    except Exception:  # a private part of Warp's API, renamed or changed
+        return None
 
 
 @contextmanager

@@ -1,4 +1,6 @@
-"""The output folder of a batch: one batch at a time, a probe write, and what a killed run left.
+"""The output folder of a batch: one batch at a time, a probe write, and what a killed run left; and
+the missing folders of ``generate``'s outputs, made before the run and removed again when nothing was
+written into them (:func:`make_folders`, :func:`remove_empty`).
 
 A batch holds :class:`OutputLock` on ``OUTDIR/.warpcage.lock`` (``fcntl.flock``) while it runs. The
 kernel releases the lock when its holder dies, however it dies (SIGKILL included), so a lock is never
@@ -113,6 +115,45 @@ def remove_leftovers(outdir: str) -> list[str]:
             os.unlink(path)
             removed.append(path)
     return removed
+
+
+def make_folders(paths) -> list[str]:
+    """Make the missing parent folders of the files ``paths``, as ``batch -o`` makes its folder; return
+    the folders made, outermost first, for :func:`remove_empty` when the run writes nothing.
+
+    Raises
+    ------
+    InputError
+        A parent that exists and is not a folder, or a folder that cannot be made (what was made
+        by this call is removed again).
+    """
+    made: list[str] = []
+    for path in paths:
+        folder = os.path.dirname(os.path.abspath(os.fspath(path)))
+        missing = []
+        while not os.path.exists(folder):
+            missing.append(folder)
+            folder = os.path.dirname(folder)
+        if not os.path.isdir(folder):
+            remove_empty(made)
+            raise InputError(f"output folder is a file: {folder}")
+        for new in reversed(missing):
+            try:
+                os.mkdir(new)
+            except FileExistsError:
+                continue
+            except OSError as exc:
+                remove_empty(made)
+                raise InputError(f"could not make the output folder {new}: {exc.strerror or exc}") from None
+            made.append(new)
+    return made
+
+
+def remove_empty(folders: list[str]) -> None:
+    """Remove the folders of :func:`make_folders` that are still empty, innermost first."""
+    for folder in reversed(folders):
+        with contextlib.suppress(OSError):
+            os.rmdir(folder)
 
 
 def _read_pid(fd: int) -> int | None:

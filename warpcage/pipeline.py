@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import warp as wp
 
-from .deadline import spent, time_stop, unverified
+from .deadline import out_of_time_status, spent, time_stop, unverified
 from .device import as_numpy_F, as_numpy_V, device_mesh, use_device, vec3d_array, vec3i_array
 from .flips import remove_slivers
 from .geometry import bbox_diagonal, smallest_angles, unit_frame
@@ -352,7 +352,8 @@ def _try_starts(run: Run, starts: list[str], report: Report) -> Attempt:
     for start in starts:
         if attempts and limit is not None and run.watch.total() >= limit:
             run.say(f"time limit of {limit:g} s spent: no further start tried")
-            report.attempts[-1]["stopped"] += f"; time limit of {limit:g} s spent, no further start tried"
+            if not attempts[-1].out_of_time:  # else the status says it (deadline.out_of_time_status)
+                report.attempts[-1]["stopped"] += f"; time limit of {limit:g} s spent, no further start tried"
             break
         run.say(f"start: {start}")
         attempt = Attempt(start, tries=sum(a.strategy == "envelope" for a in attempts),  # each envelope try differs
@@ -586,8 +587,11 @@ def _fill_report(report: Report, kept: Attempt, model_V, watch: Stopwatch) -> No
     else:
         tried = ", ".join(f"{a['strategy']} ({a['stopped']}: {', '.join(a['problems']) or 'no problems'})"
                           for a in report.attempts)
-        first = "time limit reached: no start gave a valid cage" if kept.out_of_time else "no start gave a valid cage"
-        report.status = f"{first}; tried {tried}"
+        if kept.out_of_time:  # its only attempt, unverified
+            report.status = out_of_time_status(report.options.get("time_limit"), str(kept.stopped), kept.strategy,
+                                               kept.last)
+        else:
+            report.status = f"no start gave a valid cage; tried {tried}"
         report.remaining = _locations(kept.V, kept.F, model_V, check.details)
 
 

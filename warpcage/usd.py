@@ -201,9 +201,28 @@ def time_samples(path: str | os.PathLike) -> list[float]:
     return sorted(times)
 
 
+def mesh_name(path: str | os.PathLike) -> str:
+    """A prim name for a mesh made from the file at ``path`` (a model moved by its cage): for a USD
+    file, the name of its one mesh prim, or where it has several, of its default prim (else its first
+    mesh's); for another file, its stem, made a valid USD identifier (``my model.ply`` -> ``my_model``)."""
+    path = os.fspath(path)
+    _pxr()
+    from pxr import Tf
+    if os.path.splitext(path)[1].lower() in READ_FORMATS:
+        stage = _open(path)
+        meshes = _meshes(stage)
+        default = stage.GetDefaultPrim()
+        if len(meshes) != 1 and default and default.GetName():
+            return default.GetName()
+        if meshes:
+            return meshes[0].GetPrim().GetName()
+    return Tf.MakeValidIdentifier(os.path.splitext(os.path.basename(path))[0]) or "mesh"
+
+
 def usd_bytes(V, F, units: StageUnits | None = None, ext: str = ".usda", *, frames=None, times=None,
-              fps: float | None = None) -> bytes:
-    """The bytes of a USD file holding ``(V, F)`` as one ``UsdGeom.Mesh`` at :data:`MESH_PATH`.
+              fps: float | None = None, name: str | None = None) -> bytes:
+    """The bytes of a USD file holding ``(V, F)`` as one ``UsdGeom.Mesh`` at :data:`MESH_PATH`, or at
+    ``/name`` (a valid USD identifier, such as :func:`mesh_name` gives).
 
     Parameters
     ----------
@@ -244,7 +263,7 @@ def usd_bytes(V, F, units: StageUnits | None = None, ext: str = ".usda", *, fram
             UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.z if units.up_axis.upper() == "Z" else UsdGeom.Tokens.y)
         if units is not None and units.meters_per_unit is not None:
             UsdGeom.SetStageMetersPerUnit(stage, float(units.meters_per_unit))
-        mesh = UsdGeom.Mesh.Define(stage, MESH_PATH)
+        mesh = UsdGeom.Mesh.Define(stage, MESH_PATH if name is None else f"/{name}")
         stage.SetDefaultPrim(mesh.GetPrim())
         mesh.CreateFaceVertexCountsAttr(Vt.IntArray.FromNumpy(np.full(len(F), 3, dtype=np.int32)))
         mesh.CreateFaceVertexIndicesAttr(Vt.IntArray.FromNumpy(F.reshape(-1)))

@@ -141,15 +141,35 @@ class WARPCAGE_OT_cage(bpy.types.Operator):
             import warpcage
 
             wm = context.window_manager
+            kind = "Green" if self.coordinates == "green" else "mean value"
+
+            def progress(done: int, total: int) -> None:
+                wm.progress_update(int(100 * done / total))
+                _status(context, f"warpcage: binding {model.name} by {kind} coordinates: {done} of {total} vertices")
+
             wm.progress_begin(0, 100)
+            _status(context, f"warpcage: binding {model.name} by {kind} coordinates...")
             try:
-                binding.bind_object(model, cage, self.coordinates,
-                                    progress=lambda done, total: wm.progress_update(int(100 * done / total)))
+                binding.bind_object(model, cage, self.coordinates, progress=progress)
             except (warpcage.InputError, ValueError) as exc:
                 return f"{model.name} not bound: {str(exc).splitlines()[0]}"
             finally:
                 wm.progress_end()
+                _status(context, None)
         return None
+
+
+def _status(context, text: str | None) -> None:
+    """The status bar's text (None: Blender's own again), also printed to the console while binding:
+    Green coordinates take tens of seconds on a model of 50k faces. Nothing where there is no window."""
+    if text is not None:
+        print(text, flush=True)
+    workspace = getattr(context, "workspace", None)
+    if workspace is not None:
+        try:
+            workspace.status_text_set(text)
+        except (AttributeError, RuntimeError, TypeError):  # headless: no status bar
+            pass
 
 
 class CageFailed(Exception):
