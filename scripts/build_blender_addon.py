@@ -1,11 +1,12 @@
 """Zip blender/warpcage_blender/ into an installable Blender add-on.
 
-    python scripts/build_blender_addon.py [-o dist/warpcage_blender-0.2.0.zip]
+    python scripts/build_blender_addon.py [-o dist/warpcage_blender-0.3.0.zip]
 
 The zip holds the folder ``warpcage_blender/`` (``__init__.py`` with ``bl_info``, and
 ``blender_manifest.toml``): install it in Blender with Edit > Preferences > Add-ons > Install from
-Disk. The add-on imports ``warpcage``, which goes into Blender's Python beforehand
-(``<blender python> -m pip install warpcage``). Prints the zip's path.
+Disk. The add-on imports ``warpcage``, which goes into Blender's Python beforehand (warpcage is not
+on PyPI: ``<blender python> -m pip install .`` in the clone, or a wheel built there). Prints the
+zip's path.
 """
 
 from __future__ import annotations

@@ -273,7 +273,7 @@ def test_scheduler_without_dask_exits_2(capsys, models, tmp_path, monkeypatch):
     real = importlib.util.find_spec
     monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "distributed" else real(name, *a))
     code, _, err = run_batch_cli(capsys, str(models / "spot.ply"), "-o", str(tmp_path / "o"), "--scheduler", "local")
-    assert code == cli.EXIT_USAGE and "pip install 'warpcage[dask]'" in err
+    assert code == cli.EXIT_USAGE and "pip install 'dask[distributed]'" in err
 
 
 def test_device_list_gives_one_worker_per_entry(capsys, tmp_path):

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import trimesh
 
-pxr = pytest.importorskip("pxr", reason="usd-core is not installed (pip install 'warpcage[usd]')")
+pxr = pytest.importorskip("pxr", reason="usd-core is not installed (pip install usd-core)")
 from pxr import Gf, Usd, UsdGeom, Vt  # noqa: E402
 
 import warpcage  # noqa: E402

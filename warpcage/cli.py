@@ -624,7 +624,8 @@ def _batch_executor(args):
     if len(devices) > 1:  # a usage error first: it holds whatever is installed
         raise InputError("on a Dask cluster --device takes one device (tasks for cuda ask the resource GPU=1)")
     if importlib.util.find_spec("distributed") is None:
-        raise InputError("--scheduler needs dask.distributed: pip install 'warpcage[dask]'")
+        raise InputError("--scheduler needs dask.distributed: pip install 'dask[distributed]' "
+                         "(or '.[dask]' in warpcage's folder)")
     return DaskExecutor(args.scheduler, devices[0], workers, setup=warm_up)
 
 

@@ -4,8 +4,8 @@
 >>> V, F, units = read_usd("scene.usda")             # world space, polygons as triangle fans
 >>> data = usd_bytes(V, F, units)                      # the bytes of a .usda, .usdc or .usd file
 
-USD comes from the optional ``usd-core`` package (``pip install 'warpcage[usd]'``); without it every
-function here raises :class:`UsdProblem` saying so. :func:`warpcage.mesh.load_mesh` and
+USD comes from the optional ``usd-core`` package (``pip install usd-core``, or the ``usd`` extra);
+without it every function here raises :class:`UsdProblem` saying so. :func:`warpcage.mesh.load_mesh` and
 :func:`warpcage.mesh.save_mesh` call these functions for ``.usd``, ``.usda`` and ``.usdc`` files and
 turn :class:`UsdProblem` into ``InputError``; nothing here writes the target file (the bytes go
 through ``mesh.atomic_write``), and nothing imports another ``warpcage`` module. Points are written
@@ -23,7 +23,7 @@ import numpy as np
 
 READ_FORMATS = (".usd", ".usda", ".usdc")
 WRITE_FORMATS = (".usd", ".usda", ".usdc")
-INSTALL_HINT = "USD files need usd-core: pip install 'warpcage[usd]'"
+INSTALL_HINT = "USD files need usd-core: pip install usd-core (or '.[usd]' in warpcage's folder)"
 MESH_PATH = "/cage"  # the prim written by usd_bytes
 
 
