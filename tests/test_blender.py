@@ -195,13 +195,14 @@ def test_blender_operator_defaults_come_from_warpcage_options(addon):
     assert properties["strategy"].default == BY_NAME["strategy"].default
 
 
-def test_blender_readme_example_runs(spot):
+def test_blender_documented_example_runs(spot):
     import re
 
-    block = re.search(r"<!-- blender example -->\s*```python\n(.*?)```", (REPO / "README.md").read_text(), re.S)
-    assert block, "the README's Blender example is missing"
+    page = (REPO / "docs" / "blender.md").read_text()
+    block = re.search(r"<!-- blender example -->\s*```python\n(.*?)```", page, re.S)
+    assert block, "the Blender page's example is missing"
     scope = {}
-    exec(compile(block.group(1), "README.md", "exec"), scope)
+    exec(compile(block.group(1), "docs/blender.md", "exec"), scope)
     cage = scope["cage"]
     assert cage.parent == spot[0] and len(cage.data.vertices) > 100
     assert spot[0].data.shape_keys.key_blocks.keys() == ["Basis", "warpcage"]

@@ -255,13 +255,12 @@ def test_a_bad_hierarchy_or_cage_is_refused(spot, spot_levels):
         deform_hierarchy(binding, bad)
 
 
-def test_the_readme_example_runs():
+def test_the_documented_example_runs():
     from pathlib import Path
 
-    text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
-    section = text.split("## Nested cages and a distance bound", 1)[1]
-    code = section.split("```python\n", 1)[1].split("```", 1)[0]
+    text = (Path(__file__).resolve().parents[1] / "docs" / "nested.md").read_text()
+    code = text.split("```python\n", 1)[1].split("```", 1)[0]
     namespace: dict = {}
-    exec(compile(code, "README.md", "exec"), namespace)  # noqa: S102
+    exec(compile(code, "docs/nested.md", "exec"), namespace)  # noqa: S102
     assert namespace["moved_V"].shape == namespace["V"].shape
     assert namespace["within"].met

@@ -233,12 +233,12 @@ def test_several_poses_need_a_usd_output_and_matching_cages(spot_cage, capsys, m
     assert not (folder / "a.ply").exists() and not (folder / "a.usda").exists()
 
 
-def test_the_readme_usd_example_runs(tmp_path, monkeypatch):
-    text = (REPO / "README.md").read_text()
+def test_the_documented_usd_example_runs(tmp_path, monkeypatch):
+    text = (REPO / "docs" / "usd.md").read_text()
     block = re.search(r"<!-- usd example -->\s*```python\n(.*?)```", text, re.S)
-    assert block, "the README's USD example is missing"
+    assert block, "the USD page's example is missing"
     monkeypatch.chdir(tmp_path)
-    exec(compile(block.group(1), "README.md", "exec"), {})
+    exec(compile(block.group(1), "docs/usd.md", "exec"), {})
     assert (tmp_path / "cage.usda").exists()
 
 

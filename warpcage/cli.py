@@ -409,8 +409,11 @@ def _add_deform_parser(sub) -> None:
 
 def _deform(args) -> int:
     from .mesh import InputError
+    from .outdir import make_folders, remove_empty
 
+    made: list[str] = []  # output folders made here, removed again if nothing is written there
     try:
+        made = make_folders([args.output] + ([args.binding] if args.binding else []))
         _quiet_warp()
         from .deform import OUTSIDE_HINT, deform_files
         from .mesh import USD_FORMATS
@@ -427,11 +430,16 @@ def _deform(args) -> int:
                                    device=args.device, outside=outside, binding_path=args.binding,
                                    precision=args.precision, progress=progress)
     except InputError as exc:  # bad input, or an unknown device
+        remove_empty(made)
+        from .deform import OUTSIDE_HINT
+
         message = str(exc).splitlines()[0].replace(OUTSIDE_HINT, "pass --allow-outside to bind them anyway")
         return _fail(message, EXIT_USAGE)
     except OSError as exc:
+        remove_empty(made)
         return _fail(f"could not write the output: {exc.strerror or exc}", EXIT_INVALID)
     except Exception as exc:  # a bug: still one line, and nothing written
+        remove_empty(made)
         return _fail(f"internal error ({_first_line(exc)}); nothing written", EXIT_INVALID)
     print(f"{summary}; wrote {args.output}")
     return EXIT_VALID

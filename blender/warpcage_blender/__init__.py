@@ -3,8 +3,9 @@ and binds the object to it, by Blender's Mesh Deform (harmonic coordinates) or b
 or Green coordinates (a shape key that a handler keeps up to date, no drivers).
 
 The add-on needs the ``warpcage`` package in Blender's Python (warpcage is not on PyPI:
-``<blender python> -m pip install .`` in its clone, or a wheel built there). It installs as an extension (``blender_manifest.toml``) or as a legacy add-on
-(``bl_info``); ``python scripts/build_blender_addon.py`` zips this folder for either.
+``<blender python> -m pip install .`` in its clone, or a wheel built there). It installs as an
+extension (``blender_manifest.toml``) or as a legacy add-on (``bl_info``);
+``python scripts/build_blender_addon.py`` zips this folder for either.
 """
 
 bl_info = {
