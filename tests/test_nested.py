@@ -264,3 +264,22 @@ def test_the_documented_example_runs():
     exec(compile(code, "docs/nested.md", "exec"), namespace)  # noqa: S102
     assert namespace["moved_V"].shape == namespace["V"].shape
     assert namespace["within"].met
+
+
+def test_the_paper_retry_shows_in_the_levels_attempts():
+    """Kept or not, the paper's start tried alone on a level is listed in the level's attempts."""
+    from types import SimpleNamespace
+
+    from warpcage.nested import _paper_alone
+
+    def run(strategy, valid, distance):
+        report = SimpleNamespace(attempts=[{"strategy": strategy, "valid": valid}],
+                                 distances={"model_to_cage_max": distance})
+        return SimpleNamespace(valid=valid, report=report)
+
+    for distance, kept in ((0.01, True), (0.05, False)):
+        level = run("envelope", True, 0.03)
+        chosen, retry = _paper_alone(lambda *a, d=distance, **k: run("paper", True, d), (None, None), level, {})
+        assert retry["kept"] is kept
+        assert chosen.report.attempts == [{"strategy": "envelope", "valid": True},
+                                          {"strategy": "paper", "valid": True, "paper_alone": True}]

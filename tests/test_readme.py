@@ -101,3 +101,15 @@ def test_the_quick_start_writes_a_cage(tmp_path):
 
     cage_V, cage_F = warpcage.load_mesh(tmp_path / command[command.index("-o") + 1])
     assert audit_cage(cage_V, cage_F, *warpcage.load_mesh(bundled_model()))["valid"]
+
+
+def test_the_deformation_example_runs(tmp_path, monkeypatch):
+    """The first example of docs/deformation.md, as pasted."""
+    pytest.importorskip("pymeshlab")
+    page = (ROOT / "docs" / "deformation.md").read_text()
+    code = re.search(r"<!-- deformation example -->\s*```python\n(.*?)```", page, re.S).group(1)
+    monkeypatch.chdir(tmp_path)
+    namespace: dict = {}
+    exec(compile(code, "docs/deformation.md", "exec"), namespace)  # noqa: S102
+    assert namespace["moved_V"].shape == namespace["V"].shape and (tmp_path / "model.npz").exists()
+    assert isinstance(namespace["check"].ok, bool)

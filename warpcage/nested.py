@@ -201,12 +201,18 @@ def _paper_alone(generate, inner, level, options: dict):
     of the two is kept.
 
     Returns the level kept and a record of the retry: ``valid``, ``kept`` and ``distance`` (its
-    largest distance from the level inside, a fraction of that level's diagonal).
+    largest distance from the level inside, a fraction of that level's diagonal). The kept level's
+    ``report.attempts`` holds the attempts of both runs in the order they ran, the retry's with
+    ``paper_alone: True``.
     """
     again = generate(*inner, **{**options, "strategy": "paper", "fallback": False})
     distance, before = (r.report.distances["model_to_cage_max"] for r in (again, level))
     kept = again.valid and (not level.valid or distance < before)
-    return (again if kept else level), {"valid": again.valid, "kept": bool(kept), "distance": distance}
+    chosen = again if kept else level
+    # the level's report lists both runs' attempts, the retry's marked, whichever was kept
+    chosen.report.attempts = [*level.report.attempts,
+                              *({**attempt, "paper_alone": True} for attempt in again.report.attempts)]
+    return chosen, {"valid": again.valid, "kept": bool(kept), "distance": distance}
 
 
 def _check_smaller(size: int, V: np.ndarray, F: np.ndarray, kind: str, what: str) -> None:
