@@ -359,9 +359,10 @@ def test_missing_output_folders_are_made(capsys, tmp_path, model):
     assert code == cli.EXIT_VALID, err
     assert cage.exists() and (tmp_path / "reports" / "cage.json").exists()
     code, _, err = run_cli(capsys, model, "-o", str(tmp_path / "levels" / "cage_{level}.obj"), "--vertices", "200,60",
-                           "--device", TEST_DEVICE, "-q")
+                           "--device", TEST_DEVICE)
     assert code == cli.EXIT_VALID, err
     assert sorted(os.listdir(tmp_path / "levels")) == ["cage_1.obj", "cage_2.obj"]
+    assert "level 2: start: " in err and "iteration" not in err  # a hierarchy's progress: no line per iteration
 
 
 def test_a_failed_run_leaves_no_folder_it_made(capsys, tmp_path, model, verify_fails):

@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import re
 import sys
 from . import __version__
 from .data import bundled_model
@@ -165,10 +166,13 @@ def _fail(message: str, code: int) -> int:
     return code
 
 
-def _progress(quiet: bool):
-    """The progress callback of a command: each message indented on stderr, or nothing."""
+def _progress(quiet: bool, terse: bool = False):
+    """The progress callback of a command: each message indented on stderr, or nothing; ``terse``
+    (a hierarchy or a distance search, many runs): without step 3's line per iteration."""
 
     def progress(message: str) -> None:
+        if terse and re.match(r"(level \d+: |\[\d+ \w+\] )?iteration \d+:", message):
+            return
         if not quiet:
             print(f"  {message}", file=sys.stderr, flush=True)
 
@@ -179,9 +183,11 @@ def _generate(args) -> int:
     from .mesh import InputError, check_output_path, load_mesh
     from .outdir import make_folders, remove_empty
 
-    progress = _progress(args.quiet)
     source = args.input or bundled_model()
     options = {**_cage_options(args), "device": args.device}
+    many = options.get("max_distance") is not None or any(isinstance(options.get(k), list)
+                                                             for k in ("vertices", "faces"))
+    progress = _progress(args.quiet, terse=many)  # many runs: no line per iteration of step 3
     made: list[str] = []  # output folders this run makes, removed again if it writes nothing there
     try:
         # everything that can be wrong with the command is found before the model is read
