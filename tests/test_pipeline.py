@@ -219,6 +219,6 @@ def test_no_start_begins_after_the_time_limit(verify_fails, device):
     V, F = icosphere(3)
     result = warpcage.generate_cage(V, F, vertices=60, time_limit=1e-3, device=device)
     assert not result.valid and len(result.report.attempts) == 1
-    assert "time limit of 0.001 s spent, no further start tried" in result.report.status
+    assert result.report.status.endswith("so no cage was verified and no other start was tried")
     everything = warpcage.generate_cage(V, F, vertices=60, device=device)
     assert len(everything.report.attempts) > 1
