@@ -12,7 +12,7 @@ Usage::
 
     python examples/cage_simulation.py                       # writes deform.png here
     python examples/cage_simulation.py --out-dir frames/ --frames 12 --device cuda:0   # frames/deform.png too
-    python examples/cage_simulation.py --sheet docs/images/deform.png   # the README's picture
+    python examples/cage_simulation.py --sheet docs/images/deform.png   # the picture of docs/deformation.md
 
 It prints where it wrote each file.
 """

@@ -1,4 +1,4 @@
-"""Render PNG pictures of a cage around a model, for the README.
+"""Render PNG pictures of a cage around a model, for the README and the documentation pages.
 
 The pictures are drawn by a small software rasteriser written with numpy (z-buffer, per-pixel
 Lambert shading, order-independent transparency, supersampled anti-aliasing), so they render
@@ -19,7 +19,7 @@ Compare the two weight presets side by side::
 
     python scripts/render_figure.py spot --compare --out docs/images/spot_tight_loose.png
 
-Regenerate every picture of the README (``docs/images/spot_cage.png``,
+Regenerate every picture of the README and the documentation (``docs/images/spot_cage.png``,
 ``docs/images/hand_cage.png`` and ``docs/images/spot_tight_loose.png``)::
 
     python scripts/render_figure.py --all
@@ -462,7 +462,7 @@ def _report(out: Path, scenes: list[Scene], size: tuple[int, int]) -> None:
 
 
 def render_all(options: dict, device: str) -> list[Path]:
-    """Regenerate the README's pictures under ``docs/images``.
+    """Regenerate the pictures of the README and the documentation under ``docs/images``.
 
     Parameters
     ----------
@@ -505,7 +505,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument("--weights", default="tight", help="tight, loose, or four numbers a,b,c,d (default tight)")
     parser.add_argument("--out", type=Path, default=None, help="PNG to write (default docs/images/MODEL_cage.png)")
     parser.add_argument("--compare", action="store_true", help="tight and loose cages side by side")
-    parser.add_argument("--all", action="store_true", help="regenerate every picture of the README")
+    parser.add_argument("--all", action="store_true", help="regenerate every picture of the docs")
     parser.add_argument("--elev", type=float, default=None, help="degrees above the horizontal")
     parser.add_argument("--azim", type=float, default=None, help="degrees around the up axis")
     parser.add_argument("--roll", type=float, default=None, help="degrees the picture turns in its plane")
