@@ -222,6 +222,18 @@ def test_a_moved_usd_model_keeps_its_prim_name(spot_cage, capsys, monkeypatch):
     assert usd.mesh_name(folder / "my model.ply") == "my_model"
 
 
+def test_deform_makes_its_missing_output_folders(spot_cage, capsys, monkeypatch):
+    """Not USD itself: ``warpcage deform -o DIR/moved.ply --binding DIR2/b.npz`` makes both folders."""
+    folder, V, *_ = spot_cage
+    monkeypatch.chdir(folder)
+    code, out, err = run_command(capsys, "deform", bundled_model(), "cage.ply", "pose0.ply", "-o", "new/moved.ply",
+                                 "--binding", "bindings/spot.npz")
+    assert code == 0, err
+    assert (folder / "new" / "moved.ply").exists() and (folder / "bindings" / "spot.npz").exists()
+    code, _, err = run_command(capsys, "deform", bundled_model(), "cage.ply", bundled_model(), "-o", "none/moved.ply")
+    assert code == 2 and not (folder / "none").exists(), err
+
+
 def test_several_poses_need_a_usd_output_and_matching_cages(spot_cage, capsys, monkeypatch):
     folder, *_ = spot_cage
     monkeypatch.chdir(folder)
