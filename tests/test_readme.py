@@ -113,3 +113,13 @@ def test_the_deformation_example_runs(tmp_path, monkeypatch):
     exec(compile(code, "docs/deformation.md", "exec"), namespace)  # noqa: S102
     assert namespace["moved_V"].shape == namespace["V"].shape and (tmp_path / "model.npz").exists()
     assert isinstance(namespace["check"].ok, bool)
+
+
+def test_the_readmes_links_lead_somewhere():
+    """Every relative link and picture of the README names a file or folder of the checkout (the
+    documentation pages' own links are checked by ``mkdocs build --strict``)."""
+    text = README.read_text()
+    targets = [t.split("#")[0] for t in re.findall(r"\]\(([^)\s]+)\)", text) if "://" not in t]
+    assert len(targets) >= 10
+    missing = [t for t in targets if t and not (ROOT / t).exists()]
+    assert not missing, missing
