@@ -206,10 +206,11 @@ def test_resume_compares_the_resolved_options_not_the_words(capsys, models, tmp_
         assert code == cli.EXIT_VALID, err
         assert summary(outdir)["sphere"]["resumed"] == "True", same
         assert "1 models unchanged since the last run, kept" in err
-    code, _, err = run_batch_cli(capsys, sphere, "-o", str(outdir), "--resume", "-q", "--device", TEST_DEVICE,
+    code, _, err = run_batch_cli(capsys, sphere, "-o", str(outdir), "--resume", "--device", TEST_DEVICE,
                                  "--vertices", "499")
     assert code == cli.EXIT_VALID, err
     assert summary(outdir)["sphere"]["resumed"] == "False"
+    assert "1 models were made before with other options (vertices): made again, their cages replaced" in err
     report = json.loads((outdir / "sphere.report.json").read_text())
     assert report["request"]["vertices"] == 499 and report["options"]["vertices"] == 499
 
@@ -272,7 +273,7 @@ def test_scheduler_without_dask_exits_2(capsys, models, tmp_path, monkeypatch):
     real = importlib.util.find_spec
     monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "distributed" else real(name, *a))
     code, _, err = run_batch_cli(capsys, str(models / "spot.ply"), "-o", str(tmp_path / "o"), "--scheduler", "local")
-    assert code == cli.EXIT_USAGE and "pip install 'warpcage[dask]'" in err
+    assert code == cli.EXIT_USAGE and "pip install 'dask[distributed]'" in err
 
 
 def test_device_list_gives_one_worker_per_entry(capsys, tmp_path):

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import trimesh
 
-pxr = pytest.importorskip("pxr", reason="usd-core is not installed (pip install 'warpcage[usd]')")
+pxr = pytest.importorskip("pxr", reason="usd-core is not installed (pip install usd-core)")
 from pxr import Gf, Usd, UsdGeom, Vt  # noqa: E402
 
 import warpcage  # noqa: E402
@@ -169,9 +169,10 @@ def spot_cage(tmp_path_factory):
     return folder, V, F, cage_V, cage_F, poses
 
 
-def _frames(path):
+def _frames(path, prim="/spot"):
     stage = Usd.Stage.Open(str(path))
-    points = UsdGeom.Mesh(stage.GetPrimAtPath(usd.MESH_PATH)).GetPointsAttr()
+    assert [p.GetPath().pathString for p in stage.Traverse() if p.IsA(UsdGeom.Mesh)] == [prim]
+    points = UsdGeom.Mesh(stage.GetPrimAtPath(prim)).GetPointsAttr()
     times = points.GetTimeSamples()
     return stage, times, [np.array(points.Get(t), dtype=np.float64) for t in times]
 
@@ -206,6 +207,34 @@ def test_deform_through_poses_writes_a_time_sampled_animation(spot_cage, capsys,
     assert all(np.abs(a - b).max() < 1e-5 * diagonal for a, b in zip(again, frames))
 
 
+def test_a_moved_usd_model_keeps_its_prim_name(spot_cage, capsys, monkeypatch):
+    """The deformed model is named as the input's mesh prim (a file's stem where the input is no USD)."""
+    folder, V, F, cage_V, cage_F, poses = spot_cage
+    monkeypatch.chdir(folder)
+    stage = Usd.Stage.CreateNew(str(folder / "model.usda"))
+    UsdGeom.Xform.Define(stage, "/World")
+    _define(stage, "/World/Cow", V, [3] * len(F), F.reshape(-1).tolist())
+    stage.GetRootLayer().Save()
+    code, out, err = run_command(capsys, "deform", "model.usda", "cage.ply", "pose0.ply", "-o", "moved.usda")
+    assert code == 0, err
+    assert "through 1 cage pose " in out
+    _, times, frames = _frames("moved.usda", prim="/Cow")
+    assert times == [1.0] and np.abs(frames[0] - (V + [0.1, 0, 0])).max() < 1e-5 * np.linalg.norm(np.ptp(V, axis=0))
+    assert usd.mesh_name(folder / "my model.ply") == "my_model"
+
+
+def test_deform_makes_its_missing_output_folders(spot_cage, capsys, monkeypatch):
+    """Not USD itself: ``warpcage deform -o DIR/moved.ply --binding DIR2/b.npz`` makes both folders."""
+    folder, V, *_ = spot_cage
+    monkeypatch.chdir(folder)
+    code, out, err = run_command(capsys, "deform", bundled_model(), "cage.ply", "pose0.ply", "-o", "new/moved.ply",
+                                 "--binding", "bindings/spot.npz")
+    assert code == 0, err
+    assert (folder / "new" / "moved.ply").exists() and (folder / "bindings" / "spot.npz").exists()
+    code, _, err = run_command(capsys, "deform", bundled_model(), "cage.ply", bundled_model(), "-o", "none/moved.ply")
+    assert code == 2 and not (folder / "none").exists(), err
+
+
 def test_several_poses_need_a_usd_output_and_matching_cages(spot_cage, capsys, monkeypatch):
     folder, *_ = spot_cage
     monkeypatch.chdir(folder)
@@ -217,12 +246,12 @@ def test_several_poses_need_a_usd_output_and_matching_cages(spot_cage, capsys, m
     assert not (folder / "a.ply").exists() and not (folder / "a.usda").exists()
 
 
-def test_the_readme_usd_example_runs(tmp_path, monkeypatch):
-    text = (REPO / "README.md").read_text()
+def test_the_documented_usd_example_runs(tmp_path, monkeypatch):
+    text = (REPO / "docs" / "usd.md").read_text()
     block = re.search(r"<!-- usd example -->\s*```python\n(.*?)```", text, re.S)
-    assert block, "the README's USD example is missing"
+    assert block, "the USD page's example is missing"
     monkeypatch.chdir(tmp_path)
-    exec(compile(block.group(1), "README.md", "exec"), {})
+    exec(compile(block.group(1), "docs/usd.md", "exec"), {})
     assert (tmp_path / "cage.usda").exists()
 
 
