@@ -75,3 +75,16 @@ def perturbed_sphere(seed: int, subdivisions: int = 3, amplitude: float = 0.2) -
     directions /= np.linalg.norm(directions, axis=1)[:, None]
     bumps = np.exp(4.0 * (V @ directions.T - 1.0)) @ rng.uniform(-1, 1, size=6)
     return V * (1.0 + amplitude * bumps)[:, None], F
+
+
+def symmetric_blob(seed: int = 0, subdivisions: int = 3, amplitude: float = 0.2,
+                   centre=(0.3, -0.2, 0.1)) -> tuple[np.ndarray, np.ndarray]:
+    """A blob exactly symmetric about the plane x = ``centre[0]``: an icosphere (whose vertices and
+    faces the reflection x -> -x maps onto each other) with a random radial bump field of ``|x|, y, z``."""
+    V, F = icosphere(subdivisions)
+    rng = np.random.default_rng(seed)
+    directions = rng.normal(size=(6, 3))
+    directions /= np.linalg.norm(directions, axis=1)[:, None]
+    folded = V * np.array([0.0, 1.0, 1.0]) + np.abs(V) * np.array([1.0, 0.0, 0.0])
+    bumps = np.exp(4.0 * (folded @ directions.T - 1.0)) @ rng.uniform(-1, 1, size=6)
+    return V * (1.0 + amplitude * bumps)[:, None] + np.asarray(centre, dtype=float), F

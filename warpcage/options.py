@@ -202,6 +202,16 @@ def _distance(name: str, value) -> Distance | None:
     return Distance(float(number), percent)
 
 
+#: The values of ``symmetry``: none, the plane of best symmetry, or the plane perpendicular to an axis.
+SYMMETRY_CHOICES = ("none", "auto", "x", "y", "z")
+#: ``symmetry="auto"`` makes a symmetric cage only where the model is this close to its mirror image:
+#: the 95th percentile of the distances from its mirrored surface samples to it, a share of the
+#: bounding-box diagonal (:func:`warpcage.symmetry.mirror_error`).
+SYMMETRY_TOLERANCE = 0.01
+#: A symmetric cage's mirrored vertices lie within this share of its diagonal of its vertices
+#: (:func:`warpcage.symmetry.check_symmetry`; by construction they lie within rounding).
+CAGE_SYMMETRY_TOLERANCE = 1e-5
+
 #: The largest clearance, as a share of the model's bounding-box diagonal.
 MAX_CLEARANCE = 0.2
 
@@ -214,6 +224,12 @@ def _clearance(name: str, value) -> Distance | None:
     if length is not None and length.percent and length.value > 100.0 * MAX_CLEARANCE:
         raise _error(f"{name} must be at most {100.0 * MAX_CLEARANCE:g}% of the bounding-box diagonal; got {length}")
     return length
+
+
+def _symmetry(name: str, value) -> str:
+    if not isinstance(value, str) or value not in SYMMETRY_CHOICES:
+        raise _error(f"unknown symmetry {_short(value)}: use one of {', '.join(SYMMETRY_CHOICES)}")
+    return value
 
 
 def _flag(name: str, value) -> bool:
@@ -310,6 +326,11 @@ OPTIONS: tuple[Option, ...] = (
            help="the least distance the cage keeps from the model (a collision margin): a number in model units, or "
                 "a percentage of the bounding-box diagonal such as 0.5%%; default: none, the cage is shrunk onto the "
                 "model as far as its size allows"),
+    Option("symmetry", "none", _symmetry, flag="--symmetry", choices=Choices(lambda: SYMMETRY_CHOICES),
+           metavar="PLANE",
+           help="a cage mirror-symmetric about a plane, one of %(choices)s: x, y or z, the plane through the "
+                "bounding-box centre perpendicular to that axis; auto, the plane of best symmetry where the model "
+                "is symmetric (else an ordinary cage, and the report says so); default none"),
 )
 
 #: Each option by name.
@@ -343,6 +364,7 @@ class CageOptions:
     progress: object
     max_distance: Distance | None
     clearance: Distance | None
+    symmetry: str
 
     @property
     def target_vertices(self) -> int | None:
@@ -408,5 +430,8 @@ def _checked(options: dict, device: bool = True) -> CageOptions:
         raise _error("give exactly one cage size, vertices or faces, not both")
     if values["max_distance"] is not None and any(isinstance(values[k], (list, tuple)) for k in ("vertices", "faces")):
         raise _error("max_distance takes one size, its search's first guess, not a list of levels")
+    if values["symmetry"] != "none" and (values["max_distance"] is not None or any(
+            isinstance(values[k], (list, tuple)) for k in ("vertices", "faces"))):
+        raise _error("symmetry makes one cage of one size: not a hierarchy (a list of sizes) nor a max_distance search")
     return CageOptions(**{option.name: option.check(option.name, values[option.name])
                           if device or option.name != "device" else values[option.name] for option in OPTIONS})

@@ -56,12 +56,15 @@ class CageResult:
     F : (m, 3) cage faces, int numpy, or ``wp.array(dtype=wp.vec3i)`` likewise
     valid : bool, every check of :mod:`warpcage.verify` passed
     report : Report
+    symmetry : SymmetryCheck or None, for ``symmetry=``: whether the cage is its own mirror image
+        (:func:`warpcage.symmetry.check_symmetry`); None for an ordinary cage
     """
 
     V: object
     F: object
     valid: bool
     report: Report
+    symmetry: object = None
 
     def numpy(self) -> tuple[np.ndarray, np.ndarray]:
         """``(V, F)`` as numpy arrays, whatever they are held as."""
@@ -109,6 +112,7 @@ def generate_cage(
     progress=DEFAULTS["progress"],
     max_distance=DEFAULTS["max_distance"],
     clearance=DEFAULTS["clearance"],
+    symmetry: str = DEFAULTS["symmetry"],
 ) -> CageResult:
     """Build a cage around the triangle mesh ``(V, F)``.
 
@@ -158,6 +162,12 @@ def generate_cage(
         units, or a percentage of the diagonal (``"0.5%"``), at most 20% of it. Step 5 keeps every
         vertex it moves at least this far from the model; the report's ``distances`` give the
         distance reached (``min_clearance``), which a cage whose steps 2-3 came nearer falls short of.
+    symmetry : "none", "auto", "x", "y" or "z"
+        A cage mirror-symmetric about a plane (:mod:`warpcage.symmetric`): ``x``, ``y``, ``z`` the
+        plane through the bounding-box centre perpendicular to that axis; ``auto`` the plane of best
+        symmetry, where the model is symmetric within ``options.SYMMETRY_TOLERANCE`` (else an
+        ordinary cage; the report's ``symmetry`` says which). The cage encloses the model and its
+        mirror image; one size only (no hierarchy, no ``max_distance``).
 
     Returns
     -------
@@ -170,7 +180,11 @@ def generate_cage(
     """
     given_options = dict(zip((option.name for option in OPTIONS), (
         vertices, faces, weights, strategy, max_steps, max_iterations, max_growth, time_limit, device, initial_cage,
-        offset, fallback, tighten, progress, max_distance, clearance), strict=True))  # the declaration's order
+        offset, fallback, tighten, progress, max_distance, clearance, symmetry), strict=True))  # declaration order
+    if symmetry != "none":  # this function run on the model (or with its mirror image), its cage halved
+        from .symmetric import symmetric_cage
+
+        return symmetric_cage(generate_cage, V, F, given_options)
     if max_distance is not None:  # several runs of this function: the search of a size
         from .bound import cage_within
 

@@ -60,6 +60,7 @@ class Report:
     quality: dict = field(default_factory=dict)  # triangle quality of the cage (smallest angle, ...)
     distances: dict = field(default_factory=dict)
     remaining: dict = field(default_factory=dict)  # where the problems are, if any
+    symmetry: dict = field(default_factory=dict)  # the plane, the model's and the cage's mirror errors (symmetry=)
     seconds: dict = field(default_factory=dict)  # per stage
     memory: dict = field(default_factory=dict)  # peak host and device memory of the process, MB
     device: str = ""
@@ -140,6 +141,8 @@ class Report:
             earlier = [f"{a['strategy']}: {', '.join(a['problems']) or a['stopped']}" for a in self.attempts
                        if a["strategy"] != self.strategy]
             lines.append(f"start: {self.strategy}" + (f" (tried before: {'; '.join(earlier)})" if earlier else ""))
+        if self.symmetry:
+            lines.append(symmetry_line(self.symmetry))
         if self.quality:
             q = self.quality
             lines.append(f"triangles: smallest angle {q['min_angle']:.1f} deg, "
@@ -152,6 +155,26 @@ class Report:
         if not self.valid:
             lines.append(f"failed: {self.status}")
         return "\n".join(lines)
+
+
+def symmetry_line(record: dict) -> str:
+    """The summary's line for the report's ``symmetry`` section."""
+    model = f"the model's mirror error {100 * record['model_error']:.3g}% of the diagonal"
+    if record.get("symmetric"):
+        cage = record["cage"]
+        return (f"symmetric about {_plane_text(record['plane'])} (cage around the {record['around']}, mirror error "
+                f"{cage['max_error']:.1e} of its diagonal, every mirrored face a face; {model})")
+    if record["asked"] == "auto" and not record["model_symmetric"]:
+        return (f"symmetry: not symmetric within {100 * record['tolerance']:g}% of the diagonal (best plane "
+                f"{_plane_text(record['plane'])}, {model}): an ordinary cage")
+    return f"symmetry: NO valid symmetric cage about {_plane_text(record['plane'])} ({model})"
+
+
+def _plane_text(plane: dict) -> str:
+    if plane.get("axis"):
+        return f"the plane {plane['axis']} = {plane['offset']:.6g}"
+    n = plane["normal"]
+    return f"the plane ({n[0]:.4f}, {n[1]:.4f}, {n[2]:.4f}) . p = {plane['offset']:.6g}"
 
 
 def peak_memory(device: str) -> dict:
