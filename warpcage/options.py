@@ -208,6 +208,9 @@ SYMMETRY_CHOICES = ("none", "auto", "x", "y", "z")
 #: the 95th percentile of the distances from its mirrored surface samples to it, a share of the
 #: bounding-box diagonal (:func:`warpcage.symmetry.mirror_error`).
 SYMMETRY_TOLERANCE = 0.01
+#: A model this close to its mirror image (same measure) is symmetric to rounding: its own cage is
+#: halved and mirrored first; a model further from it gets the cage of it and its mirror image.
+SYMMETRY_EXACT = 1e-6
 #: A symmetric cage's mirrored vertices lie within this share of its diagonal of its vertices
 #: (:func:`warpcage.symmetry.check_symmetry`; by construction they lie within rounding).
 CAGE_SYMMETRY_TOLERANCE = 1e-5

@@ -5,15 +5,15 @@ for ``auto``, the plane of best symmetry (:func:`warpcage.symmetry.find_plane`),
 the model is symmetric within :data:`warpcage.options.SYMMETRY_TOLERANCE` (else the ordinary cage
 is made, and the report says why).
 
-The cage: the one-cage pipeline runs on the model, its cage is cut at the plane, one half kept
-and mirrored (:func:`warpcage.symmetry.mirrored_halves`), and the result verified against the
-model and against its mirror image: the solid of the kept half and its mirror encloses the
-model's half on that side and its mirror, so an exactly symmetric model is enclosed, and a nearly
-symmetric one is checked. Where neither half passes (or the model is not symmetric within the
-tolerance about an axis asked for), the pipeline runs on the model together with its mirror image
-and that cage is halved the same way. A cage that still fails is returned as not valid, its
-report saying why; a cage is never returned as symmetric unless :func:`warpcage.symmetry.check_symmetry`
-says it is.
+The cage: for a model symmetric to rounding (:data:`warpcage.options.SYMMETRY_EXACT`), the
+one-cage pipeline runs on the model, its cage is cut at the plane, one half kept and mirrored
+(:func:`warpcage.symmetry.mirrored_halves`), and the result verified against the model and
+against its mirror image: the solid of the kept half and its mirror encloses the model's half on
+that side and its mirror, so the model is enclosed. Where neither half passes, and for any other
+model (nearly symmetric, or an axis asked for a model that is not symmetric about it), the
+pipeline runs on the model together with its mirror image and that cage is halved the same way.
+A cage that still fails is returned as not valid, its report saying why; a cage is never
+returned as symmetric unless :func:`warpcage.symmetry.check_symmetry` says it is.
 """
 
 from __future__ import annotations
@@ -27,28 +27,25 @@ import warp as wp
 from .device import as_numpy_F, as_numpy_V, device_mesh, use_device, vec3d_array, vec3i_array
 from .geometry import bbox_diagonal
 from .mesh import clean_mesh, mesh_arrays
-from .options import CAGE_SYMMETRY_TOLERANCE, SYMMETRY_TOLERANCE, check_options
+from .options import CAGE_SYMMETRY_TOLERANCE, SYMMETRY_EXACT, SYMMETRY_TOLERANCE, check_options
 from .symmetry import Plane, check_symmetry, find_plane, mirror_error, mirror_mesh, mirrored_halves, surface_samples
 from .verify import model_facts, verify_cage
 
 
-@dataclasses.dataclass
 class _Model:
-    """A mesh to verify against: its arrays, its BVH and its facts."""
+    """A mesh to verify against: its arrays, its BVH, and its facts (computed on first use)."""
 
-    V: np.ndarray
-    F: np.ndarray
-    mesh: object  # DeviceMesh
-    facts: object  # ModelFacts
-
-    @classmethod
-    def of(cls, V: np.ndarray, F: np.ndarray, closed: bool) -> _Model:
-        mesh = device_mesh(V, F, winding=True)
-        mesh.signed = closed
-        return cls(V, F, mesh, model_facts(V, F, closed=closed))
+    def __init__(self, V: np.ndarray, F: np.ndarray, closed: bool):
+        self.V, self.F, self.closed = V, F, closed
+        self.mesh = device_mesh(V, F, winding=True)
+        self.mesh.signed = closed  # an open model has no inside: only its distance counts
+        self._facts = None
 
     def verify(self, V: np.ndarray, F: np.ndarray):
-        return verify_cage(V, F, self.V, self.F, self.mesh, self.facts)
+        """:func:`warpcage.verify.verify_cage` of the cage ``(V, F)`` around this mesh."""
+        if self._facts is None:
+            self._facts = model_facts(self.V, self.F, closed=self.closed)
+        return verify_cage(V, F, self.V, self.F, self.mesh, self._facts)
 
 
 def symmetric_cage(generate, V, F, options: dict):
@@ -78,14 +75,14 @@ def symmetric_cage(generate, V, F, options: dict):
     model_V, model_F, cleanup = clean_mesh(as_numpy_V(V), as_numpy_F(F))
     plain = {**options, "symmetry": "none"}
     with use_device(o.device):
-        model = _Model.of(model_V, model_F, cleanup.closed)
+        model = _Model(model_V, model_F, cleanup.closed)
         plane, record = _plane(model, o.symmetry)
         say(f"symmetry: plane {plane}, the model's mirror error {100 * record['model_error']:.3g}% of the diagonal")
         if o.symmetry == "auto" and not record["model_symmetric"]:
             say(f"symmetry: the model is not symmetric within {100 * SYMMETRY_TOLERANCE:g}% of the diagonal: "
                 "an ordinary cage")
             return _ordinary(generate(V, F, **plain), record, time.perf_counter() - tic)
-        mirror = _Model.of(*mirror_mesh(model_V, model_F, plane), cleanup.closed)
+        mirror = _Model(*mirror_mesh(model_V, model_F, plane), cleanup.closed)
         result = _build(generate, model, mirror, plane, record, plain, o.time_limit, tic, say)
     if device_input and result.symmetry is not None:
         result.V, result.F = vec3d_array(result.V), vec3i_array(result.F)
@@ -97,7 +94,7 @@ def _plane(model: _Model, asked: str) -> tuple[Plane, dict]:
     diag = bbox_diagonal(model.V)
     record: dict = {"asked": asked, "tolerance": SYMMETRY_TOLERANCE}
     if asked == "auto":
-        plane, error, record["candidates"] = find_plane(model.mesh, model.V, model.F)
+        plane, error, record["candidates"] = find_plane(model.mesh, model.V, model.F, SYMMETRY_EXACT)
     else:
         plane = Plane.through_box_centre(model.V, asked)
         error = mirror_error(model.mesh, surface_samples(model.V, model.F), plane, diag)
@@ -108,7 +105,7 @@ def _plane(model: _Model, asked: str) -> tuple[Plane, dict]:
 def _build(generate, model: _Model, mirror: _Model, plane: Plane, record: dict, options: dict, limit, tic, say):
     """The symmetric cage: the model's cage halved and mirrored, else the cage of the model and its
     mirror image halved and mirrored; the first that passes every check, else the last tried."""
-    sources = (["model"] if record["model_symmetric"] else []) + ["model and its mirror image"]
+    sources = (["model"] if record["model_error"] <= SYMMETRY_EXACT else []) + ["model and its mirror image"]
     tried, best, first = [], None, None
     for source in sources:
         left = None if limit is None else limit - (time.perf_counter() - tic)
@@ -143,7 +140,7 @@ def _build(generate, model: _Model, mirror: _Model, plane: Plane, record: dict, 
 def _halved(cage_V, cage_F, plane: Plane, side: int, model: _Model, mirror: _Model) -> dict:
     """One half of a cage with its mirror image, verified against the model and its mirror, and
     checked for symmetry."""
-    V, F = mirrored_halves(cage_V, cage_F, plane, side)
+    V, F = mirrored_halves(cage_V, cage_F, plane, side, obstacles=(model.mesh, mirror.mesh))
     if len(F) < 4:
         return {"V": V, "F": F, "valid": False, "problems": ["nothing of the cage on this side"], "check": None,
                 "mirror_check": None, "symmetry": check_symmetry(V, F, plane, CAGE_SYMMETRY_TOLERANCE)}

@@ -23,9 +23,9 @@ from .queries import faces_hitting, nearest_on
 from .topology import unique_edges
 
 AXES = ("x", "y", "z")
-SAMPLES = 4096  # surface points whose mirror images score a plane
+SAMPLES = 2048  # surface points whose mirror images score a plane
 PERCENTILE = 95  # the score: this percentile of their distances to the model
-REFINE_STEPS = 8  # ICP-like steps refining the best candidate plane
+REFINE_STEPS = 6  # ICP-like steps refining the best candidate plane
 TRIM = 80  # ... each step fits the pairs whose distance is below this percentile
 AXIS_ANGLE = 1e-3  # a refined normal this close to an axis (radians) is tried as that axis exactly
 SNAP_FRACTION = 0.1  # a cut this close to an end of an edge (of its length) moves that end onto the plane
@@ -133,14 +133,20 @@ def candidate_planes(V: np.ndarray, samples: np.ndarray) -> list[Plane]:
     return planes
 
 
-def refine(model: DeviceMesh, samples: np.ndarray, plane: Plane, diag: float) -> Plane:
+def refine(model: DeviceMesh, samples: np.ndarray, plane: Plane, diag: float) -> tuple[Plane, float]:
     """A few ICP-like steps from ``plane``: each sample and the model point nearest its mirror image
     are taken as a mirror pair, and the plane bisecting the closest pairs is fitted (its normal the
     pairs' summed differences, its offset their midpoints' mean). A normal that ends within
-    ``AXIS_ANGLE`` of an axis is made that axis exactly. The best plane seen is returned."""
-    best, best_error = plane, mirror_error(model, samples, plane, diag)
-    for _ in range(REFINE_STEPS):
+    ``AXIS_ANGLE`` of an axis is made that axis exactly. Returns the best plane seen and its
+    :func:`mirror_error`."""
+    best, best_error = plane, np.inf
+    for step in range(REFINE_STEPS + 1):
         nearest, gaps = _mirror_gaps(model, samples, plane)
+        error = float(np.percentile(gaps, PERCENTILE) / diag)
+        if error < best_error:
+            best, best_error = plane, error
+        if step == REFINE_STEPS:
+            break
         close = gaps <= np.percentile(gaps, TRIM)
         p, q = samples[close], nearest[close]
         sides = np.sign((p - q) @ plane.normal)
@@ -149,10 +155,7 @@ def refine(model: DeviceMesh, samples: np.ndarray, plane: Plane, diag: float) ->
             break
         normal /= np.linalg.norm(normal)
         plane = _axis_or(Plane.make(normal, float(np.mean(0.5 * (p + q) @ normal))))
-        error = mirror_error(model, samples, plane, diag)
-        if error < best_error:
-            best, best_error = plane, error
-    return best
+    return best, best_error
 
 
 def _axis_or(plane: Plane) -> Plane:
@@ -163,13 +166,14 @@ def _axis_or(plane: Plane) -> Plane:
     return plane
 
 
-def find_plane(model: DeviceMesh, V: np.ndarray, F: np.ndarray) -> tuple[Plane, float, list[dict]]:
-    """The plane of best mirror symmetry of the model ``(V, F)`` (on the device as ``model``).
+def find_plane(model: DeviceMesh, V: np.ndarray, F: np.ndarray, exact: float = 0.0) -> tuple[Plane, float, list[dict]]:
+    """The plane of best mirror symmetry of the model ``(V, F)`` (on the device as ``model``); a
+    candidate with an error of at most ``exact`` is taken as it is.
 
     Returns
     -------
     plane : Plane
-        The best of :func:`candidate_planes`, refined (:func:`refine`).
+        The best of :func:`candidate_planes`, refined (:func:`refine`) unless within ``exact``.
     error : float
         Its :func:`mirror_error`, a fraction of the bounding-box diagonal.
     candidates : list of dict
@@ -179,9 +183,11 @@ def find_plane(model: DeviceMesh, V: np.ndarray, F: np.ndarray) -> tuple[Plane, 
     samples = surface_samples(V, F)
     scored = [(mirror_error(model, samples, plane, diag), plane) for plane in candidate_planes(V, samples)]
     candidates = [{**plane.as_dict(), "error": error} for error, plane in scored]
-    _, best = min(scored, key=lambda pair: pair[0])
-    plane = refine(model, samples, best, diag)
-    return plane, mirror_error(model, samples, plane, diag), candidates
+    error, best = min(scored, key=lambda pair: pair[0])
+    if error <= exact:  # symmetric to rounding: nothing to refine
+        return best, error, candidates
+    plane, error = refine(model, samples, best, diag)
+    return plane, error, candidates
 
 
 def mirrored_halves(V: np.ndarray, F: np.ndarray, plane: Plane, side: int = 1,
@@ -305,11 +311,11 @@ def _cut(V: np.ndarray, F: np.ndarray, s: np.ndarray, plane: Plane):
     on_plane = np.concatenate([s == 0.0, np.ones(len(points), dtype=bool)])
     s = np.concatenate([s, np.zeros(len(points))])
     whole = (s[F] >= 0.0).all(axis=1) & (s[F] > 0.0).any(axis=1)
-    pieces = [F[whole]]
-    for face in F[(s[F] > 0.0).any(axis=1) & (s[F] < 0.0).any(axis=1)]:
-        polygon = _kept_polygon(face, s, point_of)
-        pieces.append(_triangulate(V, polygon))
-    return V, np.concatenate(pieces).astype(np.int64), on_plane
+    crossed = F[(s[F] > 0.0).any(axis=1) & (s[F] < 0.0).any(axis=1)]
+    polygons = [_kept_polygon(face, s, point_of) for face in crossed]
+    triangles = np.array([p for p in polygons if len(p) == 3], dtype=np.int64).reshape(-1, 3)
+    quads = np.array([p for p in polygons if len(p) == 4], dtype=np.int64).reshape(-1, 4)
+    return V, np.concatenate([F[whole], triangles, _split_quads(V, quads)]).astype(np.int64), on_plane
 
 
 def _kept_polygon(face: np.ndarray, s: np.ndarray, point_of: dict) -> list[int]:
@@ -324,14 +330,14 @@ def _kept_polygon(face: np.ndarray, s: np.ndarray, point_of: dict) -> list[int]:
     return polygon
 
 
-def _triangulate(V: np.ndarray, polygon: list[int]) -> np.ndarray:
-    """A triangle or a quad as triangles (the quad by the diagonal whose triangles have the larger
-    smallest angle)."""
-    if len(polygon) == 3:
-        return np.array([polygon])
-    p0, p1, p2, p3 = polygon
-    options = [np.array([[p0, p1, p2], [p0, p2, p3]]), np.array([[p0, p1, p3], [p1, p2, p3]])]
-    return max(options, key=lambda tris: smallest_angles(V, tris).min())
+def _split_quads(V: np.ndarray, quads: np.ndarray) -> np.ndarray:
+    """Quads ``(k, 4)`` as triangles ``(2k, 3)``, each by the diagonal whose two triangles have the
+    larger smallest angle."""
+    p0, p1, p2, p3 = quads.T
+    first = np.stack([np.stack([p0, p1, p2], 1), np.stack([p0, p2, p3], 1)], axis=1)  # (k, 2, 3)
+    second = np.stack([np.stack([p0, p1, p3], 1), np.stack([p1, p2, p3], 1)], axis=1)
+    worst = [smallest_angles(V, split.reshape(-1, 3)).reshape(-1, 2).min(axis=1) for split in (first, second)]
+    return np.where((worst[0] >= worst[1])[:, None, None], first, second).reshape(-1, 3)
 
 
 @dataclass
