@@ -193,6 +193,36 @@ def test_blender_operator_defaults_come_from_warpcage_options(addon):
     assert properties["weights"].default == BY_NAME["weights"].default
     assert [item.identifier for item in properties["strategy"].enum_items] == list(BY_NAME["strategy"].choices)
     assert properties["strategy"].default == BY_NAME["strategy"].default
+    assert [item.identifier for item in properties["symmetry"].enum_items] == list(BY_NAME["symmetry"].choices)
+    assert properties["symmetry"].default == BY_NAME["symmetry"].default
+
+
+def _mirror_error(P: np.ndarray, axis: int) -> float:
+    """The largest distance from a point of ``P`` mirrored across the plane ``axis = 0`` to the
+    nearest point of ``P``, a fraction of their diagonal."""
+    mirrored = P.copy()
+    mirrored[:, axis] *= -1.0
+    gaps = np.linalg.norm(mirrored[:, None, :] - P[None, :, :], axis=2).min(axis=1)
+    return float(gaps.max() / _diagonal(P))
+
+
+def test_blender_symmetric_cage_is_marked_for_x_mirror_editing(spot):
+    """Spot is symmetric about its local x = 0 (placed rotated, off the origin): its cage is symmetric
+    in the cage object's own space, mirror editing along X is on, and the cage encloses the model."""
+    obj, V, F = spot
+    assert bpy.ops.object.warpcage_cage(vertices=100, bind="NONE", symmetry="x") == {"FINISHED"}
+    cage = bpy.data.objects["spot.cage"]
+    assert cage.data.use_mirror_x and not cage.data.use_mirror_y and not cage.data.use_mirror_z
+    local = _vertices(cage.data)
+    assert _mirror_error(local, 0) < 1e-5  # float32 positions: a mirrored vertex within rounding of a vertex
+    assert abs(local[:, 0].max() + local[:, 0].min()) < 1e-5 * _diagonal(local)  # the plane at the origin
+    assert audit_cage(*_cage_arrays(cage), V, F)["valid"]
+
+
+def test_blender_ordinary_cage_is_not_marked(spot):
+    obj, V, F = spot
+    assert bpy.ops.object.warpcage_cage(vertices=100, bind="NONE") == {"FINISHED"}
+    assert not bpy.data.objects["spot.cage"].data.use_mirror_x
 
 
 def test_blender_readme_example_runs(spot):

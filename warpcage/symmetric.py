@@ -74,16 +74,22 @@ def symmetric_cage(generate, V, F, options: dict):
     device_input = isinstance(V, wp.array)
     model_V, model_F, cleanup = clean_mesh(as_numpy_V(V), as_numpy_F(F))
     plain = {**options, "symmetry": "none"}
+    cleaned = time.perf_counter() - tic
     with use_device(o.device):
+        tic = time.perf_counter()  # Warp's kernels are loaded: the pipeline's seconds leave that out too
+
+        def clock() -> float:
+            return cleaned + time.perf_counter() - tic
+
         model = _Model(model_V, model_F, cleanup.closed)
         plane, record = _plane(model, o.symmetry)
         say(f"symmetry: plane {plane}, the model's mirror error {100 * record['model_error']:.3g}% of the diagonal")
         if o.symmetry == "auto" and not record["model_symmetric"]:
             say(f"symmetry: the model is not symmetric within {100 * SYMMETRY_TOLERANCE:g}% of the diagonal: "
                 "an ordinary cage")
-            return _ordinary(generate(V, F, **plain), record, time.perf_counter() - tic)
+            return _ordinary(generate(V, F, **plain), record, clock)
         mirror = _Model(*mirror_mesh(model_V, model_F, plane), cleanup.closed)
-        result = _build(generate, model, mirror, plane, record, plain, o.time_limit, tic, say)
+        result = _build(generate, model, mirror, plane, record, plain, o.time_limit, clock, say)
     if device_input and result.symmetry is not None:
         result.V, result.F = vec3d_array(result.V), vec3i_array(result.F)
     return result
@@ -102,13 +108,13 @@ def _plane(model: _Model, asked: str) -> tuple[Plane, dict]:
     return plane, record
 
 
-def _build(generate, model: _Model, mirror: _Model, plane: Plane, record: dict, options: dict, limit, tic, say):
+def _build(generate, model: _Model, mirror: _Model, plane: Plane, record: dict, options: dict, limit, clock, say):
     """The symmetric cage: the model's cage halved and mirrored, else the cage of the model and its
     mirror image halved and mirrored; the first that passes every check, else the last tried."""
     sources = (["model"] if record["model_error"] <= SYMMETRY_EXACT else []) + ["model and its mirror image"]
     tried, best, first = [], None, None
     for source in sources:
-        left = None if limit is None else limit - (time.perf_counter() - tic)
+        left = None if limit is None else limit - clock()
         if left is not None and left <= 0 and first is not None:
             tried.append({"around": source, "problems": ["time limit spent: not tried"]})
             break
@@ -131,10 +137,10 @@ def _build(generate, model: _Model, mirror: _Model, plane: Plane, record: dict, 
             say(f"symmetry: the {'+' if side > 0 else '-'} half of the cage around the {source}: "
                 + ("valid" if attempt["valid"] else ", ".join(attempt["problems"])))
             if attempt["valid"]:
-                return _symmetric(attempt, record, tried, model, time.perf_counter() - tic)
+                return _symmetric(attempt, record, tried, model, clock())
     if best is None:  # no run gave a cage to halve: its report says why
-        return _ordinary(first, {**record, "tried": tried}, time.perf_counter() - tic, failed=True)
-    return _symmetric(best, record, tried, model, time.perf_counter() - tic)
+        return _ordinary(first, {**record, "tried": tried}, clock, failed=True)
+    return _symmetric(best, record, tried, model, clock())
 
 
 def _halved(cage_V, cage_F, plane: Plane, side: int, model: _Model, mirror: _Model) -> dict:
@@ -161,6 +167,7 @@ def _symmetric(attempt: dict, record: dict, tried: list, model: _Model, seconds:
     cage, its checks and the symmetry section replaced; valid only when every check passed."""
     ordinary = attempt["ordinary"]
     report = dataclasses.replace(ordinary.report)
+    report.options = {**report.options, "symmetry": record["asked"]}
     check = attempt["check"]
     report.input = dict(report.input) if attempt["around"] == "model" else {
         **report.input, "vertices": len(model.V), "faces": len(model.F), "bbox_diagonal": bbox_diagonal(model.V)}
@@ -179,9 +186,11 @@ def _symmetric(attempt: dict, record: dict, tried: list, model: _Model, seconds:
     return dataclasses.replace(ordinary, V=V, F=F, valid=report.valid, report=report, symmetry=attempt["symmetry"])
 
 
-def _ordinary(result, record: dict, seconds: float, failed: bool = False):
+def _ordinary(result, record: dict, clock, failed: bool = False):
     """An ordinary cage (``auto`` found no symmetry), or a failed run, with the symmetry section."""
+    seconds = clock()
     report = result.report
+    report.options = {**report.options, "symmetry": record["asked"]}
     report.symmetry = {**record, "symmetric": False, "seconds": round(seconds - report.seconds.get("total", 0.0), 4)}
     if failed:
         report.valid = False

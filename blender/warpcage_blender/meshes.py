@@ -56,13 +56,34 @@ def evaluated_vertices(obj, depsgraph) -> np.ndarray:
     return to_world(mesh_vertices(evaluated.data), np.array(evaluated.matrix_world, dtype=np.float64))
 
 
-def new_cage_object(context, name: str, V: np.ndarray, F: np.ndarray, model, parent: bool):
+def mirror_frame(plane: dict, V: np.ndarray) -> tuple[np.ndarray, str]:
+    """The (4, 4) frame and mirror axis of a cage ``V`` symmetric about ``plane`` (``normal``,
+    ``offset`` and ``axis`` as the report's ``symmetry["plane"]`` has them, in the space of ``V``):
+    the origin the point of the plane nearest the centroid of ``V``; for an axis plane the axes of
+    that space and that axis, else X along the normal and X."""
+    n = np.asarray(plane["normal"], dtype=np.float64)
+    centre = V.mean(axis=0)
+    frame = np.eye(4)
+    frame[:3, 3] = centre - (centre @ n - plane["offset"]) * n
+    if plane["axis"] is not None:
+        frame[:3, 3]["xyz".index(plane["axis"])] = plane["offset"]
+        return frame, plane["axis"]
+    y = np.cross(n, np.eye(3)[int(np.argmin(np.abs(n)))])
+    y /= np.linalg.norm(y)
+    frame[:3, :3] = np.stack([n, y, np.cross(n, y)], axis=1)
+    return frame, "x"
+
+
+def new_cage_object(context, name: str, V: np.ndarray, F: np.ndarray, model, parent: bool, mirror=None):
     """A new mesh object ``name`` with vertices ``V`` (world space) and triangles ``F``, shown as a
     wireframe in front of the model, in the model's first collection; parented to ``model`` (keeping
-    its place in the world) when ``parent``."""
+    its place in the world) when ``parent``. ``mirror``, a symmetric cage's ``(frame, axis)`` (a
+    (4, 4) world matrix whose ``axis`` is normal to the plane), makes ``frame`` the object's world
+    matrix and turns mirror editing on along ``axis`` (``mesh.use_mirror_x`` for "x")."""
     mesh = bpy.data.meshes.new(name)
     mesh.vertices.add(len(V))
-    mesh.vertices.foreach_set("co", np.ascontiguousarray(V, dtype=np.float32).ravel())
+    local = V if mirror is None else to_local(V, mirror[0])
+    mesh.vertices.foreach_set("co", np.ascontiguousarray(local, dtype=np.float32).ravel())
     mesh.loops.add(3 * len(F))
     mesh.loops.foreach_set("vertex_index", np.ascontiguousarray(F, dtype=np.int32).ravel())
     mesh.polygons.add(len(F))
@@ -76,4 +97,10 @@ def new_cage_object(context, name: str, V: np.ndarray, F: np.ndarray, model, par
     if parent:
         cage.parent = model
         cage.matrix_parent_inverse = model.matrix_world.inverted()
+    if mirror is not None:
+        from mathutils import Matrix
+
+        frame, axis = mirror
+        cage.matrix_world = Matrix(frame.tolist())
+        setattr(mesh, f"use_mirror_{axis}", True)
     return cage

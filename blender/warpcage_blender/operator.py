@@ -1,10 +1,13 @@
 """The operator ``object.warpcage_cage``: a verified cage around each selected mesh object.
 
 For every selected object: its evaluated mesh in world space goes to :func:`warpcage.generate_cage`
-(cage size, face-point weights and start strategy with warpcage's own defaults and choices,
-:data:`warpcage.options.OPTIONS`); the cage becomes a new wireframe object, parented to the model
-or not; then, as asked, the model is bound to it by a Mesh Deform modifier (Blender's binding) or
-by warpcage's coordinates (:mod:`.binding`). Every selected object is checked and every cage made
+(cage size, face-point weights, start strategy and symmetry with warpcage's own defaults and
+choices, :data:`warpcage.options.OPTIONS`); the cage becomes a new wireframe object, parented to
+the model or not; a symmetric cage is made in the object's own space (its plane through the
+object's local axes) and marked for mirror editing (its origin on the plane; ``use_mirror_x``,
+``_y`` or ``_z`` for an axis plane, else its local X axis along the plane's normal and
+``use_mirror_x``); then, as asked, the model is bound to it by a Mesh Deform modifier (Blender's
+binding) or by warpcage's coordinates (:mod:`.binding`). Every selected object is checked and every cage made
 before anything is added to the scene: a bad object or a failed cage is one ``ERROR`` report and
 the scene is left as it was.
 """
@@ -15,7 +18,7 @@ import bpy
 from bpy.props import BoolProperty, EnumProperty, IntProperty, StringProperty
 
 from . import binding
-from .meshes import evaluated_triangles, new_cage_object
+from .meshes import evaluated_triangles, mirror_frame, new_cage_object, to_local, to_world, world_matrix
 
 BIND_MODES = (
     ("NONE", "None", "Only add the cage"),
@@ -41,15 +44,20 @@ def _defaults() -> dict:
     """The operator's defaults and choices, from warpcage's option table."""
     options = _options()
     if options is None:  # execute() then says that warpcage is missing; these values are never used
-        return {"vertices": 4, "at_least": 4, "weights": "", "strategies": ("auto",), "strategy": "auto"}
+        return {"vertices": 4, "at_least": 4, "weights": "", "strategies": ("auto",), "strategy": "auto",
+                "symmetries": ("none",), "symmetry": "none"}
     by_name, vertices, at_least = options
     return {"vertices": vertices, "at_least": at_least, "weights": by_name["weights"].default,
-            "strategies": tuple(by_name["strategy"].choices), "strategy": by_name["strategy"].default}
+            "strategies": tuple(by_name["strategy"].choices), "strategy": by_name["strategy"].default,
+            "symmetries": tuple(by_name["symmetry"].choices), "symmetry": by_name["symmetry"].default}
 
 
 _DEFAULTS = _defaults()
 # held: Blender keeps no reference to an EnumProperty's items
 _STRATEGIES = [(name, name, f"start of the cage: {name}") for name in _DEFAULTS["strategies"]]
+_SYMMETRY_HELP = {"none": "an ordinary cage", "auto": "symmetric about the plane of best symmetry, where the model is"}
+_SYMMETRIES = [(name, name, _SYMMETRY_HELP.get(name, f"symmetric about the object's local {name.upper()} plane"))
+               for name in _DEFAULTS["symmetries"]]
 
 
 class WARPCAGE_OT_cage(bpy.types.Operator):
@@ -65,6 +73,9 @@ class WARPCAGE_OT_cage(bpy.types.Operator):
                             description="Face-point weights: 'tight', 'loose' or four numbers a,b,c,d summing to 1")
     strategy: EnumProperty(name="Strategy", items=_STRATEGIES, default=_DEFAULTS["strategy"],
                            description="Start of the cage (auto tries paper, then envelope, then hull)")
+    symmetry: EnumProperty(name="Symmetry", items=_SYMMETRIES, default=_DEFAULTS["symmetry"],
+                           description="A mirror-symmetric cage, marked for mirror editing (auto: where the "
+                                       "model is symmetric)")
     parent: BoolProperty(name="Parent to model", default=True, description="Parent the cage to its model")
     bind: EnumProperty(name="Bind", items=BIND_MODES, default="WARPCAGE", description="How the model follows the cage")
     coordinates: EnumProperty(name="Coordinates", items=COORDINATES, default="mvc",
@@ -92,8 +103,8 @@ class WARPCAGE_OT_cage(bpy.types.Operator):
             self.report({"ERROR"}, str(failure))
             return {"CANCELLED"}
         made = []
-        for model, (V, F, summary) in zip(models, cages):
-            cage = new_cage_object(context, f"{model.name}.cage", V, F, model, self.parent)
+        for model, (V, F, summary, mirror) in zip(models, cages):
+            cage = new_cage_object(context, f"{model.name}.cage", V, F, model, self.parent, mirror)
             message = self._bind(context, model, cage)
             if message:  # the cage stays, unbound, so that it can be bound by hand
                 self.report({"WARNING"}, message)
@@ -102,7 +113,8 @@ class WARPCAGE_OT_cage(bpy.types.Operator):
         return {"FINISHED"}
 
     def _generate(self, context, models) -> list:
-        """Every model's cage ``(V, F, summary)``, or :class:`CageFailed` before anything is made."""
+        """Every model's cage ``(V, F, summary, mirror)`` (``mirror``: None, or a symmetric cage's
+        frame and mirror axis), or :class:`CageFailed` before anything is made."""
         import warpcage
 
         wm = context.window_manager
@@ -120,18 +132,34 @@ class WARPCAGE_OT_cage(bpy.types.Operator):
                 V, F = evaluated_triangles(model, depsgraph)
                 if len(F) == 0:
                     raise CageFailed(f"{model.name} has no faces: nothing to put a cage around")
+                matrix = world_matrix(model)
+                if self.symmetry != "none":  # about the object's own axes: made in its space
+                    V = to_local(V, matrix)
                 try:
                     result = warpcage.generate_cage(V, F, vertices=self.vertices, weights=self.weights,
-                                                    strategy=self.strategy, progress=progress)
+                                                    strategy=self.strategy, symmetry=self.symmetry,
+                                                    progress=progress)
                 except warpcage.InputError as exc:
                     raise CageFailed(f"{model.name}: {str(exc).splitlines()[0]}") from None
                 if not result.valid:
                     raise CageFailed(f"no valid cage around {model.name}: {result.report.status}; nothing added")
                 cage_V, cage_F = result.numpy()
-                cages.append((cage_V, cage_F, f"cage of {len(cage_V)} vertices, {len(cage_F)} faces"))
+                world, mirror, said = self._placed(result, cage_V, matrix)
+                cages.append((world, cage_F, f"cage of {len(cage_V)} vertices, {len(cage_F)} faces{said}", mirror))
         finally:
             wm.progress_end()
         return cages
+
+    def _placed(self, result, cage_V, matrix) -> tuple:
+        """A cage's world vertices, its mirror frame and axis (None for an ordinary cage) and what
+        to say of its symmetry."""
+        if self.symmetry == "none":
+            return cage_V, None, ""
+        world = to_world(cage_V, matrix)
+        if result.symmetry is None:
+            return world, None, ", not symmetric (the model is not: an ordinary cage)"
+        frame, axis = mirror_frame(result.report.symmetry["plane"], cage_V)
+        return world, (matrix @ frame, axis), f", symmetric (mirror editing along its local {axis.upper()})"
 
     def _bind(self, context, model, cage) -> str | None:
         """Bind ``model`` to ``cage`` as asked; a message when binding failed."""
