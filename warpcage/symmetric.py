@@ -178,7 +178,7 @@ def _symmetric(attempt: dict, record: dict, tried: list, model: _Model, seconds:
     report.valid = bool(attempt["valid"])
     report.status = "valid" if report.valid else f"no valid symmetric cage: {'; '.join(_said(tried))}"
     report.symmetry = {**record, "around": attempt["around"], "side": attempt["side"], "tried": tried,
-                       "cage": attempt["symmetry"].as_dict(), "symmetric": attempt["symmetry"].symmetric,
+                       "cage": attempt["symmetry"].as_dict(), "symmetric": report.valid,
                        "mirror_checks": {} if attempt["mirror_check"] is None else attempt["mirror_check"].counts,
                        "seconds": round(seconds - report.seconds.get("total", 0.0), 4)}
     report.seconds = _with_symmetry(report.seconds, report.symmetry["seconds"], seconds)

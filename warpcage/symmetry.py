@@ -27,7 +27,8 @@ SAMPLES = 2048  # surface points whose mirror images score a plane
 PERCENTILE = 95  # the score: this percentile of their distances to the model
 REFINE_STEPS = 6  # ICP-like steps refining the best candidate plane
 TRIM = 80  # ... each step fits the pairs whose distance is below this percentile
-AXIS_ANGLE = 1e-3  # a refined normal this close to an axis (radians) is tried as that axis exactly
+AXIS_ANGLE = 1e-3  # a normal this close to an axis (radians) is made that axis exactly
+AXIS_PREFERENCE = 1.1  # an axis plane whose error is at most this many times the best plane's is taken instead
 SNAP_FRACTION = 0.1  # a cut this close to an end of an edge (of its length) moves that end onto the plane
 # ... or away from it; where that makes the cage meet the model, the move pushed out along the
 # vertex normal by these multiples of its length, in turn
@@ -123,13 +124,18 @@ def _mirror_gaps(model: DeviceMesh, samples: np.ndarray, plane: Plane) -> tuple[
     return nearest, np.linalg.norm(nearest - mirrored, axis=1)
 
 
-def candidate_planes(V: np.ndarray, samples: np.ndarray) -> list[Plane]:
-    """The three axis planes through the bounding-box centre of ``V`` and the three planes through
-    the centroid of ``samples`` (spread by area) perpendicular to their principal axes."""
+def candidate_planes(V: np.ndarray, F: np.ndarray) -> list[Plane]:
+    """The three axis planes through the bounding-box centre of ``(V, F)`` and the three planes
+    through its area centroid perpendicular to its principal axes (of the face centroids weighted
+    by area: a symmetric mesh's are exactly symmetric, so its plane is one of them; within
+    ``AXIS_ANGLE`` of an axis, that axis exactly)."""
     planes = [Plane.through_box_centre(V, axis) for axis in AXES]
-    centroid = samples.mean(axis=0)
-    _, vectors = np.linalg.eigh(np.cov((samples - centroid).T))
-    planes += [Plane.make(vectors[:, k], vectors[:, k] @ centroid) for k in range(3)]
+    areas = face_areas(V, F)
+    centres = V[F].mean(axis=1)
+    centroid = areas @ centres / areas.sum()
+    offsets = centres - centroid
+    _, vectors = np.linalg.eigh((offsets * areas[:, None]).T @ offsets)
+    planes += [_axis_or(Plane.make(vectors[:, k], vectors[:, k] @ centroid)) for k in range(3)]
     return planes
 
 
@@ -173,7 +179,9 @@ def find_plane(model: DeviceMesh, V: np.ndarray, F: np.ndarray, exact: float = 0
     Returns
     -------
     plane : Plane
-        The best of :func:`candidate_planes`, refined (:func:`refine`) unless within ``exact``.
+        The best of :func:`candidate_planes`, refined (:func:`refine`) unless within ``exact``; but
+        the best axis plane where its error is at most ``AXIS_PREFERENCE`` times that plane's
+        (a scan's noise makes many planes about as good: the axis plane mirrors exactly).
     error : float
         Its :func:`mirror_error`, a fraction of the bounding-box diagonal.
     candidates : list of dict
@@ -181,13 +189,15 @@ def find_plane(model: DeviceMesh, V: np.ndarray, F: np.ndarray, exact: float = 0
     """
     diag = bbox_diagonal(V)
     samples = surface_samples(V, F)
-    scored = [(mirror_error(model, samples, plane, diag), plane) for plane in candidate_planes(V, samples)]
+    scored = [(mirror_error(model, samples, plane, diag), plane) for plane in candidate_planes(V, F)]
     candidates = [{**plane.as_dict(), "error": error} for error, plane in scored]
     error, best = min(scored, key=lambda pair: pair[0])
-    if error <= exact:  # symmetric to rounding: nothing to refine
-        return best, error, candidates
-    plane, error = refine(model, samples, best, diag)
-    return plane, error, candidates
+    if error > exact:  # not symmetric to rounding: refined
+        best, error = refine(model, samples, best, diag)
+    axis_error, axis_plane = min(((e, p) for e, p in scored if p.axis is not None), key=lambda pair: pair[0])
+    if axis_error <= AXIS_PREFERENCE * error:  # as good, to within the noise of a scan: the axis plane
+        return axis_plane, axis_error, candidates
+    return best, error, candidates
 
 
 def mirrored_halves(V: np.ndarray, F: np.ndarray, plane: Plane, side: int = 1,
