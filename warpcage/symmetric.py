@@ -90,8 +90,8 @@ def symmetric_cage(generate, V, F, options: dict):
             return _ordinary(generate(V, F, **plain), record, clock)
         mirror = _Model(*mirror_mesh(model_V, model_F, plane), cleanup.closed)
         result = _build(generate, model, mirror, plane, record, plain, o.time_limit, clock, say)
-    if device_input and result.symmetry is not None:
-        result.V, result.F = vec3d_array(result.V), vec3i_array(result.F)
+    if device_input and isinstance(result.V, np.ndarray):  # as the pipeline hands back a model given on the device
+        result.V, result.F = vec3d_array(result.V, o.device), vec3i_array(result.F, o.device)
     return result
 
 
