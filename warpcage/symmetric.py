@@ -47,6 +47,11 @@ class _Model:
             self._facts = model_facts(self.V, self.F, closed=self.closed)
         return verify_cage(V, F, self.V, self.F, self.mesh, self._facts)
 
+    def verify_mirrored(self, V: np.ndarray, F: np.ndarray, plane: Plane):
+        """The verification of the cage ``(V, F)`` around this mesh's mirror image: that of the
+        cage's mirror image around this mesh (the mirror is an isometry), with no second BVH."""
+        return self.verify(*mirror_mesh(V, F, plane))
+
 
 def symmetric_cage(generate, V, F, options: dict):
     """A cage symmetric about a plane (see the module's docstring).
@@ -88,8 +93,7 @@ def symmetric_cage(generate, V, F, options: dict):
             say(f"symmetry: the model is not symmetric within {100 * SYMMETRY_TOLERANCE:g}% of the diagonal: "
                 "an ordinary cage")
             return _ordinary(generate(V, F, **plain), record, clock)
-        mirror = _Model(*mirror_mesh(model_V, model_F, plane), cleanup.closed)
-        result = _build(generate, model, mirror, plane, record, plain, o.time_limit, clock, say)
+        result = _build(generate, model, plane, record, plain, o.time_limit, clock, say)
     if device_input and isinstance(result.V, np.ndarray):  # as the pipeline hands back a model given on the device
         result.V, result.F = vec3d_array(result.V, o.device), vec3i_array(result.F, o.device)
     return result
@@ -108,7 +112,7 @@ def _plane(model: _Model, asked: str) -> tuple[Plane, dict]:
     return plane, record
 
 
-def _build(generate, model: _Model, mirror: _Model, plane: Plane, record: dict, options: dict, limit, clock, say):
+def _build(generate, model: _Model, plane: Plane, record: dict, options: dict, limit, clock, say):
     """The symmetric cage: the model's cage halved and mirrored, else the cage of the model and its
     mirror image halved and mirrored; the first that passes every check, else the last tried."""
     sources = (["model"] if record["model_error"] <= SYMMETRY_EXACT else []) + ["model and its mirror image"]
@@ -121,7 +125,8 @@ def _build(generate, model: _Model, mirror: _Model, plane: Plane, record: dict, 
         if source == "model":
             run_V, run_F = model.V, model.F
         else:
-            run_V, run_F = np.concatenate([model.V, mirror.V]), np.concatenate([model.F, mirror.F + len(model.V)])
+            mirror_V, mirror_F = mirror_mesh(model.V, model.F, plane)
+            run_V, run_F = np.concatenate([model.V, mirror_V]), np.concatenate([model.F, mirror_F + len(model.V)])
         say(f"symmetry: a cage around the {source}")
         ordinary = generate(run_V, run_F, **{**options, "time_limit": None if left is None else max(left, 1e-3)})
         first = ordinary if first is None else first
@@ -130,7 +135,7 @@ def _build(generate, model: _Model, mirror: _Model, plane: Plane, record: dict, 
             continue
         cage_V, cage_F = ordinary.numpy()
         for side in (1, -1):
-            attempt = _halved(cage_V, cage_F, plane, side, model, mirror)
+            attempt = _halved(cage_V, cage_F, plane, side, model)
             attempt.update(around=source, side=side, ordinary=ordinary)
             tried.append({k: attempt[k] for k in ("around", "side", "problems")})
             best = attempt if best is None or attempt["valid"] or not best["valid"] else best
@@ -143,15 +148,15 @@ def _build(generate, model: _Model, mirror: _Model, plane: Plane, record: dict, 
     return _symmetric(best, record, tried, model, clock())
 
 
-def _halved(cage_V, cage_F, plane: Plane, side: int, model: _Model, mirror: _Model) -> dict:
+def _halved(cage_V, cage_F, plane: Plane, side: int, model: _Model) -> dict:
     """One half of a cage with its mirror image, verified against the model and its mirror, and
     checked for symmetry."""
-    V, F = mirrored_halves(cage_V, cage_F, plane, side, obstacles=(model.mesh, mirror.mesh))
+    V, F = mirrored_halves(cage_V, cage_F, plane, side, model=model.mesh)
     if len(F) < 4:
         return {"V": V, "F": F, "valid": False, "problems": ["nothing of the cage on this side"], "check": None,
                 "mirror_check": None, "symmetry": check_symmetry(V, F, plane, CAGE_SYMMETRY_TOLERANCE)}
     check = model.verify(V, F)
-    mirror_check = mirror.verify(V, F)
+    mirror_check = model.verify_mirrored(V, F, plane)
     symmetry = check_symmetry(V, F, plane, CAGE_SYMMETRY_TOLERANCE)
     problems = check.problems() + [f"around the mirror image: {p}" for p in mirror_check.problems()]
     if not symmetry.symmetric:

@@ -23,7 +23,7 @@ from .queries import faces_hitting, nearest_on
 from .topology import unique_edges
 
 AXES = ("x", "y", "z")
-SAMPLES = 2048  # surface points whose mirror images score a plane
+SAMPLES = 1024  # surface points whose mirror images score a plane
 PERCENTILE = 95  # the score: this percentile of their distances to the model
 REFINE_STEPS = 6  # ICP-like steps refining the best candidate plane
 TRIM = 80  # ... each step fits the pairs whose distance is below this percentile
@@ -201,13 +201,13 @@ def find_plane(model: DeviceMesh, V: np.ndarray, F: np.ndarray, exact: float = 0
 
 
 def mirrored_halves(V: np.ndarray, F: np.ndarray, plane: Plane, side: int = 1,
-                    obstacles: tuple = ()) -> tuple[np.ndarray, np.ndarray]:
+                    model: DeviceMesh | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The closed mesh ``(V, F)`` cut at ``plane``: the part on ``side`` (+1: the normal's side, -1
     the other) and its mirror image, welded along the cut.
 
     Where the plane cuts an edge within ``SNAP_FRACTION`` of an end (the cut would leave a sliver),
     that end is moved onto the plane or, where that makes a face around it meet one of
-    ``obstacles`` (``DeviceMesh``es: the model and its mirror image), away from it far enough; an
+    ``model`` (a ``DeviceMesh``) or its mirror image, away from it far enough; an
     end that neither move keeps clear of them stays (:func:`_snap`). The cut's vertices lie exactly
     on the plane and are shared by the two halves; every other vertex has its mirror image, and
     every face its mirrored face with the winding reversed. The result is not checked here: a cage
@@ -218,7 +218,7 @@ def mirrored_halves(V: np.ndarray, F: np.ndarray, plane: Plane, side: int = 1,
     s = side * plane.distance(V)
     on = np.abs(s) <= ON_PLANE * bbox_diagonal(V)
     V[on], s[on] = plane.project(V[on]), 0.0
-    V, s = _snap(V, F, s, side, plane, obstacles)
+    V, s = _snap(V, F, s, side, plane, model)
     V, F, on_plane = _cut(V, F, s, plane)
     keep = np.zeros(len(V), dtype=bool)
     keep[np.unique(F)] = True
@@ -232,10 +232,10 @@ def mirrored_halves(V: np.ndarray, F: np.ndarray, plane: Plane, side: int = 1,
     return out_V, out_F
 
 
-def _snap(V: np.ndarray, F: np.ndarray, s: np.ndarray, side: int, plane: Plane, obstacles: tuple,
+def _snap(V: np.ndarray, F: np.ndarray, s: np.ndarray, side: int, plane: Plane, model: DeviceMesh | None,
           rounds: int = 3):
     """The ends of cut edges within ``SNAP_FRACTION`` of the cut moved, each by the first move of
-    :data:`MOVES` after which no face around it meets an obstacle: onto the plane (where the plane
+    :data:`MOVES` after which no face around it meets the model or its mirror image: onto the plane (where the plane
     crosses its ring at most twice, else the cut would pinch there), or along ``away`` (the kept
     side's normal) until every cut of its edges is ``SNAP_FRACTION`` from it; either, where the
     cage hugs the model, pushed out along the vertex normal too (by a multiple of the move). ``s``
@@ -258,7 +258,7 @@ def _snap(V: np.ndarray, F: np.ndarray, s: np.ndarray, side: int, plane: Plane, 
                 target = np.sign(s[which]) * np.maximum(np.abs(s[which]), 1.01 * needed[which])
                 step = np.abs(target - s[which])
                 to = V[which] + (target - s[which])[:, None] * away + (out * step)[:, None] * normals[which]
-            moved = np.isin(which, _try_moves(V, F, which, to, obstacles))
+            moved = np.isin(which, _try_moves(V, F, which, to, model, plane))
             V[which[moved]] = to[moved]
             s[which[moved]] = 0.0 if kind == "onto" else side * plane.distance(to[moved])
             near = np.setdiff1d(near, which[moved])
@@ -281,17 +281,18 @@ def _near_cuts(edges: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray
     return np.flatnonzero(needed > 0.0), needed
 
 
-def _try_moves(V: np.ndarray, F: np.ndarray, vertices: np.ndarray, to: np.ndarray, obstacles: tuple) -> np.ndarray:
-    """Of ``vertices``, those whose move to ``to`` (all at once) leaves every face around them
-    clear of every obstacle."""
-    if len(vertices) == 0:
+def _try_moves(V: np.ndarray, F: np.ndarray, vertices: np.ndarray, to: np.ndarray, model: DeviceMesh | None,
+               plane: Plane) -> np.ndarray:
+    """Of ``vertices``, those whose move to ``to`` (all at once) leaves every face around them clear
+    of the model and of its mirror image (their mirror images clear of the model); all of them
+    where there is no model to meet."""
+    if len(vertices) == 0 or model is None:
         return vertices
     trial = V.copy()
     trial[vertices] = to
     around = np.flatnonzero(np.isin(F, vertices).any(axis=1))
-    hit = np.zeros(len(around), dtype=bool)
-    for obstacle in obstacles:
-        hit |= faces_hitting(obstacle, trial, F[around]) >= 0
+    hit = faces_hitting(model, trial, F[around]) >= 0
+    hit |= faces_hitting(model, plane.mirror(trial), F[around]) >= 0
     blocked = np.unique(F[around[hit]])
     return vertices[~np.isin(vertices, blocked)]
 
