@@ -234,15 +234,16 @@ def mirrored_halves(V: np.ndarray, F: np.ndarray, plane: Plane, side: int = 1,
 
 def _snap(V: np.ndarray, F: np.ndarray, s: np.ndarray, side: int, plane: Plane, model: DeviceMesh | None,
           rounds: int = 3):
-    """The ends of cut edges within ``SNAP_FRACTION`` of the cut moved, each by the first move of
-    :data:`MOVES` after which no face around it meets the model or its mirror image: onto the plane (where the plane
-    crosses its ring at most twice, else the cut would pinch there), or along ``away`` (the kept
-    side's normal) until every cut of its edges is ``SNAP_FRACTION`` from it; either, where the
-    cage hugs the model, pushed out along the vertex normal too (by a multiple of the move). ``s``
-    is the kept side's signed distance, updated with ``V``."""
+    """The ends of cut edges within ``SNAP_FRACTION`` of the cut, and the vertices nearly on the
+    plane (:func:`_near_cuts`), moved, each by the first move of :data:`MOVES` after which no face
+    around it meets the model or its mirror image: onto the plane (where the plane crosses its ring
+    at most twice, else the cut would pinch there), or along ``away`` (the kept side's normal) to
+    the distance :func:`_near_cuts` asks; either, where the cage hugs the model, pushed out along
+    the vertex normal too (by a multiple of the move). ``s`` is the kept side's signed distance,
+    updated with ``V``."""
     edges, away = unique_edges(F), side * plane.normal
     for _ in range(rounds):
-        near, needed = _near_cuts(edges, s)
+        near, needed = _near_cuts(V, edges, s)
         if len(near) == 0:
             break
         normals = vertex_normals(V, F)
@@ -267,18 +268,24 @@ def _snap(V: np.ndarray, F: np.ndarray, s: np.ndarray, side: int, plane: Plane, 
     return V, s
 
 
-def _near_cuts(edges: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The vertices within ``SNAP_FRACTION`` of a cut of one of their edges, and for every vertex
-    the distance from the plane at which none of its cuts would be (``(n,)``, 0 where none is near)."""
+def _near_cuts(V: np.ndarray, edges: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The vertices to move, and for every vertex the distance from the plane that would do
+    (``(n,)``, 0 where none is needed): those within ``SNAP_FRACTION`` of a cut of one of their
+    edges (at that distance none of their cuts is), and those off the plane by less than
+    ``SNAP_FRACTION`` of their edges' mean length (their faces nearly lie in it, and would fold
+    onto their mirror images)."""
     a, b = edges[:, 0], edges[:, 1]
+    lengths = np.linalg.norm(V[a] - V[b], axis=1)
+    mean = np.bincount(a, lengths, len(s)) + np.bincount(b, lengths, len(s))
+    mean /= np.maximum(np.bincount(a, minlength=len(s)) + np.bincount(b, minlength=len(s)), 1)
+    needed = np.where((s != 0.0) & (np.abs(s) < SNAP_FRACTION * mean), SNAP_FRACTION * mean, 0.0)
     cut = s[a] * s[b] < 0.0
     a, b = a[cut], b[cut]
     t = s[a] / (s[a] - s[b])
     ratio = SNAP_FRACTION / (1.0 - SNAP_FRACTION)
-    needed = np.zeros(len(s))
     np.maximum.at(needed, a, np.where(t < SNAP_FRACTION, ratio * np.abs(s[b]), 0.0))
     np.maximum.at(needed, b, np.where(t > 1.0 - SNAP_FRACTION, ratio * np.abs(s[a]), 0.0))
-    return np.flatnonzero(needed > 0.0), needed
+    return np.flatnonzero(needed > np.abs(s)), needed
 
 
 def _try_moves(V: np.ndarray, F: np.ndarray, vertices: np.ndarray, to: np.ndarray, model: DeviceMesh | None,
