@@ -19,6 +19,7 @@ returned as symmetric unless :func:`warpcage.symmetry.check_symmetry` says it is
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import time
 
 import numpy as np
@@ -28,7 +29,8 @@ from .device import as_numpy_F, as_numpy_V, device_mesh, use_device, vec3d_array
 from .geometry import bbox_diagonal
 from .mesh import clean_mesh, mesh_arrays
 from .options import CAGE_SYMMETRY_TOLERANCE, SYMMETRY_EXACT, SYMMETRY_TOLERANCE, check_options
-from .symmetry import Plane, check_symmetry, find_plane, mirror_error, mirror_mesh, mirrored_halves, surface_samples
+from .symmetry import (FLAT_FRACTIONS, Plane, check_symmetry, find_plane, mirror_error, mirror_mesh, mirrored_halves,
+                       surface_samples)
 from .verify import model_facts, verify_cage
 
 
@@ -134,10 +136,10 @@ def _build(generate, model: _Model, plane: Plane, record: dict, options: dict, l
             tried.append({"around": source, "problems": [f"no valid cage: {ordinary.report.status}"]})
             continue
         cage_V, cage_F = ordinary.numpy()
-        for side in (1, -1):
-            attempt = _halved(cage_V, cage_F, plane, side, model)
-            attempt.update(around=source, side=side, ordinary=ordinary)
-            tried.append({k: attempt[k] for k in ("around", "side", "problems")})
+        for flat, side in itertools.product(FLAT_FRACTIONS, (1, -1)):
+            attempt = _halved(cage_V, cage_F, plane, side, model, flat)
+            attempt.update(around=source, side=side, flat=flat, ordinary=ordinary)
+            tried.append({k: attempt[k] for k in ("around", "side", "flat", "problems")})
             best = attempt if best is None or attempt["valid"] or not best["valid"] else best
             say(f"symmetry: the {'+' if side > 0 else '-'} half of the cage around the {source}: "
                 + ("valid" if attempt["valid"] else ", ".join(attempt["problems"])))
@@ -148,10 +150,10 @@ def _build(generate, model: _Model, plane: Plane, record: dict, options: dict, l
     return _symmetric(best, record, tried, model, clock())
 
 
-def _halved(cage_V, cage_F, plane: Plane, side: int, model: _Model) -> dict:
+def _halved(cage_V, cage_F, plane: Plane, side: int, model: _Model, flat: float) -> dict:
     """One half of a cage with its mirror image, verified against the model and its mirror, and
     checked for symmetry."""
-    V, F = mirrored_halves(cage_V, cage_F, plane, side, model=model.mesh)
+    V, F = mirrored_halves(cage_V, cage_F, plane, side, model=model.mesh, flat=flat)
     if len(F) < 4:
         return {"V": V, "F": F, "valid": False, "problems": ["nothing of the cage on this side"], "check": None,
                 "mirror_check": None, "symmetry": check_symmetry(V, F, plane, CAGE_SYMMETRY_TOLERANCE)}
@@ -182,7 +184,8 @@ def _symmetric(attempt: dict, record: dict, tried: list, model: _Model, seconds:
         report.quality, report.distances = check.quality, check.distances
     report.valid = bool(attempt["valid"])
     report.status = "valid" if report.valid else f"no valid symmetric cage: {'; '.join(_said(tried))}"
-    report.symmetry = {**record, "around": attempt["around"], "side": attempt["side"], "tried": tried,
+    report.symmetry = {**record, "around": attempt["around"], "side": attempt["side"], "flat": attempt["flat"],
+                       "tried": tried,
                        "cage": attempt["symmetry"].as_dict(), "symmetric": report.valid,
                        "mirror_checks": {} if attempt["mirror_check"] is None else attempt["mirror_check"].counts,
                        "seconds": round(seconds - report.seconds.get("total", 0.0), 4)}

@@ -32,6 +32,9 @@ AXIS_PREFERENCE = 1.1  # an axis plane whose error is at most this many times th
 SNAP_FRACTION = 0.1  # a cut this close to an end of an edge (of its length) moves that end onto the plane
 # ... or away from it; where that makes the cage meet the model, the move pushed out along the
 # vertex normal by these multiples of its length, in turn
+# a vertex off the plane by less than this share of its edges' mean length is moved too: the first
+# try's, and the next tries' where that cage fails its checks (a CAD cage running along the plane)
+FLAT_FRACTIONS = (0.02, 0.1)
 MOVES = (("onto", 0.0), ("away", 0.0), ("onto", 1.0), ("away", 1.0), ("onto", 3.0), ("away", 3.0))
 ON_PLANE = 1e-12  # a vertex this close to the plane (of the cage's diagonal) is on it
 
@@ -200,15 +203,16 @@ def find_plane(model: DeviceMesh, V: np.ndarray, F: np.ndarray, exact: float = 0
     return best, error, candidates
 
 
-def mirrored_halves(V: np.ndarray, F: np.ndarray, plane: Plane, side: int = 1,
-                    model: DeviceMesh | None = None) -> tuple[np.ndarray, np.ndarray]:
+def mirrored_halves(V: np.ndarray, F: np.ndarray, plane: Plane, side: int = 1, model: DeviceMesh | None = None,
+                    flat: float = FLAT_FRACTIONS[0]) -> tuple[np.ndarray, np.ndarray]:
     """The closed mesh ``(V, F)`` cut at ``plane``: the part on ``side`` (+1: the normal's side, -1
     the other) and its mirror image, welded along the cut.
 
     Where the plane cuts an edge within ``SNAP_FRACTION`` of an end (the cut would leave a sliver),
-    that end is moved onto the plane or, where that makes a face around it meet one of
-    ``model`` (a ``DeviceMesh``) or its mirror image, away from it far enough; an
-    end that neither move keeps clear of them stays (:func:`_snap`). The cut's vertices lie exactly
+    that end is moved onto the plane, and so is a vertex off it by less than ``flat`` of its edges'
+    mean length; or, where that makes a face around it meet ``model`` (a ``DeviceMesh``) or its
+    mirror image, away from it far enough; a vertex that no move keeps clear of them stays
+    (:func:`_snap`). The cut's vertices lie exactly
     on the plane and are shared by the two halves; every other vertex has its mirror image, and
     every face its mirrored face with the winding reversed. The result is not checked here: a cage
     that only touches the plane from one side gives a mesh the verification rejects.
@@ -218,7 +222,7 @@ def mirrored_halves(V: np.ndarray, F: np.ndarray, plane: Plane, side: int = 1,
     s = side * plane.distance(V)
     on = np.abs(s) <= ON_PLANE * bbox_diagonal(V)
     V[on], s[on] = plane.project(V[on]), 0.0
-    V, s = _snap(V, F, s, side, plane, model)
+    V, s = _snap(V, F, s, side, plane, model, flat)
     V, F, on_plane = _cut(V, F, s, plane)
     keep = np.zeros(len(V), dtype=bool)
     keep[np.unique(F)] = True
@@ -233,7 +237,7 @@ def mirrored_halves(V: np.ndarray, F: np.ndarray, plane: Plane, side: int = 1,
 
 
 def _snap(V: np.ndarray, F: np.ndarray, s: np.ndarray, side: int, plane: Plane, model: DeviceMesh | None,
-          rounds: int = 3):
+          flat: float, rounds: int = 3):
     """The ends of cut edges within ``SNAP_FRACTION`` of the cut, and the vertices nearly on the
     plane (:func:`_near_cuts`), moved, each by the first move of :data:`MOVES` after which no face
     around it meets the model or its mirror image: onto the plane (where the plane crosses its ring
@@ -243,7 +247,7 @@ def _snap(V: np.ndarray, F: np.ndarray, s: np.ndarray, side: int, plane: Plane, 
     updated with ``V``."""
     edges, away = unique_edges(F), side * plane.normal
     for _ in range(rounds):
-        near, needed = _near_cuts(V, edges, s)
+        near, needed = _near_cuts(V, edges, s, flat)
         if len(near) == 0:
             break
         normals = vertex_normals(V, F)
@@ -268,17 +272,17 @@ def _snap(V: np.ndarray, F: np.ndarray, s: np.ndarray, side: int, plane: Plane, 
     return V, s
 
 
-def _near_cuts(V: np.ndarray, edges: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _near_cuts(V: np.ndarray, edges: np.ndarray, s: np.ndarray, flat: float) -> tuple[np.ndarray, np.ndarray]:
     """The vertices to move, and for every vertex the distance from the plane that would do
     (``(n,)``, 0 where none is needed): those within ``SNAP_FRACTION`` of a cut of one of their
     edges (at that distance none of their cuts is), and those off the plane by less than
-    ``SNAP_FRACTION`` of their edges' mean length (their faces nearly lie in it, and would fold
+    ``flat`` of their edges' mean length (their faces nearly lie in it, and would fold
     onto their mirror images)."""
     a, b = edges[:, 0], edges[:, 1]
     lengths = np.linalg.norm(V[a] - V[b], axis=1)
     mean = np.bincount(a, lengths, len(s)) + np.bincount(b, lengths, len(s))
     mean /= np.maximum(np.bincount(a, minlength=len(s)) + np.bincount(b, minlength=len(s)), 1)
-    needed = np.where((s != 0.0) & (np.abs(s) < SNAP_FRACTION * mean), SNAP_FRACTION * mean, 0.0)
+    needed = np.where((s != 0.0) & (np.abs(s) < flat * mean), flat * mean, 0.0)
     cut = s[a] * s[b] < 0.0
     a, b = a[cut], b[cut]
     t = s[a] / (s[a] - s[b])
