@@ -158,8 +158,11 @@ def _halved(cage_V, cage_F, plane: Plane, side: int, model: _Model, flat: float)
         return {"V": V, "F": F, "valid": False, "problems": ["nothing of the cage on this side"], "check": None,
                 "mirror_check": None, "symmetry": check_symmetry(V, F, plane, CAGE_SYMMETRY_TOLERANCE)}
     check = model.verify(V, F)
-    mirror_check = model.verify_mirrored(V, F, plane)
     symmetry = check_symmetry(V, F, plane, CAGE_SYMMETRY_TOLERANCE)
+    if symmetry.max_error == 0.0 and symmetry.unmatched_faces == 0:  # its mirror image is itself, exactly:
+        mirror_check = check  # its check around the model's mirror image is its check around the model
+    else:
+        mirror_check = model.verify_mirrored(V, F, plane)
     problems = check.problems() + [f"around the mirror image: {p}" for p in mirror_check.problems()]
     if not symmetry.symmetric:
         problems.append(f"not symmetric (vertex error {symmetry.max_error:.3g}, {symmetry.unmatched_faces} "
