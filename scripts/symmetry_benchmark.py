@@ -3,17 +3,18 @@
 Usage::
 
     python scripts/symmetry_benchmark.py [--out docs/benchmarks/symmetry] [--cases NAME,...] [--device cpu]
+                                         [--repeats N]
 
 For each case of :data:`CASES` (shared models, symmetrized in code: clipped at their mid-plane and
 mirrored, :func:`warpcage.symmetry.mirrored_halves`; nearly symmetric ones; models checked with
 ``auto`` as they are; synthetic ones made here), one ordinary cage and one symmetric cage of the
 same size (``generate_cage(V, F)`` and ``generate_cage(V, F, symmetry=...)``, warm: after one
-untimed run of a small cage), each timed once. Written to ``--out/results.json`` and
-``--out/results.md`` with the machine: whether the symmetric cage is valid (and passes
-:func:`warpcage.audit.audit_cage` around the model and around its mirror image), its symmetry
-error (:func:`warpcage.symmetry.check_symmetry`, of its diagonal), the model's own mirror error,
-what the cage was made around, and its largest model-to-cage distance and time against the
-ordinary cage's.
+untimed run of a small cage), each timed as the least of ``--repeats`` runs (2). Written to
+``--out/results.json`` and ``--out/results.md`` with the machine: whether the symmetric cage is
+valid (and passes :func:`warpcage.audit.audit_cage` around the model and around its mirror
+image), its symmetry error (:func:`warpcage.symmetry.check_symmetry`, of its diagonal), the
+model's own mirror error, what the cage was made around, and its largest model-to-cage distance
+and time against the ordinary cage's.
 """
 
 from __future__ import annotations
@@ -84,18 +85,25 @@ def make_model(how: str):
     return V, F
 
 
-def measure(name: str, how: str, symmetry: str, note: str, device: str) -> dict:
+def timed(run, repeats: int):
+    """The result of ``run()`` and its least wall time over ``repeats`` runs (the runs are
+    deterministic: the result is the same each time)."""
+    best, result = float("inf"), None
+    for _ in range(repeats):
+        tic = time.perf_counter()
+        result = run()
+        best = min(best, time.perf_counter() - tic)
+    return result, best
+
+
+def measure(name: str, how: str, symmetry: str, note: str, device: str, repeats: int) -> dict:
     import warpcage
     from warpcage.audit import audit_cage
     from warpcage.symmetry import Plane, mirror_mesh
 
     V, F = make_model(how)
-    tic = time.perf_counter()
-    ordinary = warpcage.generate_cage(V, F, device=device)
-    ordinary_seconds = time.perf_counter() - tic
-    tic = time.perf_counter()
-    result = warpcage.generate_cage(V, F, device=device, symmetry=symmetry)
-    seconds = time.perf_counter() - tic
+    ordinary, ordinary_seconds = timed(lambda: warpcage.generate_cage(V, F, device=device), repeats)
+    result, seconds = timed(lambda: warpcage.generate_cage(V, F, device=device, symmetry=symmetry), repeats)
     record = result.report.symmetry
     row = {"case": name, "model": how, "note": note, "faces": len(F), "symmetry": symmetry,
            "model_error": record["model_error"], "plane": record["plane"], "symmetric_model": record["model_symmetric"],
@@ -114,14 +122,14 @@ def measure(name: str, how: str, symmetry: str, note: str, device: str) -> dict:
     return row
 
 
-def markdown(rows: list[dict], machine: dict) -> str:
+def markdown(rows: list[dict], machine: dict, repeats: int) -> str:
     lines = [
         "# Symmetric cages against ordinary ones",
         "",
         f"- machine: {machine['cpu']}, {machine['usable_cores']} usable cores, {machine['ram_gib']} GiB; "
         f"{machine['os']}; Python {machine['python']}; Warp {machine['warp']} on its CPU device; "
         f"commit {str(machine['git_commit'])[:10]}; {machine['date']}",
-        "- a shared 2-core CPU, loaded by other work: each time measured once, compare the ratios",
+        f"- a shared 2-core CPU, loaded by other work: each time the least of {repeats} runs; compare the ratios",
         "- distances: the largest from a model vertex to the cage, in % of the model's bounding-box diagonal; "
         "model error: the 95th percentile of the distances from the model's mirrored surface samples to it "
         "(% of the diagonal; auto makes a symmetric cage at 1% or less); symmetry error: the largest distance "
@@ -151,6 +159,7 @@ def main(argv=None) -> int:
     parser.add_argument("--out", default=str(REPO_ROOT / "docs" / "benchmarks" / "symmetry"))
     parser.add_argument("--cases", default=None, help="comma-separated case names (default: all)")
     parser.add_argument("--device", default="cpu")
+    parser.add_argument("--repeats", type=int, default=2, help="runs of each cage; the least time is kept")
     args = parser.parse_args(argv)
     import warp as wp
 
@@ -163,14 +172,14 @@ def main(argv=None) -> int:
     rows = []
     for case in CASES:
         if wanted is None or case[0] in wanted:
-            rows.append(measure(*case, device=args.device))
+            rows.append(measure(*case, device=args.device, repeats=args.repeats))
             print(json.dumps({k: v for k, v in rows[-1].items() if k != "plane"}), flush=True)
     machine = machine_info()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "results.json").write_text(json.dumps({"machine": machine, "rows": rows}, indent=2) + "\n")
-    (out / "results.md").write_text(markdown(rows, machine))
-    print(markdown(rows, machine))
+    (out / "results.md").write_text(markdown(rows, machine, args.repeats))
+    print(markdown(rows, machine, args.repeats))
     return 0
 
 
