@@ -9,7 +9,8 @@ For each case of :data:`CASES` (shared models, symmetrized in code: clipped at t
 mirrored, :func:`warpcage.symmetry.mirrored_halves`; nearly symmetric ones; models checked with
 ``auto`` as they are; synthetic ones made here), one ordinary cage and one symmetric cage of the
 same size (``generate_cage(V, F)`` and ``generate_cage(V, F, symmetry=...)``, warm: after one
-untimed run of a small cage), each timed as the least of ``--repeats`` runs (2). Written to
+untimed run of a small cage), each timed as the least of ``--repeats`` runs (3, the two cages
+taking turns). Written to
 ``--out/results.json`` and ``--out/results.md`` with the machine: whether the symmetric cage is
 valid (and passes :func:`warpcage.audit.audit_cage` around the model and around its mirror
 image), its symmetry error (:func:`warpcage.symmetry.check_symmetry`, of its diagonal), the
@@ -85,15 +86,17 @@ def make_model(how: str):
     return V, F
 
 
-def timed(run, repeats: int):
-    """The result of ``run()`` and its least wall time over ``repeats`` runs (the runs are
+def timed(runs: list, repeats: int) -> list[tuple]:
+    """``(result, least wall time)`` of each of ``runs`` over ``repeats`` rounds, the runs taking
+    turns within a round (so that a load that comes and goes weighs on both alike; the runs are
     deterministic: the result is the same each time)."""
-    best, result = float("inf"), None
+    best, results = [float("inf")] * len(runs), [None] * len(runs)
     for _ in range(repeats):
-        tic = time.perf_counter()
-        result = run()
-        best = min(best, time.perf_counter() - tic)
-    return result, best
+        for k, run in enumerate(runs):
+            tic = time.perf_counter()
+            results[k] = run()
+            best[k] = min(best[k], time.perf_counter() - tic)
+    return list(zip(results, best))
 
 
 def measure(name: str, how: str, symmetry: str, note: str, device: str, repeats: int) -> dict:
@@ -102,8 +105,9 @@ def measure(name: str, how: str, symmetry: str, note: str, device: str, repeats:
     from warpcage.symmetry import Plane, mirror_mesh
 
     V, F = make_model(how)
-    ordinary, ordinary_seconds = timed(lambda: warpcage.generate_cage(V, F, device=device), repeats)
-    result, seconds = timed(lambda: warpcage.generate_cage(V, F, device=device, symmetry=symmetry), repeats)
+    (ordinary, ordinary_seconds), (result, seconds) = timed(
+        [lambda: warpcage.generate_cage(V, F, device=device),
+         lambda: warpcage.generate_cage(V, F, device=device, symmetry=symmetry)], repeats)
     record = result.report.symmetry
     row = {"case": name, "model": how, "note": note, "faces": len(F), "symmetry": symmetry,
            "model_error": record["model_error"], "plane": record["plane"], "symmetric_model": record["model_symmetric"],
@@ -129,7 +133,8 @@ def markdown(rows: list[dict], machine: dict, repeats: int) -> str:
         f"- machine: {machine['cpu']}, {machine['usable_cores']} usable cores, {machine['ram_gib']} GiB; "
         f"{machine['os']}; Python {machine['python']}; Warp {machine['warp']} on its CPU device; "
         f"commit {str(machine['git_commit'])[:10]}; {machine['date']}",
-        f"- a shared 2-core CPU, loaded by other work: each time the least of {repeats} runs; compare the ratios",
+        f"- a shared 2-core CPU, loaded by other work: each time the least of {repeats} runs, "
+        "the ordinary and the symmetric cage taking turns; compare the ratios",
         "- distances: the largest from a model vertex to the cage, in % of the model's bounding-box diagonal; "
         "model error: the 95th percentile of the distances from the model's mirrored surface samples to it "
         "(% of the diagonal; auto makes a symmetric cage at 1% or less); symmetry error: the largest distance "
@@ -159,7 +164,7 @@ def main(argv=None) -> int:
     parser.add_argument("--out", default=str(REPO_ROOT / "docs" / "benchmarks" / "symmetry"))
     parser.add_argument("--cases", default=None, help="comma-separated case names (default: all)")
     parser.add_argument("--device", default="cpu")
-    parser.add_argument("--repeats", type=int, default=2, help="runs of each cage; the least time is kept")
+    parser.add_argument("--repeats", type=int, default=3, help="runs of each cage (in turns); the least time is kept")
     args = parser.parse_args(argv)
     import warp as wp
 
