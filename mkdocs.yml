@@ -11,6 +11,7 @@ nav:
   - Python API: api.md
   - Deforming a model: deformation.md
   - Nested cages and a distance bound: nested.md
+  - Symmetric cages: symmetry.md
   - Many models (batch, Dask): batch.md
   - USD: usd.md
   - Blender add-on: blender.md
