@@ -243,6 +243,7 @@ BAD_INPUTS = [
     pytest.param(lambda d, m: [_write(d / "inf.obj", _TET.replace("v 0 0 1", "v 0 0 inf") + _TET_FACES), "-o", _out(d)],
                  "non-finite", id="inf-coordinates"),
     pytest.param(lambda d, m: [m, "-o", _out(d), "--strategy", "fast"], "invalid choice", id="unknown-strategy"),
+    pytest.param(lambda d, m: [m, "-o", _out(d), "--decimator", "fast"], "invalid choice", id="unknown-decimator"),
     pytest.param(lambda d, m: [m, "-o", _locked_folder(d) + "/cage.obj"], "not writable",
                  id="unwritable-output-folder",
                  marks=pytest.mark.skipif(IS_ROOT, reason="permissions do not bind root")),

@@ -167,8 +167,8 @@ def test_stalled_start_falls_through_to_the_next(monkeypatch):
 
     real = pipeline.paper_start
 
-    def broken(model_V, model_F, vertices, faces):
-        V, F, record = real(model_V, model_F, vertices, faces)
+    def broken(model_V, model_F, vertices, faces, **options):
+        V, F, record = real(model_V, model_F, vertices, faces, **options)
         return 0.5 * V, F, record  # shrunk into the model: step 3 cannot finish in one iteration
 
     monkeypatch.setattr(pipeline, "paper_start", broken)
@@ -188,9 +188,9 @@ def test_a_failed_envelope_is_tried_for_shape_then_wider(monkeypatch):
     tries = []
     real = pipeline.envelope_start
 
-    def recording(model, model_V, model_F, vertices, faces, attempt=0, shells=None):
+    def recording(model, model_V, model_F, vertices, faces, attempt=0, shells=None, **options):
         tries.append(attempt)
-        V, F, record = real(model, model_V, model_F, vertices, faces, attempt, shells)
+        V, F, record = real(model, model_V, model_F, vertices, faces, attempt, shells, **options)
         return (V if attempt == 2 else 0.9 * V), F, record  # the first two shells sunk into the model
 
     monkeypatch.setattr(pipeline, "envelope_start", recording)

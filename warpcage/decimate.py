@@ -1,4 +1,5 @@
-"""Step 1: the initial cage, by pymeshlab's quadric edge collapse.
+"""Step 1: the initial cage, by pymeshlab's quadric edge collapse (or, with ``decimator="warp"``, by
+the parallel one on the Warp device, :mod:`warpcage.warp_decimate`).
 
 pymeshlab is imported only here, and only when decimation runs, so the rest of the package works
 without it (a caller can bring their own ``initial_cage``).
@@ -29,6 +30,8 @@ PREREDUCE_SIZE = 100.0  # bounding-box diagonal of the copy that is pre-reduced
 PREREDUCE_AGGRESSIVENESS = 7.0
 FREEZE_ROUNDS = 3  # times a pinched pre-reduction is redone with the pinched places kept as they were ...
 FREEZE_GROWTH = 0.5  # ... while they are fewer faces than this part of its goal
+DECIMATORS = ("pymeshlab", "warp")  # the quadric edge collapses decimate() can run (the ``decimator`` option)
+TARGET_SLACK = 0.02  # a warp decimation that stops further than this above the target is finished by pymeshlab
 
 
 def euler_characteristic(F: np.ndarray) -> int:
@@ -54,7 +57,8 @@ def target_faces(F: np.ndarray, vertices: int | None = None, faces: int | None =
 
 
 def decimate(V: np.ndarray, F: np.ndarray, target_face_count: int, shapely: bool = False,
-             prereduce: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+             prereduce: float = 0.0, decimator: str = "pymeshlab",
+             record: dict | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Quadric edge collapse of ``(V, F)`` to about ``target_face_count`` faces.
 
     Every filter parameter is passed on every call: pymeshlab otherwise reuses the value last passed
@@ -69,22 +73,56 @@ def decimate(V: np.ndarray, F: np.ndarray, target_face_count: int, shapely: bool
     target to ``prereduce`` times it (``PREREDUCE_FACTOR`` for True) with fast-simplification (when
     installed), keeping the result only if it is still a closed manifold (:func:`prereduced`).
 
+    ``decimator`` ``"warp"`` makes the last collapses with :func:`warpcage.warp_decimate.warp_decimate`
+    on the current Warp device instead of pymeshlab, where the mesh is a closed manifold (else
+    pymeshlab makes them); pymeshlab finishes a warp decimation that stops more than
+    ``TARGET_SLACK`` above the target. ``record``, where given, gets ``decimator``: the one that
+    made the collapses (``"warp+pymeshlab"`` where both did), and for the warp decimator its
+    ``rounds``.
+
     Returns
     -------
     V : (n, 3) float64 array
     F : (m, 3) int64 array
     """
+    if decimator not in DECIMATORS:
+        raise InputError(f"unknown decimator {decimator!r}: use one of {', '.join(DECIMATORS)}")
+    record = {} if record is None else record
     if target_face_count >= len(F):
         return np.asarray(V, dtype=np.float64), np.asarray(F, dtype=np.int64)
+    V = np.asarray(V, dtype=np.float64)
+    if prereduce:
+        V, F = prereduced(V, F, target_face_count, factor=PREREDUCE_FACTOR if prereduce is True else prereduce)
+    record["decimator"] = "pymeshlab"
+    if decimator == "warp" and is_closed_manifold(F, len(V)):
+        V, F = _warp_collapse(V, F, target_face_count, shapely, record)
+        if len(F) <= (1.0 + TARGET_SLACK) * target_face_count:
+            return V, F
+        record["decimator"] = "warp+pymeshlab"
+    return _pymeshlab_collapse(V, F, target_face_count, shapely)
+
+
+def _warp_collapse(V: np.ndarray, F: np.ndarray, target_face_count: int, shapely: bool,
+                   record: dict) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`warpcage.warp_decimate.warp_decimate` on the current device (``shapely``: pymeshlab's
+    higher quality threshold), its rounds into ``record``."""
+    from .warp_decimate import SHAPELY_QUALITY, CollapseRecord, warp_decimate
+
+    collapses = CollapseRecord()
+    out = warp_decimate(V, F, target_face_count, record=collapses, quality=SHAPELY_QUALITY if shapely else None)
+    record.update(decimator="warp", rounds=collapses.rounds)
+    return out
+
+
+def _pymeshlab_collapse(V: np.ndarray, F: np.ndarray, target_face_count: int,
+                        shapely: bool) -> tuple[np.ndarray, np.ndarray]:
+    """pymeshlab's quadric edge collapse of ``(V, F)`` to ``target_face_count`` faces, every guard on."""
     try:
         import pymeshlab
     except ImportError:
         raise InputError("decimation needs pymeshlab (pip install pymeshlab), or pass an initial cage") from None
     # pymeshlab has absolute tolerances inside: decimate a copy of unit size so that a model and
     # its scaled copy give the same cage up to that scale
-    V = np.asarray(V, dtype=np.float64)
-    if prereduce:
-        V, F = prereduced(V, F, target_face_count, factor=PREREDUCE_FACTOR if prereduce is True else prereduce)
     centre, scale = unit_frame(V)
     if not centre.any() and abs(scale - 1.0) <= 1e-12:  # already in the unit frame (the pipeline's): kept
         centre, scale = np.zeros(3), 1.0  # as it is, not rescaled by a rounding of 1

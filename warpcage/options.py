@@ -61,6 +61,12 @@ def _strategies() -> tuple:
     return STRATEGIES
 
 
+def _decimators() -> tuple:
+    from .decimate import DECIMATORS
+
+    return DECIMATORS
+
+
 @dataclass(frozen=True)
 class Option:
     """One option of :func:`warpcage.generate_cage`.
@@ -230,6 +236,12 @@ def _strategy(name: str, value) -> str:
     return value
 
 
+def _decimator(name: str, value) -> str:
+    if not isinstance(value, str) or value not in DECIMATOR_CHOICES:
+        raise _error(f"unknown decimator {_short(value)}: use one of {', '.join(DECIMATOR_CHOICES)}")
+    return value
+
+
 def _weights(name: str, weights) -> tuple[float, float, float, float]:
     from .mesh import InputError
     from .offset import parse_weights
@@ -268,6 +280,7 @@ def _progress(name: str, value):
 
 
 STRATEGY_CHOICES = Choices(_strategies)
+DECIMATOR_CHOICES = Choices(_decimators)
 
 #: The options of :func:`warpcage.generate_cage`, in the order of its signature.
 OPTIONS: tuple[Option, ...] = (
@@ -310,6 +323,9 @@ OPTIONS: tuple[Option, ...] = (
            help="the least distance the cage keeps from the model (a collision margin): a number in model units, or "
                 "a percentage of the bounding-box diagonal such as 0.5%%; default: none, the cage is shrunk onto the "
                 "model as far as its size allows"),
+    Option("decimator", "pymeshlab", _decimator, flag="--decimator", choices=DECIMATOR_CHOICES, metavar="NAME",
+           help="the quadric edge collapse of step 1, one of %(choices)s: pymeshlab's (default) or the parallel one "
+                "on the Warp device"),
 )
 
 #: Each option by name.
@@ -343,6 +359,7 @@ class CageOptions:
     progress: object
     max_distance: Distance | None
     clearance: Distance | None
+    decimator: str
 
     @property
     def target_vertices(self) -> int | None:
@@ -374,7 +391,7 @@ def check_options(**options) -> CageOptions:
     ------
     InputError
         The first bad option: both sizes, a size that is not a whole number or below 4, bad weights,
-        an unknown strategy, a budget that is not a positive number, an unknown device, sizes of a
+        an unknown strategy or decimator, a budget that is not a positive number, an unknown device, sizes of a
         hierarchy that do not decrease, a ``max_distance`` that is not a positive finite length (or
         comes with a list of sizes), an initial cage that is not a ``(V, F)`` pair or a mesh, a flag
         that is not a bool, a ``progress`` that is not callable.

@@ -109,6 +109,7 @@ def generate_cage(
     progress=DEFAULTS["progress"],
     max_distance=DEFAULTS["max_distance"],
     clearance=DEFAULTS["clearance"],
+    decimator: str = DEFAULTS["decimator"],
 ) -> CageResult:
     """Build a cage around the triangle mesh ``(V, F)``.
 
@@ -158,6 +159,10 @@ def generate_cage(
         units, or a percentage of the diagonal (``"0.5%"``), at most 20% of it. Step 5 keeps every
         vertex it moves at least this far from the model; the report's ``distances`` give the
         distance reached (``min_clearance``), which a cage whose steps 2-3 came nearer falls short of.
+    decimator : "pymeshlab" or "warp"
+        The quadric edge collapse of the paper's and the envelope's starts: pymeshlab's, or the
+        parallel one on the run's Warp device (:mod:`warpcage.warp_decimate`). The report's
+        ``initial_cage["decimator"]`` says which one made the start.
 
     Returns
     -------
@@ -168,9 +173,9 @@ def generate_cage(
     InputError
         Bad arrays or options (the CLI turns it into exit code 2).
     """
-    given_options = dict(zip((option.name for option in OPTIONS), (
+    given_options = dict(zip((option.name for option in OPTIONS), (  # in the declaration's order
         vertices, faces, weights, strategy, max_steps, max_iterations, max_growth, time_limit, device, initial_cage,
-        offset, fallback, tighten, progress, max_distance, clearance), strict=True))  # the declaration's order
+        offset, fallback, tighten, progress, max_distance, clearance, decimator), strict=True))
     if max_distance is not None:  # several runs of this function: the search of a size
         from .bound import cage_within
 
@@ -536,11 +541,11 @@ def _start(run: Run, attempt: Attempt) -> tuple[np.ndarray, np.ndarray, StartRec
               "target_kind": "vertices" if vertices is not None else "faces"}
     if start == "paper":
         say(f"decimating {len(run.model_F)} faces to the target")
-        V, F, record = paper_start(run.model_V, run.model_F, vertices, o.faces)
+        V, F, record = paper_start(run.model_V, run.model_F, vertices, o.faces, decimator=o.decimator)
     elif start == "envelope":
         say("building the envelope of the model" + (f" (try {attempt.tries + 1})" if attempt.tries else ""))
         V, F, record = envelope_start(run.model, run.model_V, run.model_F, vertices, o.faces, attempt.tries,
-                                      run.shells)
+                                      run.shells, decimator=o.decimator)
     else:
         say("shrink-wrapping the convex hull")
         limit = HULL_SECONDS if o.time_limit is None else max(o.time_limit - run.watch.total(), 0.0)

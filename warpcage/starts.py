@@ -68,14 +68,15 @@ def plan(strategy: str, closed: bool, flat: bool, components: int, faces: int, t
     return ["paper"] + envelopes + ["hull"]
 
 
-def paper_start(model_V, model_F, vertices, faces) -> tuple[np.ndarray, np.ndarray, dict]:
+def paper_start(model_V, model_F, vertices, faces, decimator: str = "pymeshlab") -> tuple[np.ndarray, np.ndarray, dict]:
     """The model decimated to the target (or the model itself when it is not larger); a model of
     more than ``PAPER_PREREDUCE`` times the target's faces is first pre-reduced to that many by
     fast-simplification (:func:`warpcage.decimate.prereduced`), then pymeshlab collapses the rest.
 
     Returns ``(V, F, record)``; ``record["usable"]`` is false when the result is not a closed
     manifold, or more than ``MAX_TANGLED`` of its faces cross other faces (then steps 2-3 cannot
-    make a cage of it).
+    make a cage of it); ``record["decimator"]`` names the quadric edge collapse that made it
+    (``decimator``, :func:`warpcage.decimate.decimate`).
     """
     target = target_faces(model_F, vertices, faces)
     record = {"target_faces": target}
@@ -83,7 +84,7 @@ def paper_start(model_V, model_F, vertices, faces) -> tuple[np.ndarray, np.ndarr
         V, F = model_V, model_F
         record["source"] = "the model itself (target not below its size)"
     else:
-        V, F = decimate(model_V, model_F, target, prereduce=PAPER_PREREDUCE)
+        V, F = decimate(model_V, model_F, target, prereduce=PAPER_PREREDUCE, decimator=decimator, record=record)
         record["source"] = "quadric edge collapse of the model"
     record["usable"] = is_closed_manifold(F, len(V))
     if record["usable"]:  # a decimated model that crosses itself all over is no start (high-genus CAD)
@@ -98,13 +99,14 @@ ENVELOPE_TRIES = ((1.0, None), (1.0, True), (2.0, None))  # (clearance factor, d
 
 
 def envelope_start(model, model_V, model_F, vertices, faces, attempt: int = 0,
-                   shells: dict | None = None) -> tuple[np.ndarray, np.ndarray, dict]:
+                   shells: dict | None = None, decimator: str = "pymeshlab") -> tuple[np.ndarray, np.ndarray, dict]:
     """The envelope of the model, decimated to the target, as the ``attempt``-th try of
     ``ENVELOPE_TRIES`` has it: the usual shell, decimated for fidelity (or for shape, where that
     crosses itself less or leaves fewer slivers), its slivers repaired; the same shell decimated
     for shape; a shell at twice the clearance. ``shells`` (a dict kept by the caller for one run)
     keeps each shell and its pre-reduction for the tries after, which use the same clearance.
-    Returns ``(V, F, record)``."""
+    ``decimator`` is the quadric edge collapse (:func:`warpcage.decimate.decimate`), named in
+    ``record["decimator"]``. Returns ``(V, F, record)``."""
     widen, for_shape = ENVELOPE_TRIES[min(attempt, len(ENVELOPE_TRIES) - 1)]
     size = vertices if vertices is not None else max(int(faces) // 2, 4)
     shells = {} if shells is None else shells
@@ -126,33 +128,37 @@ def envelope_start(model, model_V, model_F, vertices, faces, attempt: int = 0,
         return shell_V, shell_F, record
     record["target_faces"] = target
     if for_shape is None:
-        V, F, record["decimated_for_shape"] = _least_flawed(shells[widen])
+        V, F, record["decimated_for_shape"] = _least_flawed(shells[widen], decimator, record)
     else:
-        V, F = decimate(*reduced, target, shapely=True)
+        V, F = decimate(*reduced, target, shapely=True, decimator=decimator, record=record)
         record["decimated_for_shape"] = True
     record["usable"] = is_closed_manifold(F, len(V))
     return V, F, record
 
 
-def _least_flawed(kept: list) -> tuple[np.ndarray, np.ndarray, bool]:
+def _least_flawed(kept: list, decimator: str, record: dict) -> tuple[np.ndarray, np.ndarray, bool]:
     """The shell of ``kept`` (an entry of ``envelope_start``'s ``shells``) decimated for fidelity;
     for shape where that has fewer flaws (thin CAD plates and thin shells); from the pre-reduction
     by halvings where the one redone around its pinches leaves faces crossing others (pymeshlab's
     collapse of the kept faces in a narrow gap can fold the gap's two sides into each other), and
-    then the later tries at this clearance start from that one too. Returns ``(V, F, for_shape)``."""
+    then the later tries at this clearance start from that one too. Returns ``(V, F, for_shape)``;
+    ``record["decimator"]`` names the collapse of the one returned (``decimator``, where it could)."""
     shell_V, shell_F, _, target, reduced, pre = kept
-    flaws, V, F = _flaws(*decimate(*reduced, target))
-    for_shape = False
+    made = {}
+    flaws, V, F = _flaws(*decimate(*reduced, target, decimator=decimator, record=made))
+    for_shape, used = False, made["decimator"]
     if any(flaws):
-        shaped_flaws, shaped_V, shaped_F = _flaws(*decimate(*reduced, target, shapely=True))
+        shaped_flaws, shaped_V, shaped_F = _flaws(*decimate(*reduced, target, shapely=True, decimator=decimator,
+                                                            record=made))
         if shaped_flaws < flaws and is_closed_manifold(shaped_F, len(shaped_V)):
-            flaws, V, F, for_shape = shaped_flaws, shaped_V, shaped_F, True
+            flaws, V, F, for_shape, used = shaped_flaws, shaped_V, shaped_F, True, made["decimator"]
     if flaws[0] and pre.get("kept_faces"):
         plain = prereduced(shell_V, shell_F, target, around_pinches=False)
-        plain_flaws, plain_V, plain_F = _flaws(*decimate(*plain, target))
+        plain_flaws, plain_V, plain_F = _flaws(*decimate(*plain, target, decimator=decimator, record=made))
         if plain_flaws < flaws and is_closed_manifold(plain_F, len(plain_V)):
-            V, F, for_shape = plain_V, plain_F, False
+            V, F, for_shape, used = plain_V, plain_F, False, made["decimator"]
             kept[4] = plain
+    record["decimator"] = used
     return V, F, for_shape
 
 

@@ -39,6 +39,7 @@ from .transfers import download, upload
 
 FLIP_COS = 0.0  # a face's normal may turn by less than 90 degrees in a collapse (pymeshlab's preservenormal)
 QUALITY = 0.3  # below this quality (2 area / longest edge^2) a collapse's error is divided by it (qualitythr)
+SHAPELY_QUALITY = 0.6  # ... for the envelope's decimation for shape (pymeshlab's there)
 ERROR_FLOOR = 1e-20  # least error of a collapse, in the unit frame (diagonal 1)
 REGULARISER = 1e-3  # weight of the point quadric at each vertex, times its faces' area
 QUANTILE = 0.05  # a round takes edges whose cost is within this quantile of the candidates' costs
@@ -49,13 +50,12 @@ MAX_ROUNDS = 1000
 
 @dataclass
 class CollapseRecord:
-    """What a decimation did: rounds run, collapses made, and whether it stopped short of the target
-    (no valid collapse left)."""
+    """What a decimation did: rounds run, collapses made (in all and per round), and whether it
+    stopped short of the target (no valid collapse left)."""
 
     rounds: int = 0
     collapses: int = 0
     stuck: bool = False
-    seconds: float = 0.0
     per_round: list = field(default_factory=list)
 
     def as_dict(self) -> dict:
@@ -63,12 +63,13 @@ class CollapseRecord:
 
 
 def warp_decimate(V: np.ndarray, F: np.ndarray, target_face_count: int, device=None,
-                  record: CollapseRecord | None = None) -> tuple[np.ndarray, np.ndarray]:
+                  record: CollapseRecord | None = None, quality: float | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Quadric edge collapse of the closed manifold ``(V, F)`` to ``target_face_count`` faces (one
     more where the target is odd: a closed mesh has an even number), on ``device`` (default the
     current one). It works on a copy in the unit frame (diagonal 1), so that a model and its scaled
     copy give the same result up to that scale. Stops short where no valid collapse is left
-    (``record.stuck``).
+    (``record.stuck``). ``quality``: the face quality under which collapses cost more (default
+    ``QUALITY``; ``SHAPELY_QUALITY`` for the envelope's decimation for shape).
 
     Returns
     -------
@@ -90,15 +91,15 @@ def warp_decimate(V: np.ndarray, F: np.ndarray, target_face_count: int, device=N
     centre, scale = unit_frame(V)
     device = wp.get_device(device)
     mesh = _Mesh(vec3d_array((V - centre) / scale, device), vec3i_array(F.astype(np.int32), device))
-    collapse_to(mesh, target, record)
+    collapse_to(mesh, target, record, limits(QUALITY if quality is None else quality))
     points, tris = mesh.finish()
     return download(points) * scale + centre, download(tris).astype(np.int64)
 
 
-def limits() -> Limits:
+def limits(quality: float = QUALITY) -> Limits:
     """The checks and cost settings of every collapse, as the kernels take them."""
     out = Limits()
-    out.flip_cos, out.quality, out.floor, out.regulariser = FLIP_COS, QUALITY, ERROR_FLOOR, REGULARISER
+    out.flip_cos, out.quality, out.floor, out.regulariser = FLIP_COS, quality, ERROR_FLOOR, REGULARISER
     return out
 
 
@@ -145,10 +146,9 @@ class _Mesh:
         return points, tris
 
 
-def collapse_to(mesh: _Mesh, target: int, record: CollapseRecord) -> None:
+def collapse_to(mesh: _Mesh, target: int, record: CollapseRecord, settings: Limits) -> None:
     """Rounds of collapses on ``mesh`` until it has ``target`` faces (or one more), or none is left
     to make."""
-    settings = limits()
     first = True
     while mesh.faces - target >= 2 and record.rounds < MAX_ROUNDS:
         surface = mesh.surface()
