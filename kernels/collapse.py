@@ -18,7 +18,8 @@ removed vertices stay unreferenced until the driver compacts them. A round:
    commute;
 4. the collapses applied (:func:`collapse_edges`, :func:`remap_faces`, :func:`restore_remap`): the
    lower end moves to the chosen position and takes the other's quadric, the two faces on the edge
-   die.
+   die; the next round costs again only the edges with an end next to a moved vertex
+   (:func:`spread_marks`).
 
 Every decision is a pure function of the arrays (no float atomics), so a run gives the same mesh on
 every device and every time.
@@ -202,8 +203,8 @@ def star_size(surface: Surface, v: int) -> int:
 @wp.func
 def link_holds(surface: Surface, u: int, w: int) -> bool:
     """Whether collapsing the edge (u, w) keeps a closed manifold: ``u`` and ``w`` share exactly two
-    neighbours (the apexes of the edge's two faces), the vertex left has at least three neighbours
-    and each apex keeps at least three."""
+    neighbours (the apexes of the edge's two faces) and the vertex left has at least three
+    neighbours (the apexes' own valence: :func:`apexes_keep_valence`)."""
     if star_size(surface, u) + star_size(surface, w) - 4 < 3:
         return False
     common = int(0)
@@ -212,15 +213,28 @@ def link_holds(surface: Surface, u: int, w: int) -> bool:
         if x != w:
             if shares_vertex(surface, w, x):
                 common += 1
-                if star_size(surface, x) < 4:
-                    return False
     return common == 2
+
+
+@wp.func
+def apexes_keep_valence(surface: Surface, u: int, w: int) -> bool:
+    """Whether both apexes of the edge (u, w) (the third corners of its two faces) keep at least
+    three neighbours when it collapses. Checked as edges are taken, not with their cost: it is the
+    one part of the cost that a collapse two rings away changes."""
+    for j in range(surface.star_offsets[u], surface.star_offsets[u + 1]):
+        t = surface.tris[surface.star_faces[j]]
+        if t[0] == w or t[1] == w or t[2] == w:
+            apex = t[0] + t[1] + t[2] - u - w
+            if star_size(surface, apex) < 4:
+                return False
+    return True
 
 
 @wp.func
 def fan_quality(surface: Surface, u: int, w: int, p: wp.vec3d, limits: Limits) -> wp.float64:
     """The least quality of the faces around ``u`` and ``w`` once both are at ``p`` (the two faces on
-    the edge left out), or -1 where one of them turns over or becomes a sliver."""
+    the edge left out), or -1 where one of them turns over or becomes a sliver (a face that was
+    one already may stay one: the model's own slivers do not stop the collapses around them)."""
     worst = wp.float64(1.0)
     for side in range(2):
         v = u
@@ -234,6 +248,7 @@ def fan_quality(surface: Surface, u: int, w: int, p: wp.vec3d, limits: Limits) -
                 b = surface.points[t[1]]
                 c = surface.points[t[2]]
                 old = wp.cross(b - a, c - a)
+                was_sliver = is_sliver(a, b, c)
                 if t[0] == v:
                     a = p
                 elif t[1] == v:
@@ -241,7 +256,9 @@ def fan_quality(surface: Surface, u: int, w: int, p: wp.vec3d, limits: Limits) -
                 else:
                     c = p
                 new = wp.cross(b - a, c - a)
-                if wp.dot(new, old) <= limits.flip_cos * wp.length(new) * wp.length(old) or is_sliver(a, b, c):
+                if wp.dot(new, old) <= limits.flip_cos * wp.length(new) * wp.length(old):
+                    return wp.float64(-1.0)
+                if is_sliver(a, b, c) and not was_sliver:
                     return wp.float64(-1.0)
                 longest = wp.max(wp.max(wp.length_sq(b - a), wp.length_sq(c - b)), wp.length_sq(a - c))
                 worst = wp.min(worst, wp.length(new) / longest)
@@ -269,19 +286,24 @@ def solve_position(A: wp.mat33d, b: wp.vec3d, fallback: wp.vec3d) -> wp.vec3d:
 
 
 @wp.kernel
-def edge_costs(surface: Surface, quadrics: Quadrics, limits: Limits, first: int, out: Choices):
+def edge_costs(surface: Surface, quadrics: Quadrics, limits: Limits, dirty: wp.array(dtype=wp.int32), first: int,
+               out: Choices):
     """Half-edge ``h = first + tid``: for a living face's half-edge from the lower vertex index to
-    the higher, the cost and the position of the least costly valid collapse; else ``NO_COST``."""
+    the higher, the cost and the position of the least costly valid collapse; else ``NO_COST``.
+    Only half-edges with a ``dirty`` end are costed again (the others' costs still hold)."""
     h = first + wp.tid()
     f = h / 3
     k = h - 3 * f
-    out.cost[h] = NO_COST
     out.taken[h] = 0
     if surface.alive[f] == 0:
+        out.cost[h] = NO_COST
         return
     t = surface.tris[f]
     u = t[k]
     w = t[(k + 1) % 3]
+    if dirty[u] == 0 and dirty[w] == 0:
+        return
+    out.cost[h] = NO_COST
     if u > w or not link_holds(surface, u, w):
         return
     A = quadrics.A[u] + quadrics.A[w]
@@ -375,22 +397,25 @@ def ring_best(surface: Surface, cost: wp.array(dtype=wp.float64), edge: wp.array
 
 @wp.kernel
 def select_edges(surface: Surface, ring_edge: wp.array(dtype=wp.int32), out: Choices):
-    """Take half-edge ``h`` where it is the least key of both its ends' rings."""
+    """Take half-edge ``h`` where it is the least key of both its ends' rings (and its apexes keep
+    their valence)."""
     h = wp.tid()
     if out.cost[h] >= NO_COST:
         return
     f = h / 3
     k = h - 3 * f
     t = surface.tris[f]
-    if ring_edge[t[k]] == h and ring_edge[t[(k + 1) % 3]] == h:
+    u = t[k]
+    w = t[(k + 1) % 3]
+    if ring_edge[u] == h and ring_edge[w] == h and apexes_keep_valence(surface, u, w):
         out.taken[h] = 1
 
 
 @wp.kernel
 def collapse_edges(surface: Surface, quadrics: Quadrics, choices: Choices, edges: wp.array(dtype=wp.int32),
-                   out_remap: wp.array(dtype=wp.int32)):
+                   out_remap: wp.array(dtype=wp.int32), out_moved: wp.array(dtype=wp.int32)):
     """Collapse each taken half-edge ``(u, w)`` of ``edges`` into ``u``: ``u`` moves to the chosen
-    position and takes ``w``'s quadric; ``out_remap[w] = u``."""
+    position and takes ``w``'s quadric; ``out_remap[w] = u``, ``out_moved[u] = 1``."""
     h = edges[wp.tid()]
     f = h / 3
     k = h - 3 * f
@@ -402,6 +427,21 @@ def collapse_edges(surface: Surface, quadrics: Quadrics, choices: Choices, edges
     quadrics.b[u] = quadrics.b[u] + quadrics.b[w]
     quadrics.c[u] = quadrics.c[u] + quadrics.c[w]
     out_remap[w] = u
+    out_moved[u] = 1
+
+
+@wp.kernel
+def spread_marks(surface: Surface, marks: wp.array(dtype=wp.int32), out_marks: wp.array(dtype=wp.int32)):
+    """``out_marks`` 1 at every corner of a living face with a marked corner (start it at 0): the
+    marks grown by one ring. From the moved vertices: every edge whose cost a round's collapses
+    may have changed has an end marked (its faces, their corners' positions, its ends' neighbours)."""
+    f = wp.tid()
+    if surface.alive[f] == 0:
+        return
+    t = surface.tris[f]
+    if marks[t[0]] == 1 or marks[t[1]] == 1 or marks[t[2]] == 1:
+        for k in range(3):
+            out_marks[t[k]] = 1
 
 
 @wp.kernel

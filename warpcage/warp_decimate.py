@@ -30,7 +30,7 @@ from .device_cleanup import compact_faces, drop_unreferenced, scan_flags
 from .geometry import unit_frame
 from .kernels.collapse import (HISTOGRAM_BINS, Choices, Limits, Quadrics, Surface, collapse_edges, corner_keys,
                                cost_histogram, edge_costs, remap_faces, restore_remap, ring_best, select_edges,
-                               star_offsets, taken_list, vertex_best, vertex_quadrics)
+                               spread_marks, star_offsets, taken_list, vertex_best, vertex_quadrics)
 from .kernels.collapse import HISTOGRAM_LOG2_LOW, HISTOGRAM_PER_UNIT
 from .launch import launch_rows
 from .mesh import InputError
@@ -41,8 +41,10 @@ FLIP_COS = 0.0  # a face's normal may turn by less than 90 degrees in a collapse
 QUALITY = 0.3  # below this quality (2 area / longest edge^2) a collapse's error is divided by it (qualitythr)
 SHAPELY_QUALITY = 0.6  # ... for the envelope's decimation for shape (pymeshlab's there)
 ERROR_FLOOR = 1e-20  # least error of a collapse, in the unit frame (diagonal 1)
-REGULARISER = 1e-3  # weight of the point quadric at each vertex, times its faces' area
-QUANTILE = 0.05  # a round takes edges whose cost is within this quantile of the candidates' costs
+# weight of the point quadric at each vertex, times its faces' area (1e-3 gave twice pymeshlab's distance on CAD models)
+REGULARISER = 1e-7
+QUANTILE = 0.01  # a round takes edges whose cost is within this quantile of the candidates' costs (0.05: 1.8 times
+# pymeshlab's distance on the hook, 1.1 at 0.01, for 40% more time)
 COMPACT_BELOW = 0.6  # the dead faces are dropped when fewer than this share of the face array lives
 COSTLY_ROWS = 1024  # half-edges per CPU thread below which the costs are one launch
 MAX_ROUNDS = 1000
@@ -118,6 +120,8 @@ class _Mesh:
         self.quadrics.A = wp.empty(n, dtype=wp.mat33d, device=self.device)
         self.quadrics.b = wp.empty(n, dtype=wp.vec3d, device=self.device)
         self.quadrics.c = wp.empty(n, dtype=wp.float64, device=self.device)
+        self.choices = None  # the half-edges' costs, kept from round to round
+        self.dirty = wp.full(n, 1, dtype=wp.int32, device=self.device)  # vertices whose edges are costed again
 
     def surface(self) -> Surface:
         """The mesh with its ``vertex -> faces`` lists of the living faces, sorted by vertex then
@@ -135,9 +139,28 @@ class _Mesh:
         return out
 
     def compact(self) -> None:
-        """Drop the dead faces (the half-edge arrays shrink with them)."""
+        """Drop the dead faces (the half-edge arrays shrink with them: every edge is costed again)."""
         self.tris = compact_faces(self.tris, self.alive)
         self.alive = wp.full(self.tris.shape[0], 1, dtype=wp.int32, device=self.device)
+        self.choices = None
+        self.dirty.fill_(1)
+
+    def half_edges(self) -> Choices:
+        """The per-half-edge arrays: those of the round before, or new ones after a compaction."""
+        if self.choices is None:
+            half_edges = 3 * self.tris.shape[0]
+            self.choices = Choices()
+            self.choices.cost = wp.empty(half_edges, dtype=wp.float64, device=self.device)
+            self.choices.target = wp.empty(half_edges, dtype=wp.vec3d, device=self.device)
+            self.choices.taken = wp.empty(half_edges, dtype=wp.int32, device=self.device)
+            self.dirty.fill_(1)
+        return self.choices
+
+    def mark_dirty(self, surface: Surface, moved: wp.array) -> None:
+        """``dirty``: the ``moved`` vertices and their neighbours (on the faces after the round)."""
+        self.dirty.zero_()
+        wp.launch(spread_marks, dim=self.tris.shape[0], inputs=[surface, moved], outputs=[self.dirty],
+                  device=self.device)
 
     def finish(self) -> tuple[wp.array, wp.array]:
         """The living faces on the vertices they use (in index order)."""
@@ -171,12 +194,9 @@ def _round(mesh: _Mesh, surface: Surface, settings: Limits, target: int) -> int:
     """One round: the costs, the independent set under the threshold (under none where the
     threshold leaves no edge), at most the collapses the target needs; returns how many were made."""
     device, half_edges = mesh.device, 3 * mesh.tris.shape[0]
-    choices = Choices()
-    choices.cost = wp.empty(half_edges, dtype=wp.float64, device=device)
-    choices.target = wp.empty(half_edges, dtype=wp.vec3d, device=device)
-    choices.taken = wp.empty(half_edges, dtype=wp.int32, device=device)
-    launch_rows(edge_costs, half_edges, [surface, mesh.quadrics, settings, 0], [choices], rows=(), device=device,
-                first="first", min_rows=COSTLY_ROWS)
+    choices = mesh.half_edges()
+    launch_rows(edge_costs, half_edges, [surface, mesh.quadrics, settings, mesh.dirty, 0], [choices], rows=(),
+                device=device, first="first", min_rows=COSTLY_ROWS)
     threshold = _threshold(choices.cost, QUANTILE)
     if threshold is None:
         return 0
@@ -189,10 +209,12 @@ def _round(mesh: _Mesh, surface: Surface, settings: Limits, target: int) -> int:
     if edges.shape[0] > needed:
         edges = _cheapest(choices.cost, edges, needed)
     count = edges.shape[0]
-    wp.launch(collapse_edges, dim=count, inputs=[surface, mesh.quadrics, choices, edges], outputs=[mesh.remap],
-              device=device)
+    moved = wp.zeros(mesh.points.shape[0], dtype=wp.int32, device=device)
+    wp.launch(collapse_edges, dim=count, inputs=[surface, mesh.quadrics, choices, edges],
+              outputs=[mesh.remap, moved], device=device)
     wp.launch(remap_faces, dim=mesh.tris.shape[0], inputs=[surface, mesh.remap], device=device)
     wp.launch(restore_remap, dim=count, inputs=[surface, edges, mesh.remap], device=device)
+    mesh.mark_dirty(surface, moved)
     mesh.faces -= 2 * count
     return count
 
