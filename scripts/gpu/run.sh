@@ -2,19 +2,23 @@
 # warpcage on a CUDA GPU machine without network access, from what scripts/gpu/stage.sh made.
 # Two copies of the working tree, back to back on the same machine (files in $HOME survive between them):
 #   1. with .device/gpu-a:   bash scripts/gpu/run.sh stash     (keeps the first half in $HOME/stash)
-#   2. with .device/gpu-b:   bash scripts/gpu/run.sh [tests|large|all]   (default all)
+#   2. with .device/gpu-b:   bash scripts/gpu/run.sh [tests|large|all|decimate]   (default all)
 # The second unpacks Warp, pymeshlab, trimesh and the models into $HOME, then runs
 #   tests: the whole pytest suite with WARPCAGE_TEST_DEVICE=$DEVICE (pytest-xdist workers if present);
 #   large: scripts/large_models.py on $DEVICE, if pymeshlab imports: the model as wp.arrays on the device
 #          (cleaned there), then the clean-up alone per model, device against host (the JSON's cleanup rows;
 #          written after the cases' rows, so a run cut by LARGE_TIMEOUT keeps those). INPUT=numpy: numpy input.
+#   decimate (not part of all): scripts/decimate_benchmark.py on $DEVICE, if pymeshlab imports: pymeshlab's
+#          decimation against the Warp decimator, alone and in generate_cage end to end.
 # It runs the commit that stage.sh packed (gpu-b/source.tar.gz), unpacked in $HOME, not the copied tree.
 # Everything goes under $OUT (default ./out):
 #   gpu.txt          nvidia-smi, Warp's devices, what was staged (commit, uncommitted files)
 #   tests.log        pytest's output;  cuda-tests.txt  its summary line, the device, the commit, the date
 #   large.log        large_models.py's output;  large/cuda.json, large/cuda.md  its records
+#   decimate.log     decimate_benchmark.py's output;  decimate/cuda.json, decimate/cuda.md  its records
 # Environment: DEVICE (cuda:0), INPUT (warp), WORKERS (8; 0: no xdist), TESTS_TIMEOUT (300 s), LARGE_TIMEOUT (220 s;
-# pytest is interrupted as by Ctrl-C and still writes its summary), COMMIT (where the tree has no .git).
+# pytest is interrupted as by Ctrl-C and still writes its summary), DECIMATE_TIMEOUT (400 s), COMMIT (where the tree
+# has no .git).
 set -u -o pipefail
 cd "$(dirname "$0")/../.."
 OUT=${OUT:-out}
@@ -87,7 +91,7 @@ python3 -c "import warp as wp; wp.init(); wp.get_device('$DEVICE')" || { echo "W
 gpu=$(nvidia-smi --query-gpu=name,driver_version --format=csv,noheader 2>/dev/null | head -1)
 have_pymeshlab=0; python3 -c "import pymeshlab" 2>/dev/null && have_pymeshlab=1
 
-tests=0 large=0
+tests=0 large=0 decimate=0
 if [ "$what" = all ] || [ "$what" = tests ]; then
     xdist=()
     [ "$WORKERS" -gt 0 ] && python3 -c "import xdist" 2>/dev/null && xdist=(-n "$WORKERS")
@@ -122,5 +126,17 @@ if [ "$what" = all ] || [ "$what" = large ]; then
         echo "large models skipped: pymeshlab does not import here" | tee "$OUT/large.log"
     fi
 fi
-echo "tests: exit $tests; large: exit $large (details under $OUT)"
-[ $tests -eq 0 ] && [ $large -eq 0 ]
+if [ "$what" = decimate ]; then
+    if [ $have_pymeshlab = 1 ]; then
+        echo "decimation benchmark on $DEVICE ..."
+        mkdir -p "$OUT/decimate"
+        timeout "${DECIMATE_TIMEOUT:-400}" python3 scripts/decimate_benchmark.py --device "$DEVICE" \
+            --out "$OUT/decimate/cuda" > "$OUT/decimate.log" 2>&1
+        decimate=$?
+        tail -8 "$OUT/decimate.log"
+    else
+        echo "decimation benchmark skipped: pymeshlab does not import here" | tee "$OUT/decimate.log"
+    fi
+fi
+echo "tests: exit $tests; large: exit $large; decimate: exit $decimate (details under $OUT)"
+[ $tests -eq 0 ] && [ $large -eq 0 ] && [ $decimate -eq 0 ]
