@@ -227,7 +227,9 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     import warp as wp
 
-    wp.config.log_level = wp.LOG_WARNING
+    from warpcage.device import init_warp
+
+    init_warp()  # quietly: no note that there is no CUDA driver
     out = Path(args.out or ROOT / "docs" / "benchmarks" / "decimate" / ("cpu" if args.device == "cpu" else "cuda"))
     models = closed_models()
     if args.models:

@@ -44,7 +44,8 @@ ERROR_FLOOR = 1e-20  # least error of a collapse, in the unit frame (diagonal 1)
 # weight of the point quadric at each vertex, times its faces' area (1e-3 gave twice pymeshlab's distance on CAD models)
 REGULARISER = 1e-7
 QUANTILE = 0.01  # a round takes edges whose cost is within this quantile of the candidates' costs (0.05: 1.8 times
-# pymeshlab's distance on the hook, 1.1 at 0.01, for 40% more time)
+# pymeshlab's distance on the hook, 1.1 at 0.01, for 40% more time; a quantile growing with faces / target, up to
+# 0.1: 30% less time, but 1.2 times pymeshlab's distance in the median of seven shared models, 1.0 fixed)
 COMPACT_BELOW = 0.6  # the dead faces are dropped when fewer than this share of the face array lives
 COSTLY_ROWS = 1024  # half-edges per CPU thread below which the costs are one launch
 MAX_ROUNDS = 1000
