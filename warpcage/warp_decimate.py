@@ -46,6 +46,7 @@ REGULARISER = 1e-7
 QUANTILE = 0.01  # a round takes edges whose cost is within this quantile of the candidates' costs (0.05: 1.8 times
 # pymeshlab's distance on the hook, 1.1 at 0.01, for 40% more time; a quantile growing with faces / target, up to
 # 0.1: 30% less time, but 1.2 times pymeshlab's distance in the median of seven shared models, 1.0 fixed)
+MIN_CANDIDATES = 32  # ... but at least this many candidates (the last rounds of a small mesh: 8% less time)
 COMPACT_BELOW = 0.6  # the dead faces are dropped when fewer than this share of the face array lives
 COSTLY_ROWS = 1024  # half-edges per CPU thread below which the costs are one launch
 MAX_ROUNDS = 1000
@@ -228,7 +229,8 @@ def _threshold(cost: wp.array, quantile: float) -> float | None:
     cumulative = np.cumsum(download(bins))
     if cumulative[-1] == 0:
         return None
-    at = int(np.searchsorted(cumulative, max(1, int(np.ceil(quantile * cumulative[-1])))))
+    wanted = max(quantile * cumulative[-1], MIN_CANDIDATES)
+    at = int(np.searchsorted(cumulative, max(1, int(np.ceil(wanted)))))
     if at >= HISTOGRAM_BINS - 1:
         return float("inf")
     return float(2.0 ** (HISTOGRAM_LOG2_LOW + (at + 1) / HISTOGRAM_PER_UNIT))
