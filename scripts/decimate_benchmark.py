@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -141,6 +142,14 @@ def cage_case(V, F, device: str) -> dict:
     return row
 
 
+def _load_average() -> float | None:
+    """The machine's load over the last minute (other work on a shared machine slows both decimators)."""
+    try:
+        return round(os.getloadavg()[0], 2)
+    except (AttributeError, OSError):
+        return None
+
+
 def _ratio(row: dict, key: str) -> float | None:
     a, b = row["warp"].get(key), row["pymeshlab"].get(key)
     return None if a is None or not b else a / b
@@ -162,7 +171,8 @@ def markdown(result: dict) -> str:
              f"Machine: {m['cpu']}, {m['usable_cores']} usable cores, {m['ram_gib']} GiB; "
              f"Warp {m['warp']} on `{result['device']}`"
              + (f" ({', '.join(g['name'] for g in m['gpus'])})" if m.get("gpus") else "")
-             + f"; commit {str(m.get('git_commit'))[:10]}; {m['date']}.", "",
+             + f"; commit {str(m.get('git_commit'))[:10]}; {m['date']}; load average {result.get('load_before')} "
+             f"before, {result.get('load_after')} after.", "",
              "Distances in percent of the bounding-box diagonal; times in seconds (one run after a warm-up for the "
              "decimations; one run per cage). `scripts/decimate_benchmark.py` made this file.", ""]
     for title, key in (("The paper's start: the model decimated (after fast-simplification's pre-reduction)", "paper"),
@@ -236,7 +246,8 @@ def main(argv=None) -> int:
         models = {name: models[name] for name in args.models}
     env = {"cuda": [{"name": d.name, "alias": d.alias, "total_memory": d.total_memory}
                     for d in wp.get_cuda_devices()]} if args.device != "cpu" else {}
-    result = {"device": args.device, "machine": machine_info(env), "paper": {}, "shell": {}, "cages": {}}
+    result = {"device": args.device, "machine": machine_info(env), "paper": {}, "shell": {}, "cages": {},
+              "load_before": _load_average()}
     for number, (name, (V, F)) in enumerate(models.items()):
         print(f"{name}: {len(F)} faces", flush=True)
         result["paper"][name] = paper_case(V, F, args.device)
@@ -247,6 +258,7 @@ def main(argv=None) -> int:
             print("  cages:", {k: (round(v["seconds"], 2), round(v["max_distance"], 3), v["valid"])
                                for k, v in result["cages"][name].items()}, flush=True)
     result["summary"] = summarise(result)
+    result["load_after"] = _load_average()
     out.parent.mkdir(parents=True, exist_ok=True)
     out.with_suffix(".json").write_text(json.dumps(result, indent=1, default=float))
     out.with_suffix(".md").write_text(markdown(result))
