@@ -142,21 +142,22 @@ def _least_flawed(kept: list, decimator: str, record: dict) -> tuple[np.ndarray,
     by halvings where the one redone around its pinches leaves faces crossing others (pymeshlab's
     collapse of the kept faces in a narrow gap can fold the gap's two sides into each other), and
     then the later tries at this clearance start from that one too. Returns ``(V, F, for_shape)``;
-    ``record["decimator"]`` names the collapse of the one returned (``decimator``, where it could)."""
+    ``record["decimator"]`` names the collapse of the one returned (``decimator``, where it could;
+    None where the shell was not above the target)."""
     shell_V, shell_F, _, target, reduced, pre = kept
     made = {}
     flaws, V, F = _flaws(*decimate(*reduced, target, decimator=decimator, record=made))
-    for_shape, used = False, made["decimator"]
+    for_shape, used = False, made.get("decimator")
     if any(flaws):
         shaped_flaws, shaped_V, shaped_F = _flaws(*decimate(*reduced, target, shapely=True, decimator=decimator,
                                                             record=made))
         if shaped_flaws < flaws and is_closed_manifold(shaped_F, len(shaped_V)):
-            flaws, V, F, for_shape, used = shaped_flaws, shaped_V, shaped_F, True, made["decimator"]
+            flaws, V, F, for_shape, used = shaped_flaws, shaped_V, shaped_F, True, made.get("decimator")
     if flaws[0] and pre.get("kept_faces"):
         plain = prereduced(shell_V, shell_F, target, around_pinches=False)
         plain_flaws, plain_V, plain_F = _flaws(*decimate(*plain, target, decimator=decimator, record=made))
         if plain_flaws < flaws and is_closed_manifold(plain_F, len(plain_V)):
-            V, F, for_shape, used = plain_V, plain_F, False, made["decimator"]
+            V, F, for_shape, used = plain_V, plain_F, False, made.get("decimator")
             kept[4] = plain
     record["decimator"] = used
     return V, F, for_shape
