@@ -203,8 +203,8 @@ def star_size(surface: Surface, v: int) -> int:
 @wp.func
 def link_holds(surface: Surface, u: int, w: int) -> bool:
     """Whether collapsing the edge (u, w) keeps a closed manifold: ``u`` and ``w`` share exactly two
-    neighbours (the apexes of the edge's two faces) and the vertex left has at least three
-    neighbours (the apexes' own valence: :func:`apexes_keep_valence`)."""
+    neighbours (the apexes of the edge's two faces), the vertex left has at least three neighbours
+    and so has each apex (checked again as edges are taken: :func:`apexes_keep_valence`)."""
     if star_size(surface, u) + star_size(surface, w) - 4 < 3:
         return False
     common = int(0)
@@ -213,14 +213,16 @@ def link_holds(surface: Surface, u: int, w: int) -> bool:
         if x != w:
             if shares_vertex(surface, w, x):
                 common += 1
+                if star_size(surface, x) < 4:
+                    return False
     return common == 2
 
 
 @wp.func
 def apexes_keep_valence(surface: Surface, u: int, w: int) -> bool:
     """Whether both apexes of the edge (u, w) (the third corners of its two faces) keep at least
-    three neighbours when it collapses. Checked as edges are taken, not with their cost: it is the
-    one part of the cost that a collapse two rings away changes."""
+    three neighbours when it collapses. Checked again as edges are taken: it is the one part of an
+    edge's cost that a collapse two rings away changes, where the edge is not costed again."""
     for j in range(surface.star_offsets[u], surface.star_offsets[u + 1]):
         t = surface.tris[surface.star_faces[j]]
         if t[0] == w or t[1] == w or t[2] == w:

@@ -1,18 +1,20 @@
 """Step 1's quadric edge collapse on the Warp device (``decimator="warp"``), in parallel rounds.
 
 The alternative to pymeshlab's sequential collapse (:func:`warpcage.decimate.decimate`): every round
-costs every edge's collapse at once, takes an independent set of the cheap ones (no two within one
+costs the edges' collapses at once, takes an independent set of the cheap ones (no two within one
 face of each other, so that each collapse's checks hold whatever the others do) and applies them
 together, until the mesh has the target's faces. The kernels are in :mod:`warpcage.kernels.collapse`;
 here the rounds are driven from the host, with the mesh kept on the device and two small downloads
 per round (the costs' histogram, the number of edges taken).
 
 - Costs: per-vertex quadrics (area-weighted planes of the faces around it, and a small point
-  quadric that keeps flat regions in place), summed over an edge's two ends and evaluated at the
-  best valid position among the optimal one, the midpoint and the ends; divided by the quality of
-  the worst face made where that is below ``QUALITY`` (pymeshlab's ``qualitythr``).
-- Checks: the link condition (a closed manifold stays one), no face turned over (``FLIP_COS``), no
-  sliver (:func:`warpcage.kernels.quality.is_sliver`, the cage's own limit).
+  quadric at the vertex), summed over an edge's two ends and evaluated at the optimal position, or
+  where that is not valid at the best valid one of the midpoint and the ends; divided by the
+  quality of the worst face made where that is below ``QUALITY`` (pymeshlab's ``qualitythr``).
+  After the first round only the edges with an end next to a moved vertex are costed again.
+- Checks: the link condition and the valence of the vertices left (a closed manifold stays one,
+  its genus too), no face turned by 90 degrees or more (``FLIP_COS``), no new sliver
+  (:func:`warpcage.kernels.quality.is_sliver`, the cage's own limit; the model's own slivers may stay).
 - Order: a round takes only edges whose cost is within the ``QUANTILE`` of the candidates' costs
   (the threshold rises as the cheap edges go); the last round takes only as many as the target
   needs, cheapest first. Ties go to the lower half-edge index: the result is the same on every run.
@@ -61,9 +63,6 @@ class CollapseRecord:
     collapses: int = 0
     stuck: bool = False
     per_round: list = field(default_factory=list)
-
-    def as_dict(self) -> dict:
-        return {"rounds": self.rounds, "collapses": self.collapses, "stuck": self.stuck}
 
 
 def warp_decimate(V: np.ndarray, F: np.ndarray, target_face_count: int, device=None,
