@@ -61,6 +61,19 @@ def test_the_same_input_gives_the_same_output():
     np.testing.assert_array_equal(first[0], again[0])
 
 
+def test_the_same_output_however_the_cpu_launches_are_split(monkeypatch):
+    """The costs' launch is cut into chunks of rows on the CPU's cores (:mod:`warpcage.launch`);
+    one thread or four give the same mesh, bit for bit."""
+    V, F = perturbed_sphere(4, subdivisions=4)
+    monkeypatch.setattr("warpcage.warp_decimate.COSTLY_ROWS", 64)  # chunks even for this small mesh
+    monkeypatch.setenv("WARPCAGE_CPU_THREADS", "1")
+    alone = warp_decimate(V, F, 300, device=TEST_DEVICE)
+    monkeypatch.setenv("WARPCAGE_CPU_THREADS", "4")
+    split = warp_decimate(V, F, 300, device=TEST_DEVICE)
+    np.testing.assert_array_equal(alone[1], split[1])
+    np.testing.assert_array_equal(alone[0], split[0])
+
+
 def test_a_scaled_copy_decimates_to_the_scaled_result():
     """It works in the unit frame: no tolerance depends on the model's size (a power of two scales
     without rounding, so the copy's collapses are the same ones)."""
