@@ -27,7 +27,7 @@ every device and every time.
 
 import warp as wp
 
-from .quality import is_sliver
+from .quality import SIN_MIN_ANGLE, is_sliver
 
 NO_COST = wp.constant(wp.float64(1.0e300))  # the cost of a half-edge that is not a candidate
 HISTOGRAM_BINS = 2048  # bins of the costs' histogram, over log2(cost) in [HISTOGRAM_LOG2_LOW, + BINS / PER_UNIT)
@@ -70,7 +70,7 @@ class Quadrics:
 class Limits:
     """What a collapse must respect.
 
-    flip_cos : a face's new normal must make a cosine above this with its old one
+    flip_cos : a face's new normal must make a cosine above this (at least 0) with its old one
     quality : faces of a lower quality (twice the area over the longest edge squared, 0.866 for an
         equilateral triangle) make the collapse dearer, its error over their quality
     floor : the least error of a collapse (flat regions: ties are broken by quality, then index)
@@ -249,8 +249,10 @@ def fan_quality(surface: Surface, u: int, w: int, p: wp.vec3d, limits: Limits) -
                 a = surface.points[t[0]]
                 b = surface.points[t[1]]
                 c = surface.points[t[2]]
+                old_a = a
+                old_b = b
+                old_c = c
                 old = wp.cross(b - a, c - a)
-                was_sliver = is_sliver(a, b, c)
                 if t[0] == v:
                     a = p
                 elif t[1] == v:
@@ -258,13 +260,25 @@ def fan_quality(surface: Surface, u: int, w: int, p: wp.vec3d, limits: Limits) -
                 else:
                     c = p
                 new = wp.cross(b - a, c - a)
-                if wp.dot(new, old) <= limits.flip_cos * wp.length(new) * wp.length(old):
-                    return wp.float64(-1.0)
-                if is_sliver(a, b, c) and not was_sliver:
+                if turns_over(new, old, limits.flip_cos):
                     return wp.float64(-1.0)
                 longest = wp.max(wp.max(wp.length_sq(b - a), wp.length_sq(c - b)), wp.length_sq(a - c))
-                worst = wp.min(worst, wp.length(new) / longest)
+                quality = wp.length(new) / longest
+                # the smallest angle's sine is at least the quality: only a face of quality under the
+                # sliver limit's sine may be a sliver (is_sliver, the one test, decides)
+                if quality <= SIN_MIN_ANGLE:
+                    if is_sliver(a, b, c) and not is_sliver(old_a, old_b, old_c):
+                        return wp.float64(-1.0)
+                worst = wp.min(worst, quality)
     return worst
+
+
+@wp.func
+def turns_over(new: wp.vec3d, old: wp.vec3d, flip_cos: wp.float64) -> bool:
+    """Whether a face's normal ``new`` makes a cosine of at most ``flip_cos`` (at least 0) with its
+    ``old`` one (without square roots)."""
+    d = wp.dot(new, old)
+    return d <= wp.float64(0.0) or d * d <= flip_cos * flip_cos * wp.length_sq(new) * wp.length_sq(old)
 
 
 @wp.func
