@@ -14,7 +14,8 @@ mesh: the JSON's ``cleanup`` rows.
 
 Usage::
 
-    python scripts/large_models.py [--device cpu] [--input numpy|warp] [--out docs/benchmarks/large/cpu]
+    python scripts/large_models.py [--device cpu] [--input numpy|warp] [--decimators pymeshlab,warp]
+                                   [--no-cleanup] [--out docs/benchmarks/large/cpu]
     python scripts/large_models.py --cli [--out docs/benchmarks/large/cli-cpu]
 
 ``--cli`` times ``warpcage generate`` as a user runs it instead: the model written once as binary
@@ -41,7 +42,7 @@ ROOT = Path(__file__).resolve().parents[1]
 CASES = [("igea_x4", 10_000), ("igea_x4", 20_000), ("igea_x16", 10_000), ("igea_x16", 20_000)]
 
 
-def run_case(name: str, vertices: int, device: str, given: str = "numpy") -> dict:
+def run_case(name: str, vertices: int, device: str, given: str = "numpy", decimator: str = "pymeshlab") -> dict:
     import warp as wp
 
     wp.config.log_level = wp.LOG_WARNING
@@ -57,10 +58,11 @@ def run_case(name: str, vertices: int, device: str, given: str = "numpy") -> dic
         F = wp.array(F.astype(np.int32), dtype=wp.vec3i, device=device)
         wp.synchronize_device(device)
     tic = time.perf_counter()
-    result = warpcage.generate_cage(V, F, vertices=vertices, device=device)
+    result = warpcage.generate_cage(V, F, vertices=vertices, device=device, decimator=decimator)
     seconds = time.perf_counter() - tic
     report = result.report
     return {"model": name, "faces": int(faces), "vertices": vertices, "input": given, "valid": bool(result.valid),
+            "decimator": report.initial_cage.get("decimator"),
             "strategy": report.strategy, "attempts": [a["strategy"] for a in report.attempts],
             "cage_vertices": report.final_cage["vertices"], "seconds": round(seconds, 2),
             "stages": report.seconds, "model_to_cage_max": report.distances.get("model_to_cage_max"),
@@ -136,6 +138,9 @@ def main() -> int:
     parser.add_argument("--input", choices=("numpy", "warp"), default=None,
                         help="the model as numpy arrays or as wp.arrays on the device (default: warp on a GPU)")
     parser.add_argument("--cli", action="store_true", help="time `warpcage generate` on PLY files, end to end")
+    parser.add_argument("--decimators", default="pymeshlab",
+                        help="each case once per decimator of this comma list (pymeshlab, warp)")
+    parser.add_argument("--no-cleanup", action="store_true", help="leave out the clean-up's rows")
     parser.add_argument("--case", default=None, help=argparse.SUPPRESS)  # one case, in a child process
     args = parser.parse_args()
     if args.cli and args.out == parser.get_default("out"):
@@ -146,7 +151,7 @@ def main() -> int:
         if vertices == "cleanup":
             row = run_cleanup_case(name, args.device)
         else:
-            row = run_case(name, int(vertices), args.device, given)
+            row = run_case(name, int(vertices), args.device, given, args.decimators)
         print(json.dumps(row))
         return 0
     rows = []
@@ -158,20 +163,21 @@ def main() -> int:
         import tempfile
 
         folder = Path(tempfile.mkdtemp(prefix="warpcage-large-"))
-    for name, vertices in cases:
+    decimators = args.decimators.split(",")
+    for (name, vertices), decimator in ((case, d) for case in cases for d in decimators):
         if args.cli:
             row = run_cli_case(name, vertices, args.device, folder)
             print(json.dumps(row), flush=True)
             if (name, vertices) in CASES:
                 rows.append(row)
             continue
-        row = _child(args.device, given, name, vertices)
+        row = _child(args.device, given, name, vertices, decimator)
         print(json.dumps(row), flush=True)
         if (name, vertices) in CASES:
             rows.append(row)
     _write(args, given, rows, [])  # the cases' records, before the clean-up's
     cleanup = []
-    if not args.cli:
+    if not args.cli and not args.no_cleanup:
         for name in dict.fromkeys(name for name, _ in CASES):
             cleanup.append(_child(args.device, given, name, "cleanup"))
             print(json.dumps(cleanup[-1]), flush=True)
@@ -203,14 +209,15 @@ def _write(args, given: str, rows: list, cleanup: list) -> None:
             f"s: `generate_cage` from the arrays in memory "
             f"({'wp.arrays on the device' if given == 'warp' else 'numpy'}); stages: the report's.")
     lines = [f"# {title} ({machine})", "", note, "",
-             "| model | faces | target | valid | strategy (attempts) | s | stages (s) | max distance | peak RSS (MB) "
-             "| peak GPU pool (MB) |", "|---|---|---|---|---|---|---|---|---|---|"]
+             "| model | faces | target | decimator | valid | strategy (attempts) | s | stages (s) | max distance "
+             "| peak RSS (MB) | peak GPU pool (MB) |", "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         if "error" in r:
-            lines.append(f"| {r['model']} | | {r['vertices']} | error: {r['error']} | | | | | | |")
+            lines.append(f"| {r['model']} | | {r['vertices']} | | error: {r['error']} | | | | | | |")
             continue
         stages = ", ".join(f"{k} {v:.1f}" for k, v in r["stages"].items() if k != "total")
-        lines.append(f"| {r['model']} | {r['faces']} | {r['vertices']} | {r['valid']} | {r['strategy']} "
+        lines.append(f"| {r['model']} | {r['faces']} | {r['vertices']} | {r.get('decimator')} | {r['valid']} | "
+                     f"{r['strategy']} "
                      f"({', '.join(r['attempts'])}) | {r['seconds']:.1f} | {stages} | {r['model_to_cage_max']:.4f} | "
                      f"{r['peak_rss_mb']:.0f} | {_gpu_pool(r)} |")
     if cleanup:
@@ -221,10 +228,11 @@ def _write(args, given: str, rows: list, cleanup: list) -> None:
     args.out.with_suffix(".md").write_text("\n".join(lines) + "\n")
 
 
-def _child(device: str, given: str, name: str, vertices) -> dict:
+def _child(device: str, given: str, name: str, vertices, decimator: str = "pymeshlab") -> dict:
     """One case (or ``"cleanup"``) in a process of its own; its row, or the error it ended with."""
     done = subprocess.run([sys.executable, __file__, "--device", device, "--input", given,
-                           "--case", f"{name}:{vertices}"], capture_output=True, text=True)
+                           "--case", f"{name}:{vertices}",
+                           "--decimators", decimator], capture_output=True, text=True)
     if done.returncode == 0:
         return json.loads(done.stdout.strip().splitlines()[-1])
     return {"model": name, "vertices": vertices, "error": done.stderr.strip().splitlines()[-1:]}

@@ -16,7 +16,8 @@
 #   tests.log        pytest's output;  cuda-tests.txt  its summary line, the device, the commit, the date
 #   large.log        large_models.py's output;  large/cuda.json, large/cuda.md  its records
 #   decimate.log     decimate_benchmark.py's output;  decimate/cuda.json, decimate/cuda.md  its records
-# Environment: DEVICE (cuda:0), INPUT (warp), WORKERS (8; 0: no xdist), TESTS_TIMEOUT (300 s), LARGE_TIMEOUT (220 s;
+# Environment: DEVICE (cuda:0), INPUT (warp), DECIMATORS (pymeshlab; pymeshlab,warp: the large cases with each),
+# NO_CLEANUP (set: no clean-up rows), WORKERS (8; 0: no xdist), TESTS_TIMEOUT (300 s), LARGE_TIMEOUT (220 s;
 # pytest is interrupted as by Ctrl-C and still writes its summary), DECIMATE_TIMEOUT (400 s), COMMIT (where the tree
 # has no .git).
 set -u -o pipefail
@@ -119,7 +120,7 @@ if [ "$what" = all ] || [ "$what" = large ]; then
         echo "large models on $DEVICE ..."
         mkdir -p "$OUT/large"
         timeout "${LARGE_TIMEOUT:-220}" python3 scripts/large_models.py --device "$DEVICE" --input "${INPUT:-warp}" \
-            --out "$OUT/large/cuda" > "$OUT/large.log" 2>&1
+            --decimators "${DECIMATORS:-pymeshlab}" ${NO_CLEANUP:+--no-cleanup} --out "$OUT/large/cuda" > "$OUT/large.log" 2>&1
         large=$?
         tail -8 "$OUT/large.log"
     else
