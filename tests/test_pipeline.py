@@ -12,7 +12,9 @@ import warp as wp
 
 import warpcage
 from warpcage.audit import audit_cage
+from warpcage.hug import FACE_SLACK
 from warpcage.mesh import InputError, clean_mesh
+from warpcage.pipeline import RESIZE_TRIES
 
 from synthetic import icosphere, perturbed_sphere
 from conftest import TEST_DEVICE
@@ -71,8 +73,27 @@ def test_face_target(loaded, device):
     pytest.importorskip("pymeshlab", reason="decimation and the audit need pymeshlab")
     V, F = loaded("bunny")
     result = warpcage.generate_cage(V, F, faces=800, device=device)
-    assert abs(result.report.initial_cage["faces"] - 800) <= 16
+    initial = result.report.initial_cage
+    assert initial["target_faces"] == round(800 * initial.get("resized", 1.0))
+    assert abs(initial["faces"] - initial["target_faces"]) <= 16
     assert result.valid
+
+
+def test_a_cage_over_the_size_asked_is_made_again_from_a_smaller_start(loaded, device):
+    """spot and the hand at 300 faces: step 3's splits take the paper's cage to 1.2 times the size
+    asked (364 and 368 faces); made again from smaller starts, the cage kept is within FACE_SLACK of
+    it, valid, and the report lists every try with its scale."""
+    pytest.importorskip("pymeshlab", reason="decimation and the audit need pymeshlab")
+    for name in ("spot", "hand_smpl"):
+        V, F = loaded(name)
+        result = warpcage.generate_cage(V, F, faces=300, device=device)
+        assert result.valid, (name, result.report.status)
+        assert 300 / FACE_SLACK <= len(result.F) <= FACE_SLACK * 300, name
+        attempts = result.report.attempts
+        assert attempts[0]["faces"] > FACE_SLACK * 300 and "resized" not in attempts[0], name
+        assert all(0 < a["resized"] < 1 for a in attempts[1:]) and len(attempts) <= 1 + RESIZE_TRIES, name
+        assert 0 < result.report.initial_cage["resized"] < 1
+        assert _audit(result, V, F)["valid"], name
 
 
 def test_synthetic_blob_is_valid_and_audited(device):

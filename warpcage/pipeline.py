@@ -38,6 +38,7 @@ HOPELESS_CROSSING = 0.25  # an offset cage crossing the model on more of its fac
 HOPELESS_MIN_FACES = 1000  # ... when it has at least this many faces (small cages cross a lot and still finish)
 SHORT_PATIENCE = 5  # step 3 of a start with another after it stops after this many iterations without progress
 DEVICE_CLEANUP_FACES = 100_000  # numpy input of this many faces is cleaned on the run's device (uploaded once)
+RESIZE_TRIES = 3  # a valid cage over FACE_SLACK times the size asked is made again from a smaller start this often
 HULL_SECONDS = 60.0  # the hull's shrinking stops after this long unless the user's time limit says otherwise
 
 
@@ -359,9 +360,51 @@ def _try_starts(run: Run, starts: list[str], report: Report) -> Attempt:
         attempts.append(attempt)
         report.attempts.append(attempt.summary())
         if attempt.check.valid:
-            return attempt
+            return _resized(run, attempt, report)
         run.say(f"no valid cage from the {start} start ({', '.join(attempt.check.problems())})")
     return min(attempts, key=lambda a: a.problem_count())
+
+
+def size_ratio(run: Run, attempt: Attempt) -> float | None:
+    """The attempt's cage size over the size asked for, in the unit asked (vertices or faces);
+    None for a cage of no asked size (an initial cage given as it is)."""
+    o = run.options
+    if o.target_vertices is not None:
+        return len(attempt.V) / o.target_vertices
+    return None if o.faces is None else len(attempt.F) / o.faces
+
+
+def _resized(run: Run, first: Attempt, report: Report) -> Attempt:
+    """A valid cage more than ``FACE_SLACK`` times the size asked for (step 3's splits on a coarse
+    cage) made again from the same start with its target scaled down, up to ``RESIZE_TRIES`` times:
+    by the ratio, or, where a smaller start gives no valid cage, half way back to the last scale that
+    did. The valid cage nearest the size asked is kept (the first one within ``FACE_SLACK``); each
+    try is one of the report's attempts (``resized``: its scale).
+
+    A smaller start needs more of step 3's splits, and step 3 gets stuck more often: spot at 300
+    faces gives 364 (1.21 times) from its start of 300, no valid cage from 247, 330 from 273."""
+    kept, good, scale = first, 1.0, 1.0
+    ratio = size_ratio(run, first)
+    if ratio is None or first.strategy not in ("paper", "envelope"):
+        return first
+    scale = 1.0 / ratio
+    for _ in range(RESIZE_TRIES):
+        limit = run.options.time_limit
+        if size_ratio(run, kept) <= FACE_SLACK or (limit is not None and run.watch.total() >= limit):
+            break
+        run.say(f"the cage has {size_ratio(run, kept):.2f} times the size asked for: the {kept.strategy} start "
+                f"again at {scale:.2f} times its target")
+        again = Attempt(kept.strategy, tries=kept.tries, last=True, resize=scale)  # step 3 with its full patience
+        _attempt(run, again)
+        report.attempts.append(again.summary())
+        if not again.check.valid:
+            scale = 0.5 * (scale + good)
+            continue
+        good = scale
+        if abs(size_ratio(run, again) - 1.0) < abs(size_ratio(run, kept) - 1.0):
+            kept = again
+        scale = good / size_ratio(run, again)
+    return kept
 
 
 @dataclass
@@ -387,6 +430,7 @@ class Attempt:
     watch: Stopwatch = field(default_factory=Stopwatch)
     out_of_time: bool = False  # the time limit was found spent: the cage is left unverified
     unhugged: tuple | None = None  # the cage before step 5, taken where the hugged one fails
+    resize: float = 1.0  # the start's target over the one asked for (:func:`_resized`)
 
     def problem_count(self) -> int:
         return sum(v for v in self.check.counts.values()
@@ -395,7 +439,8 @@ class Attempt:
     def summary(self) -> dict:
         return {"strategy": self.strategy, "valid": self.check.valid, "vertices": len(self.V), "faces": len(self.F),
                 "stopped": str(self.stopped), "problems": self.check.problems(),
-                "seconds": {k: round(v, 4) for k, v in self.watch.seconds.items()}}
+                "seconds": {k: round(v, 4) for k, v in self.watch.seconds.items()},
+                **({"resized": round(self.resize, 4)} if self.resize != 1.0 else {})}
 
 
 def _attempt(run: Run, attempt: Attempt) -> None:
@@ -500,7 +545,8 @@ def _tighten(run: Run, attempt: Attempt, V, F):
     if "paper_distance" in initial and run.options.offset and not _out_of_time(run, attempt, "step 5"):
         attempt.unhugged = (V, F)
         with mine.stage("hug"):
-            target = initial.get("target_faces")
+            target = initial.get("target_faces")  # the splits' budget: the size asked for, however resized
+            target = None if target is None else target / attempt.resize
             V, F, hugged = hug_cage(V, F, run.model, run.model_V, initial["paper_distance"] * run.diag, run.clearance,
                                     max_faces=None if target is None else int(FACE_SLACK * target),
                                     weights=run.options.weights)
@@ -539,15 +585,18 @@ def _start(run: Run, attempt: Attempt) -> tuple[np.ndarray, np.ndarray, StartRec
     o, say, start = run.options, run.say, attempt.strategy
     if start == "given":
         return run.given[0], run.given[1], StartRecord({"source": "given", "target": None})
-    vertices = o.target_vertices
-    target = {"target": vertices if vertices is not None else o.faces,
+    vertices, faces = o.target_vertices, o.faces
+    target = {"target": vertices if vertices is not None else faces,
               "target_kind": "vertices" if vertices is not None else "faces"}
+    if attempt.resize != 1.0:  # a smaller start, for a cage that came out over the size asked for
+        vertices, faces = (None if n is None else max(4, round(n * attempt.resize)) for n in (vertices, faces))
+        target["resized"] = round(attempt.resize, 4)
     if start == "paper":
         say(f"decimating {len(run.model_F)} faces to the target")
-        V, F, record = paper_start(run.model_V, run.model_F, vertices, o.faces, decimator=o.decimator)
+        V, F, record = paper_start(run.model_V, run.model_F, vertices, faces, decimator=o.decimator)
     elif start == "envelope":
         say("building the envelope of the model" + (f" (try {attempt.tries + 1})" if attempt.tries else ""))
-        V, F, record = envelope_start(run.model, run.model_V, run.model_F, vertices, o.faces, attempt.tries,
+        V, F, record = envelope_start(run.model, run.model_V, run.model_F, vertices, faces, attempt.tries,
                                       run.shells, decimator=o.decimator)
     else:
         say("shrink-wrapping the convex hull")

@@ -228,7 +228,9 @@ def envelope_start(model, model_V, model_F, vertices, faces, attempt: int = 0,
         shells[widen] = [shell_V, shell_F, shell, target, reduced, pre]
     else:  # made by an earlier try: no time spent on it now
         shell = {**shells[widen][2], "seconds": 0.0, "made_by_an_earlier_try": True}
-    shell_V, shell_F, _, target, reduced, _ = shells[widen]
+    shell_V, shell_F, _, first_target, _, _ = shells[widen]
+    # a later try may ask for fewer faces (a resized start): the pre-reduction, to a multiple of the first target, holds
+    target = first_target if first_target is None else min(first_target, target_faces(shell_F, vertices, faces))
     record = {"source": "quadric edge collapse of the envelope", "envelope": shell,
               "clearance": shell["clearance"]}
     if not shell["closed"]:
@@ -236,15 +238,15 @@ def envelope_start(model, model_V, model_F, vertices, faces, attempt: int = 0,
         return shell_V, shell_F, record
     record["target_faces"] = target
     if for_shape is None:
-        V, F, record["decimated_for_shape"] = _least_flawed(shells[widen], decimator, record)
+        V, F, record["decimated_for_shape"] = _least_flawed(shells[widen], target, decimator, record)
     else:
-        V, F = decimate(*reduced, target, shapely=True, decimator=decimator, record=record)
+        V, F = decimate(*shells[widen][4], target, shapely=True, decimator=decimator, record=record)
         record["decimated_for_shape"] = True
     record["usable"] = is_closed_manifold(F, len(V))
     return V, F, record
 
 
-def _least_flawed(kept: list, decimator: str, record: dict) -> tuple[np.ndarray, np.ndarray, bool]:
+def _least_flawed(kept: list, target: int, decimator: str, record: dict) -> tuple[np.ndarray, np.ndarray, bool]:
     """The shell of ``kept`` (an entry of ``envelope_start``'s ``shells``) decimated for fidelity;
     for shape where that has fewer flaws (thin CAD plates and thin shells); from the pre-reduction
     by halvings where the one redone around its pinches leaves faces crossing others (pymeshlab's
@@ -252,7 +254,7 @@ def _least_flawed(kept: list, decimator: str, record: dict) -> tuple[np.ndarray,
     then the later tries at this clearance start from that one too. Returns ``(V, F, for_shape)``;
     ``record["decimator"]`` names the collapse of the one returned (``decimator``, where it could;
     None where the shell was not above the target)."""
-    shell_V, shell_F, _, target, reduced, pre = kept
+    shell_V, shell_F, _, _, reduced, pre = kept
     made = {}
     flaws, V, F = _flaws(*decimate(*reduced, target, decimator=decimator, record=made))
     for_shape, used = False, made.get("decimator")

@@ -146,10 +146,10 @@ done
 cat "${streams[@]}" > $D/stage/payload
 mib=$((1024 * 1024))
 tree=$(git ls-files -z -co --exclude-standard | xargs -0 stat -c %s 2>/dev/null | awk '{s += $1} END {print s + 0}')
-tree=$((tree + 4 * mib))  # and the committed tree's archive, made below
+archive=$((4 * mib))  # the committed tree's archive, made below, travels in gpu-b (its true size is checked at the end)
 payload=$(stat -c %s $D/stage/payload)
 kernels=$(stat -c %s $D/gpu-b/kernels.tar.gz)
-first=$(( (payload + kernels + 1) / 2 ))  # two copies of about the same size
+first=$(( (payload + kernels + archive + 1) / 2 ))  # two copies of about the same size
 room=$(( (LIMIT_MIB - MARGIN_MIB) * mib - tree ))
 [ $first -le $room ] || first=$room
 rm -f $D/gpu-a/* $D/gpu-b/part.*
