@@ -583,7 +583,8 @@ def test_strategy_option_names_the_start(tmp_path, strategy):
     code = cli.main(["generate", "-o", str(out), "--vertices", "100", "--strategy", strategy, "--device", TEST_DEVICE,
                      "-q", "--report", str(report)])
     data = json.loads(report.read_text())
-    assert code == 0 and data["strategy"] == strategy and [a["strategy"] for a in data["attempts"]] == [strategy]
+    # one start only (a cage over the size asked is made again from the same start, smaller: pipeline._resized)
+    assert code == 0 and data["strategy"] == strategy and {a["strategy"] for a in data["attempts"]} == {strategy}
 
 
 CUDA_AVAILABLE = wp.is_cuda_available()

@@ -31,6 +31,11 @@ PREREDUCE_AGGRESSIVENESS = 7.0
 FREEZE_ROUNDS = 3  # times a pinched pre-reduction is redone with the pinched places kept as they were ...
 FREEZE_GROWTH = 0.5  # ... while they are fewer faces than this part of its goal
 DECIMATORS = ("pymeshlab", "warp")  # the quadric edge collapses decimate() can run (the ``decimator`` option)
+# ``decimator="auto"`` (the default) on a CUDA device: the Warp decimator. On an H100 it takes a 1.1M- and a 4.3M-face
+# model to 20000 vertices with 0.8 and 0.6 s of decimation against pymeshlab's 3.2 and 2.7 s, cages as tight
+# (docs/benchmarks/gpu/large-7b3294d-h100.md); on the CPU it takes 3.2 times pymeshlab's time at 1.04 times its
+# Hausdorff distance (docs/benchmarks/decimate/cpu.md), so there ``auto`` is pymeshlab.
+AUTO_DECIMATOR = {"cuda": "warp", "cpu": "pymeshlab"}
 TARGET_SLACK = 0.02  # a warp decimation that stops further than this above the target is finished by pymeshlab
 
 
@@ -54,6 +59,14 @@ def target_faces(F: np.ndarray, vertices: int | None = None, faces: int | None =
     if int(vertices) < 4:
         raise InputError(f"a cage needs at least 4 vertices; asked for {vertices}")
     return max(4, 2 * (int(vertices) - euler_characteristic(F)))
+
+
+def decimator_for(name: str, device) -> str:
+    """The quadric edge collapse that the option ``decimator=name`` runs on ``device``: ``name``
+    itself, or for ``"auto"`` the one ``AUTO_DECIMATOR`` names for the device's kind."""
+    if name != "auto":
+        return name
+    return AUTO_DECIMATOR["cuda" if str(device).startswith("cuda") else "cpu"]
 
 
 def decimate(V: np.ndarray, F: np.ndarray, target_face_count: int, shapely: bool = False,

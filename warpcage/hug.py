@@ -42,7 +42,7 @@ from .tighten import ENVELOPE_AIM, move_together, pull_together
 from .topology import vertex_face_csr
 
 FACE_SLACK = 1.1  # the splits keep the cage within this many times the faces asked for ...
-MIN_SPLIT_GROWTH = 0.06  # ... or, where step 3 has grown it past that, add this share of its faces
+MIN_SPLIT_GROWTH = 0.06  # ... or, where step 3 has grown it past that, add at most this share of its faces
 HUG_AIM = 0.25  # vertices are pulled in to this part of the paper's distance above the model
 HUG_ROUNDS = 2  # rounds of the pull before the splits (each moves the vertices its neighbours held back)
 HUG_STEPS = 6  # positions tried on each vertex's way in
@@ -81,9 +81,9 @@ def hug_cage(V, F, model: DeviceMesh, model_V: np.ndarray, paper_distance: float
     clearance : float, optional
         The least distance a vertex keeps from the model (the collision margin asked for).
     max_faces : int, optional
-        The splits stop short of this many faces (the asked size's ``FACE_SLACK``); a cage that
-        step 3 grew past it gets ``MIN_SPLIT_GROWTH`` more than it has, the splits over its furthest
-        model points (the pipeline then makes it again from a smaller start, ``pipeline._resized``).
+        The splits stop short of this many faces (the asked size's ``FACE_SLACK``), or of
+        ``MIN_SPLIT_GROWTH`` more than the cage has, whichever is more: a cage that step 3 grew
+        past the budget still gets the splits over its furthest model points.
     weights : the run's face-point weights (:func:`hug_share`)
 
     Returns
@@ -99,8 +99,8 @@ def hug_cage(V, F, model: DeviceMesh, model_V: np.ndarray, paper_distance: float
     faces_before = len(cage.F)
     cage, moved = pull_together(cage, model, aim, np.arange(len(cage.V)), rounds=HUG_ROUNDS, steps=HUG_STEPS,
                                 touch=touch)
-    if max_faces is not None and faces_before >= max_faces:  # step 3 grew it past the budget
-        max_faces = int((1.0 + MIN_SPLIT_GROWTH) * faces_before)
+    if max_faces is not None:
+        max_faces = max(int(max_faces), int((1.0 + MIN_SPLIT_GROWTH) * faces_before))
     cV, cF, deepened = deepen_envelope(cage.V, cage.F, model, model_V, aim / ENVELOPE_AIM, touch=touch,
                                        max_faces=max_faces, rounds=HUG_DEEPEN_ROUNDS)
     if deepened["kept"]:

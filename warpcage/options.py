@@ -64,7 +64,7 @@ def _strategies() -> tuple:
 def _decimators() -> tuple:
     from .decimate import DECIMATORS
 
-    return DECIMATORS
+    return ("auto", *DECIMATORS)
 
 
 @dataclass(frozen=True)
@@ -347,9 +347,9 @@ OPTIONS: tuple[Option, ...] = (
            help="a cage mirror-symmetric about a plane, one of %(choices)s: x, y or z, the plane through the "
                 "bounding-box centre perpendicular to that axis; auto, the plane of best symmetry where the model "
                 "is symmetric (else an ordinary cage, and the report says so); default none"),
-    Option("decimator", "pymeshlab", _decimator, flag="--decimator", choices=DECIMATOR_CHOICES, metavar="NAME",
-           help="the quadric edge collapse of step 1, one of %(choices)s: pymeshlab's (default) or the parallel one "
-                "on the Warp device"),
+    Option("decimator", "auto", _decimator, flag="--decimator", choices=DECIMATOR_CHOICES, metavar="NAME",
+           help="the quadric edge collapse of step 1, one of %(choices)s: pymeshlab's, or the parallel one on the Warp "
+                "device; default auto, the Warp one on a CUDA device and pymeshlab's on the CPU"),
 )
 
 #: Each option by name.

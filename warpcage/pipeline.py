@@ -26,6 +26,7 @@ from .queries import faces_hitting
 from .report import Report, peak_memory
 from .resolve import ResolveOptions, Stop, StopKind, resolve_intersections
 from .shrinkwrap import shrinkwrap_cage
+from .decimate import decimator_for
 from .starts import Evidence, cage_size, envelope_start, paper_start, plan
 from .tighten import tighten_envelope, tighten_outliers
 from .deepen import deepen_envelope
@@ -164,10 +165,12 @@ def generate_cage(
         symmetry, where the model is symmetric within ``options.SYMMETRY_TOLERANCE`` (else an
         ordinary cage; the report's ``symmetry`` says which). The cage encloses the model and its
         mirror image; one size only (no hierarchy, no ``max_distance``).
-    decimator : "pymeshlab" or "warp"
+    decimator : "auto", "pymeshlab" or "warp"
         The quadric edge collapse of the paper's and the envelope's starts: pymeshlab's, or the
-        parallel one on the run's Warp device (:mod:`warpcage.warp_decimate`). The report's
-        ``initial_cage["decimator"]`` says which one made the start.
+        parallel one on the run's Warp device (:mod:`warpcage.warp_decimate`); ``auto`` (the
+        default) is the Warp one on a CUDA device and pymeshlab's on the CPU
+        (``decimate.AUTO_DECIMATOR``). The report's ``initial_cage["decimator"]`` says which one
+        made the start.
 
     Returns
     -------
@@ -383,11 +386,11 @@ def _resized(run: Run, first: Attempt, report: Report) -> Attempt:
 
     A smaller start needs more of step 3's splits, and step 3 gets stuck more often: spot at 300
     faces gives 364 (1.21 times) from its start of 300, no valid cage from 247, 330 from 273."""
-    kept, good, scale = first, 1.0, 1.0
+    kept, good = first, first.resize
     ratio = size_ratio(run, first)
     if ratio is None or first.strategy not in ("paper", "envelope"):
         return first
-    scale = 1.0 / ratio
+    scale = good / ratio
     for _ in range(RESIZE_TRIES):
         limit = run.options.time_limit
         if size_ratio(run, kept) <= FACE_SLACK or (limit is not None and run.watch.total() >= limit):
@@ -591,13 +594,14 @@ def _start(run: Run, attempt: Attempt) -> tuple[np.ndarray, np.ndarray, StartRec
     if attempt.resize != 1.0:  # a smaller start, for a cage that came out over the size asked for
         vertices, faces = (None if n is None else max(4, round(n * attempt.resize)) for n in (vertices, faces))
         target["resized"] = round(attempt.resize, 4)
+    decimator = decimator_for(o.decimator, o.device)
     if start == "paper":
         say(f"decimating {len(run.model_F)} faces to the target")
-        V, F, record = paper_start(run.model_V, run.model_F, vertices, faces, decimator=o.decimator)
+        V, F, record = paper_start(run.model_V, run.model_F, vertices, faces, decimator=decimator)
     elif start == "envelope":
         say("building the envelope of the model" + (f" (try {attempt.tries + 1})" if attempt.tries else ""))
         V, F, record = envelope_start(run.model, run.model_V, run.model_F, vertices, faces, attempt.tries,
-                                      run.shells, decimator=o.decimator)
+                                      run.shells, decimator=decimator)
     else:
         say("shrink-wrapping the convex hull")
         limit = HULL_SECONDS if o.time_limit is None else max(o.time_limit - run.watch.total(), 0.0)

@@ -17,7 +17,7 @@
 #   large.log        large_models.py's output;  large/cuda.json, large/cuda.md  its records
 #   decimate.log     decimate_benchmark.py's output;  decimate/cuda.json, decimate/cuda.md  its records
 # Environment: DEVICE (cuda:0), INPUT (warp), DECIMATORS (pymeshlab; pymeshlab,warp: the large cases with each),
-# NO_CLEANUP (set: no clean-up rows), WORKERS (8; 0: no xdist), TESTS_TIMEOUT (300 s), LARGE_TIMEOUT (220 s;
+# NO_CLEANUP (set: no clean-up rows), TESTS (the test paths, default tests: the whole suite), WORKERS (8; 0: no xdist), TESTS_TIMEOUT (300 s), LARGE_TIMEOUT (220 s;
 # pytest is interrupted as by Ctrl-C and still writes its summary), DECIMATE_TIMEOUT (400 s), COMMIT (where the tree
 # has no .git).
 set -u -o pipefail
@@ -99,12 +99,12 @@ if [ "$what" = all ] || [ "$what" = tests ]; then
     echo "tests on $DEVICE (${xdist[*]:-one process}) ..."
     tic=$(date +%s)
     WARPCAGE_TEST_DEVICE=$DEVICE timeout -s INT "${TESTS_TIMEOUT:-300}" \
-        python3 -m pytest -q -ra --tb=short -p no:cacheprovider --durations=20 "${xdist[@]}" tests > "$OUT/tests.log" 2>&1
+        python3 -m pytest -q -ra --tb=short -p no:cacheprovider --durations=20 "${xdist[@]}" ${TESTS:-tests} > "$OUT/tests.log" 2>&1
     tests=$?
     seconds=$(( $(date +%s) - tic ))
     summary=$(grep -E '(passed|failed|errors?|skipped|deselected|no tests ran).* in [0-9.]+s' "$OUT/tests.log" | tail -1 | sed 's/^=* //; s/ =*$//')
     {
-        echo "warpcage's test suite on $DEVICE: WARPCAGE_TEST_DEVICE=$DEVICE python -m pytest ${xdist[*]} tests"
+        echo "warpcage's test suite on $DEVICE: WARPCAGE_TEST_DEVICE=$DEVICE python -m pytest ${xdist[*]} ${TESTS:-tests}"
         echo "summary: ${summary:-none (pytest exit $tests; see the log)}"
         echo "device: $gpu (nvidia-smi)"
         echo "warp: $(python3 -c 'import warp; print(warp.__version__)'); python: $(python3 -c 'import platform; print(platform.python_version())'); pymeshlab: $([ $have_pymeshlab = 1 ] && echo staged || echo absent)"
