@@ -7,7 +7,7 @@ import pytest
 import trimesh
 
 import warpcage
-from warpcage.decimate import decimate, decimator_for, euler_characteristic
+from warpcage.decimate import AUTO_WARP_FACES, decimate, decimator_for, euler_characteristic
 from warpcage.device import device_mesh
 from warpcage.mesh import InputError
 from warpcage.queries import nearest_on
@@ -154,13 +154,16 @@ def test_a_bad_decimator_is_one_line_error(value):
     assert "\n" not in str(error.value) and "pymeshlab, warp" in str(error.value)
 
 
-def test_auto_is_the_warp_decimator_on_cuda_and_pymeshlab_on_the_cpu():
-    assert decimator_for("auto", "cuda:0") == "warp" and decimator_for("auto", "cpu") == "pymeshlab"
-    assert decimator_for("pymeshlab", "cuda:1") == "pymeshlab" and decimator_for("warp", "cpu") == "warp"
+def test_auto_is_the_warp_decimator_for_large_collapses_on_cuda_and_pymeshlab_on_the_cpu():
+    assert decimator_for("auto", "cuda:0", AUTO_WARP_FACES) == "warp"
+    assert decimator_for("auto", "cuda:0", AUTO_WARP_FACES - 1) == "pymeshlab"
+    assert decimator_for("auto", "cpu", 10 * AUTO_WARP_FACES) == "pymeshlab"
+    assert decimator_for("pymeshlab", "cuda:1", 10 * AUTO_WARP_FACES) == "pymeshlab"
+    assert decimator_for("warp", "cpu", 10) == "warp"
 
 
 def test_generate_cage_names_the_decimator_auto_chose():
     pytest.importorskip("pymeshlab", reason="decimation needs pymeshlab")
     result = warpcage.generate_cage(*icosphere(3), vertices=60, device=TEST_DEVICE)
     assert result.report.options["decimator"] == "auto"
-    assert result.report.initial_cage["decimator"].startswith(decimator_for("auto", TEST_DEVICE))
+    assert result.report.initial_cage["decimator"] == "pymeshlab"  # a small collapse, on any device

@@ -31,11 +31,13 @@ PREREDUCE_AGGRESSIVENESS = 7.0
 FREEZE_ROUNDS = 3  # times a pinched pre-reduction is redone with the pinched places kept as they were ...
 FREEZE_GROWTH = 0.5  # ... while they are fewer faces than this part of its goal
 DECIMATORS = ("pymeshlab", "warp")  # the quadric edge collapses decimate() can run (the ``decimator`` option)
-# ``decimator="auto"`` (the default) on a CUDA device: the Warp decimator. On an H100 it takes a 1.1M- and a 4.3M-face
-# model to 20000 vertices with 0.8 and 0.6 s of decimation against pymeshlab's 3.2 and 2.7 s, cages as tight
-# (docs/benchmarks/gpu/large-7b3294d-h100.md); on the CPU it takes 3.2 times pymeshlab's time at 1.04 times its
-# Hausdorff distance (docs/benchmarks/decimate/cpu.md), so there ``auto`` is pymeshlab.
-AUTO_DECIMATOR = {"cuda": "warp", "cpu": "pymeshlab"}
+# ``decimator="auto"`` (the default): the Warp decimator on a CUDA device for a collapse of at least AUTO_WARP_FACES
+# faces, else pymeshlab. On an H100 the Warp one takes the envelope's shells of a 1.1M- and a 4.3M-face model
+# (pre-reduced to 80k-160k faces) to 10000 and 20000 vertices in 0.6-0.8 s against pymeshlab's 0.8-3.2 s, cages as
+# tight (docs/benchmarks/gpu/large-7b3294d-h100.md); smaller collapses are unmeasured on a GPU and cost little either
+# way. On the CPU it takes 3.2 times pymeshlab's time at 1.04 times its Hausdorff distance
+# (docs/benchmarks/decimate/cpu.md).
+AUTO_WARP_FACES = 50_000
 TARGET_SLACK = 0.02  # a warp decimation that stops further than this above the target is finished by pymeshlab
 
 
@@ -61,12 +63,13 @@ def target_faces(F: np.ndarray, vertices: int | None = None, faces: int | None =
     return max(4, 2 * (int(vertices) - euler_characteristic(F)))
 
 
-def decimator_for(name: str, device) -> str:
-    """The quadric edge collapse that the option ``decimator=name`` runs on ``device``: ``name``
-    itself, or for ``"auto"`` the one ``AUTO_DECIMATOR`` names for the device's kind."""
+def decimator_for(name: str, device, faces: int) -> str:
+    """The quadric edge collapse that the option ``decimator=name`` runs for ``faces`` faces on
+    ``device``: ``name`` itself, or for ``"auto"`` the Warp decimator on a CUDA device from
+    ``AUTO_WARP_FACES`` faces on, else pymeshlab."""
     if name != "auto":
         return name
-    return AUTO_DECIMATOR["cuda" if str(device).startswith("cuda") else "cpu"]
+    return "warp" if str(device).startswith("cuda") and faces >= AUTO_WARP_FACES else "pymeshlab"
 
 
 def decimate(V: np.ndarray, F: np.ndarray, target_face_count: int, shapely: bool = False,
@@ -98,14 +101,18 @@ def decimate(V: np.ndarray, F: np.ndarray, target_face_count: int, shapely: bool
     V : (n, 3) float64 array
     F : (m, 3) int64 array
     """
-    if decimator not in DECIMATORS:
-        raise InputError(f"unknown decimator {decimator!r}: use one of {', '.join(DECIMATORS)}")
+    if decimator not in (*DECIMATORS, "auto"):
+        raise InputError(f"unknown decimator {decimator!r}: use one of auto, {', '.join(DECIMATORS)}")
     record = {} if record is None else record
     if target_face_count >= len(F):
         return np.asarray(V, dtype=np.float64), np.asarray(F, dtype=np.int64)
     V = np.asarray(V, dtype=np.float64)
     if prereduce:
         V, F = prereduced(V, F, target_face_count, factor=PREREDUCE_FACTOR if prereduce is True else prereduce)
+    if decimator == "auto":
+        import warp as wp
+
+        decimator = decimator_for(decimator, wp.get_device(), len(F))
     record["decimator"] = "pymeshlab"
     if decimator == "warp" and is_closed_manifold(F, len(V)):
         V, F = _warp_collapse(V, F, target_face_count, shapely, record)

@@ -26,7 +26,6 @@ from .queries import faces_hitting
 from .report import Report, peak_memory
 from .resolve import ResolveOptions, Stop, StopKind, resolve_intersections
 from .shrinkwrap import shrinkwrap_cage
-from .decimate import decimator_for
 from .starts import Evidence, cage_size, envelope_start, paper_start, plan
 from .tighten import tighten_envelope, tighten_outliers
 from .deepen import deepen_envelope
@@ -168,8 +167,8 @@ def generate_cage(
     decimator : "auto", "pymeshlab" or "warp"
         The quadric edge collapse of the paper's and the envelope's starts: pymeshlab's, or the
         parallel one on the run's Warp device (:mod:`warpcage.warp_decimate`); ``auto`` (the
-        default) is the Warp one on a CUDA device and pymeshlab's on the CPU
-        (``decimate.AUTO_DECIMATOR``). The report's ``initial_cage["decimator"]`` says which one
+        default) is the Warp one on a CUDA device for a collapse of ``decimate.AUTO_WARP_FACES``
+        faces or more, else pymeshlab's. The report's ``initial_cage["decimator"]`` says which one
         made the start.
 
     Returns
@@ -594,14 +593,13 @@ def _start(run: Run, attempt: Attempt) -> tuple[np.ndarray, np.ndarray, StartRec
     if attempt.resize != 1.0:  # a smaller start, for a cage that came out over the size asked for
         vertices, faces = (None if n is None else max(4, round(n * attempt.resize)) for n in (vertices, faces))
         target["resized"] = round(attempt.resize, 4)
-    decimator = decimator_for(o.decimator, o.device)
     if start == "paper":
         say(f"decimating {len(run.model_F)} faces to the target")
-        V, F, record = paper_start(run.model_V, run.model_F, vertices, faces, decimator=decimator)
+        V, F, record = paper_start(run.model_V, run.model_F, vertices, faces, decimator=o.decimator)
     elif start == "envelope":
         say("building the envelope of the model" + (f" (try {attempt.tries + 1})" if attempt.tries else ""))
         V, F, record = envelope_start(run.model, run.model_V, run.model_F, vertices, faces, attempt.tries,
-                                      run.shells, decimator=decimator)
+                                      run.shells, decimator=o.decimator)
     else:
         say("shrink-wrapping the convex hull")
         limit = HULL_SECONDS if o.time_limit is None else max(o.time_limit - run.watch.total(), 0.0)
