@@ -128,6 +128,7 @@ def run_sweep(args) -> dict:
                                                             1 if method == "nested_cages" else args.repeats)
                 evaluation = evaluate_cage(cage_V, cage_F, V, F)
                 row[method] = {"seconds": round(seconds, 3), "valid": evaluation["audit"]["valid"],
+                               "made_faces": int(len(cage_F)),
                                "max": evaluation.get("model_to_cage_max"), "mean": evaluation.get("model_to_cage_mean"),
                                "max_exposed": evaluation.get("model_to_cage_max_exposed"),
                                **({"strategy": extra["strategy"], "self_valid": extra["self_valid"],
@@ -244,6 +245,13 @@ def summarize_tightness(rows) -> dict:
                      "median_max": float(np.median([p for _, p in pairs])) if pairs else None,
                      "warpcage_median_max_on_these": float(np.median([w for w, _ in pairs])) if pairs else None,
                      "warpcage_at_or_below": int(sum(w <= p for w, p in pairs))}
+    sized = [r["warpcage"]["made_faces"] / r["cage_faces"] for r in rows if r["model"] in ours
+             and "made_faces" in r["warpcage"]]
+    if sized:  # the final size against the face budget asked for
+        out["warpcage_faces_over_asked"] = {"median": float(np.median(sized)), "max": float(np.max(sized)),
+                                            "min": float(np.min(sized)),
+                                            "within_10_percent": int(sum(abs(x - 1.0) <= 0.1 for x in sized)),
+                                            "cases": len(sized)}
     return out
 
 
