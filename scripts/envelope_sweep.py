@@ -250,7 +250,7 @@ def summarize_tightness(rows) -> dict:
     if sized:  # the final size against the face budget asked for
         out["warpcage_faces_over_asked"] = {"median": float(np.median(sized)), "max": float(np.max(sized)),
                                             "min": float(np.min(sized)),
-                                            "within_10_percent": int(sum(abs(x - 1.0) <= 0.1 for x in sized)),
+                                            "within_10_percent": int(sum(abs(x - 1.0) <= 0.1 + 1e-9 for x in sized)),
                                             "cases": len(sized)}
     return out
 
@@ -342,13 +342,13 @@ def write(out: Path, kind: str, payload: dict) -> None:
         s = payload["summary"]
         lines += ["```", json.dumps({**s, **({"tightness": payload["tightness"]} if "tightness" in payload else {})},
                                     indent=1), "```", "",
-                  "| model | faces | cage faces | warpcage strategy | valid | max | exposed | s | lazy_cage valid "
-                  "| max | s | nested_cages valid | max | s |",
-                  "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+                  "| model | faces | cage faces | warpcage strategy | faces made | valid | max | exposed | s "
+                  "| lazy_cage valid | max | s | nested_cages valid | max | s |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for r in payload["rows"]:
             w, p, n = r["warpcage"], r.get("lazy_cage", {}), r.get("nested_cages", {})
             lines.append(f"| {r['model']} | {r['faces']} | {r['cage_faces']} | {w.get('strategy', '-')} | "
-                         f"{w['valid']} | "
+                         f"{w.get('made_faces', '-')} | {w['valid']} | "
                          f"{w.get('max') or float('nan'):.4f} | {w.get('max_exposed') or float('nan'):.4f} | "
                          f"{w['seconds']:.2f} | {p.get('valid', '-')} | "
                          f"{p.get('max') or float('nan'):.4f} | {p.get('seconds', float('nan')):.2f} | "
