@@ -159,6 +159,16 @@ def test_an_unreachable_bound_returns_the_closest_cage_not_met():
     assert result.tries[-1].size == len(V)
     assert result.distance == min(t.distance for t in result.tries if t.valid) > 0.0001
     assert "no cage within 0.01%" in result.status and "closest" in result.status
+    assert "parts" not in result.status  # one part: nothing inside another sets the floor
+
+
+def test_an_unreachable_bound_on_a_model_of_overlapping_parts_says_what_sets_the_floor():
+    V, F = perturbed_sphere(1, subdivisions=2)
+    V2 = np.concatenate([V, 0.8 * V + [0.5, 0.0, 0.0]])  # a second part, half inside the first
+    F2 = np.concatenate([F, F + len(V)])
+    result = warpcage.generate_cage(V2, F2, max_distance="0.01%", device=TEST_DEVICE)
+    assert not result.met
+    assert "the model has 2 parts: its vertices inside other parts" in result.status
 
 
 @pytest.mark.parametrize("bound, fragment", [

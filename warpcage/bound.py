@@ -121,7 +121,10 @@ class BoundResult:
         reached = (f"the closest valid cage is {100 * closest:.3g}% of the diagonal from the model, at "
                    f"{self.cage.report.final_cage.get('faces')} faces" if math.isfinite(closest)
                    else "no size tried gave a valid cage")
-        return (f"no cage within {self.asked} ({100 * self.max_distance:.3g}% of the diagonal): {reached}; "
+        parts = self.cage.report.input.get("components") or 1
+        floor = (f" (the model has {parts} parts: its vertices inside other parts lie deep inside any cage of "
+                 f"the whole, which no size brings nearer)" if parts > 1 and math.isfinite(closest) else "")
+        return (f"no cage within {self.asked} ({100 * self.max_distance:.3g}% of the diagonal): {reached}{floor}; "
                 f"sizes tried {', '.join(str(t.size) for t in self.tries)} {self.kind}")
 
     def numpy(self) -> tuple[np.ndarray, np.ndarray]:
