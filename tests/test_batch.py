@@ -292,3 +292,34 @@ def test_device_list_gives_one_worker_per_entry(capsys, tmp_path):
     for name in ("sphere", "torus"):
         assert sha256(tmp_path / "two" / f"{name}.ply") == sha256(tmp_path / "one" / f"{name}.ply")
     assert set(summary(tmp_path / "two")) == {"sphere", "torus"}
+
+
+class _Future:
+    """A finished future's stand-in as a Dask client may see it: ``status`` and what it holds."""
+
+    def __init__(self, status, value=None, error=None):
+        self.status, self.value, self.error = status, value, error
+
+    def result(self):
+        if self.error is not None:
+            raise self.error
+        return self.value
+
+    def exception(self):
+        return self.error
+
+
+def test_a_dask_task_computed_again_after_its_worker_died_gives_its_result():
+    """A task whose worker dies after it finished is pending again while the cluster computes it
+    once more: its outcome is the result it then has, not an error."""
+    pytest.importorskip("distributed")
+    from dask.distributed import KilledWorker
+
+    from warpcage.executors import _dask_outcome
+
+    assert _dask_outcome(_Future("pending", value={"status": "valid"}), 0.0) == {"status": "valid"}
+    assert _dask_outcome(_Future("finished", value={"status": "valid"}), 0.0) == {"status": "valid"}
+    crashed = _dask_outcome(_Future("error", error=KilledWorker("key", "worker", 3)), 0.0)
+    assert isinstance(crashed, Failure) and crashed.kind == "crash"
+    failed = _dask_outcome(_Future("error", error=ValueError("bad mesh")), 0.0)
+    assert isinstance(failed, Failure) and failed.kind == "error" and "bad mesh" in failed.message

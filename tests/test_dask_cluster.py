@@ -141,7 +141,7 @@ def test_a_worker_killed_mid_batch_is_survived(cluster, tmp_path):
     victim = next(iter(cluster.worker_pids().values()))
     os.kill(victim, signal.SIGKILL)
     _, err = process.communicate(timeout=900)
-    assert process.returncode == 0, err
+    assert process.returncode == 0, (err, rows(out) if (out / "summary.csv").exists() else "no summary")
     got = rows(out)
     assert sorted(r["model"] for r in got) == sorted(names)  # each once
     assert all(r["status"] == "valid" for r in got), got

@@ -299,7 +299,11 @@ def _dask_outcome(future, since: float):
     seconds = time.monotonic() - since
     if future.status == "finished":
         return future.result()
+    # a task whose worker died after it finished is computed again (the future is pending once more):
+    # exception() waits for it, and is None where it then succeeds
     exc = future.exception()
+    if exc is None:
+        return future.result()
     if isinstance(exc, KilledWorker):
         return Failure("crash", "the worker process died", seconds)
     return Failure("error", _one_line(exc), seconds)
