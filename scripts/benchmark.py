@@ -427,6 +427,11 @@ def worker_main(args) -> int:
         import_seconds = time.perf_counter() - tic
         tic = time.perf_counter()
         model_V, model_F = load_model(Path(args.models) / case["model"])
+        if case.get("input_faces"):  # the model decimated first, the same for every method (untimed)
+            from warpcage.decimate import decimate
+            from warpcage.mesh import clean_mesh
+
+            model_V, model_F = decimate(*clean_mesh(model_V, model_F)[:2], int(case["input_faces"]))
         load_seconds = time.perf_counter() - tic
         record = {"mode": args.mode, "import_s": import_seconds, "load_s": load_seconds,
                   "model_vertices": len(model_V), "model_faces": len(model_F)}
