@@ -367,7 +367,7 @@ def _try_starts(run: Run, starts: list[str], report: Report) -> Attempt:
     return min(attempts, key=lambda a: a.problem_count())
 
 
-def size_ratio(run: Run, attempt: Attempt) -> float | None:
+def _size_ratio(run: Run, attempt: Attempt) -> float | None:
     """The attempt's cage size over the size asked for, in the unit asked (vertices or faces);
     None for a cage of no asked size (an initial cage given as it is)."""
     o = run.options
@@ -386,15 +386,15 @@ def _resized(run: Run, first: Attempt, report: Report) -> Attempt:
     A smaller start needs more of step 3's splits, and step 3 gets stuck more often: spot at 300
     faces gives 364 (1.21 times) from its start of 300, no valid cage from 247, 330 from 273."""
     kept, good = first, first.resize
-    ratio = size_ratio(run, first)
+    ratio = _size_ratio(run, first)
     if ratio is None or first.strategy not in ("paper", "envelope"):
         return first
     scale = good / ratio
     for _ in range(RESIZE_TRIES):
         limit = run.options.time_limit
-        if size_ratio(run, kept) <= FACE_SLACK or (limit is not None and run.watch.total() >= limit):
+        if _size_ratio(run, kept) <= FACE_SLACK or (limit is not None and run.watch.total() >= limit):
             break
-        run.say(f"the cage has {size_ratio(run, kept):.2f} times the size asked for: the {kept.strategy} start "
+        run.say(f"the cage has {_size_ratio(run, kept):.2f} times the size asked for: the {kept.strategy} start "
                 f"again at {scale:.2f} times its target")
         again = Attempt(kept.strategy, tries=kept.tries, last=True, resize=scale)  # step 3 with its full patience
         _attempt(run, again)
@@ -403,9 +403,9 @@ def _resized(run: Run, first: Attempt, report: Report) -> Attempt:
             scale = 0.5 * (scale + good)
             continue
         good = scale
-        if abs(size_ratio(run, again) - 1.0) < abs(size_ratio(run, kept) - 1.0):
+        if abs(_size_ratio(run, again) - 1.0) < abs(_size_ratio(run, kept) - 1.0):
             kept = again
-        scale = good / size_ratio(run, again)
+        scale = good / _size_ratio(run, again)
     return kept
 
 
