@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -133,7 +134,7 @@ def markdown(rows: list[dict], machine: dict, repeats: int) -> str:
         f"- machine: {machine['cpu']}, {machine['usable_cores']} usable cores, {machine['ram_gib']} GiB; "
         f"{machine['os']}; Python {machine['python']}; Warp {machine['warp']} on its CPU device; "
         f"commit {str(machine['git_commit'])[:10]}; {machine['date']}",
-        f"- a shared 2-core CPU, loaded by other work: each time the least of {repeats} runs, "
+        f"- load average before the runs: {os.getloadavg()[0]:.2f}; each time the least of {repeats} runs, "
         "the ordinary and the symmetric cage taking turns; compare the ratios",
         "- distances: the largest from a model vertex to the cage, in % of the model's bounding-box diagonal; "
         "model error: the 95th percentile of the distances from the model's mirrored surface samples to it "
