@@ -33,9 +33,9 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from common import load_model, machine_info, manifest  # noqa: E402
+from warpcage.decimate import DECIMATORS  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-DECIMATORS = ("pymeshlab", "warp")
 VERTICES = 500  # the default cage size
 
 

@@ -30,7 +30,8 @@ PREREDUCE_SIZE = 100.0  # bounding-box diagonal of the copy that is pre-reduced
 PREREDUCE_AGGRESSIVENESS = 7.0
 FREEZE_ROUNDS = 3  # times a pinched pre-reduction is redone with the pinched places kept as they were ...
 FREEZE_GROWTH = 0.5  # ... while they are fewer faces than this part of its goal
-DECIMATORS = ("pymeshlab", "warp")  # the quadric edge collapses decimate() can run (the ``decimator`` option)
+DECIMATORS = ("pymeshlab", "warp")  # the quadric edge collapses decimate() can run ...
+DECIMATOR_NAMES = ("auto", *DECIMATORS)  # ... and the values of the ``decimator`` option
 # ``decimator="auto"`` (the default): the Warp decimator on a CUDA device for a collapse of at least AUTO_WARP_FACES
 # faces, else pymeshlab. On an H100 the Warp one takes the envelope's shells of a 1.1M- and a 4.3M-face model
 # (pre-reduced to 80k-160k faces) to 10000 and 20000 vertices in 0.6-0.8 s against pymeshlab's 0.8-3.2 s, cages as
@@ -89,20 +90,21 @@ def decimate(V: np.ndarray, F: np.ndarray, target_face_count: int, shapely: bool
     target to ``prereduce`` times it (``PREREDUCE_FACTOR`` for True) with fast-simplification (when
     installed), keeping the result only if it is still a closed manifold (:func:`prereduced`).
 
-    ``decimator`` ``"warp"`` makes the last collapses with :func:`warpcage.warp_decimate.warp_decimate`
-    on the current Warp device instead of pymeshlab, where the mesh is a closed manifold (else
-    pymeshlab makes them); pymeshlab finishes a warp decimation that stops more than
-    ``TARGET_SLACK`` above the target. ``record``, where given, gets ``decimator``: the one that
-    made the collapses (``"warp+pymeshlab"`` where both did), and for the warp decimator its
-    ``rounds``.
+    ``decimator`` ``"auto"`` is :func:`decimator_for`'s choice on the current Warp device, for the
+    faces left after the pre-reduction. ``"warp"`` makes the last collapses with
+    :func:`warpcage.warp_decimate.warp_decimate` on the current Warp device instead of pymeshlab,
+    where the mesh is a closed manifold (else pymeshlab makes them); pymeshlab finishes a warp
+    decimation that stops more than ``TARGET_SLACK`` above the target. ``record``, where given,
+    gets ``decimator``: the one that made the collapses (``"warp+pymeshlab"`` where both did), and
+    for the warp decimator its ``rounds``.
 
     Returns
     -------
     V : (n, 3) float64 array
     F : (m, 3) int64 array
     """
-    if decimator not in (*DECIMATORS, "auto"):
-        raise InputError(f"unknown decimator {decimator!r}: use one of auto, {', '.join(DECIMATORS)}")
+    if decimator not in DECIMATOR_NAMES:
+        raise InputError(f"unknown decimator {decimator!r}: use one of {', '.join(DECIMATOR_NAMES)}")
     record = {} if record is None else record
     if target_face_count >= len(F):
         return np.asarray(V, dtype=np.float64), np.asarray(F, dtype=np.int64)

@@ -62,9 +62,9 @@ def _strategies() -> tuple:
 
 
 def _decimators() -> tuple:
-    from .decimate import DECIMATORS
+    from .decimate import DECIMATOR_NAMES
 
-    return ("auto", *DECIMATORS)
+    return DECIMATOR_NAMES
 
 
 @dataclass(frozen=True)
