@@ -2,12 +2,13 @@
 # warpcage on a CUDA GPU machine without network access, from what scripts/gpu/stage.sh made.
 # Two copies of the working tree, back to back on the same machine (files in $HOME survive between them):
 #   1. with .device/gpu-a:   bash scripts/gpu/run.sh stash     (keeps the first half in $HOME/stash)
-#   2. with .device/gpu-b:   bash scripts/gpu/run.sh [tests|large|all|decimate]   (default all)
+#   2. with .device/gpu-b:   bash scripts/gpu/run.sh [tests|large|deform|all|decimate ...]   (default all; several words run each)
 # The second unpacks Warp, pymeshlab, trimesh and the models into $HOME, then runs
 #   tests: the whole pytest suite with WARPCAGE_TEST_DEVICE=$DEVICE (pytest-xdist workers if present);
 #   large: scripts/large_models.py on $DEVICE, if pymeshlab imports: the model as wp.arrays on the device
 #          (cleaned there), then the clean-up alone per model, device against host (the JSON's cleanup rows;
 #          written after the cases' rows, so a run cut by LARGE_TIMEOUT keeps those). INPUT=numpy: numpy input.
+#   deform: scripts/deform_benchmark.py on $DEVICE: MVC and Green binding of 100k and 1M points to a cage of igea.
 #   decimate (not part of all): scripts/decimate_benchmark.py on $DEVICE, if pymeshlab imports: pymeshlab's
 #          decimation against the Warp decimator, alone and in generate_cage end to end.
 # It runs the commit that stage.sh packed (gpu-b/source.tar.gz), unpacked in $HOME, not the copied tree.
@@ -15,10 +16,11 @@
 #   gpu.txt          nvidia-smi, Warp's devices, what was staged (commit, uncommitted files)
 #   tests.log        pytest's output;  cuda-tests.txt  its summary line, the device, the commit, the date
 #   large.log        large_models.py's output;  large/cuda.json, large/cuda.md  its records
+#   deform.log       deform_benchmark.py's output;  deform/results.json, deform/results.md  its records
 #   decimate.log     decimate_benchmark.py's output;  decimate/cuda.json, decimate/cuda.md  its records
 # Environment: DEVICE (cuda:0), INPUT (warp), DECIMATORS (pymeshlab; pymeshlab,warp: the large cases with each),
-# NO_CLEANUP (set: no clean-up rows), TESTS (the test paths, default tests: the whole suite), WORKERS (8; 0: no xdist), TESTS_TIMEOUT (300 s), LARGE_TIMEOUT (220 s;
-# pytest is interrupted as by Ctrl-C and still writes its summary), DECIMATE_TIMEOUT (400 s), COMMIT (where the tree
+# NO_CLEANUP (set: no clean-up rows), TESTS (the test paths, default tests: the whole suite), WORKERS (8; 0: no xdist), TESTS_TIMEOUT (300 s), LARGE_TIMEOUT (220 s), DEFORM_TIMEOUT (240 s), DECIMATE_TIMEOUT (400 s; each
+# pytest is interrupted as by Ctrl-C and still writes its summary), COMMIT (where the tree
 # has no .git).
 set -u -o pipefail
 cd "$(dirname "$0")/../.."
@@ -29,9 +31,10 @@ STASH=$HOME/stash
 SITE=$HOME/warpcage-site      # Warp, pymeshlab, trimesh and this checkout's warpcage
 EXTRA=$HOME/warpcage-extra    # models, wheels, the system libraries pymeshlab may lack
 mkdir -p "$OUT"
-what=${1:-all}
+what=" ${*:-all} "
+wants() { [[ $what == *" $1 "* ]] || { [[ " tests large deform " == *" $1 "* ]] && [[ $what == *" all "* ]]; }; }  # all: tests, large, deform
 
-if [ "$what" = stash ]; then
+if wants stash; then
     mkdir -p "$STASH" && cp .device/gpu-a/part.00 "$STASH"/ && ls -l "$STASH" && nvidia-smi -L
     exit
 fi
@@ -40,7 +43,7 @@ if [ -s .device/gpu-b/source.tar.gz ] && [ -z "${WARPCAGE_STAGED_SOURCE:-}" ]; t
     src=$HOME/warpcage-src
     rm -rf "$src" && mkdir -p "$src" && tar -xzf .device/gpu-b/source.tar.gz -C "$src" || exit 1
     ln -s "$PWD/.device" "$src/.device"
-    OUT=$(realpath "$OUT") WARPCAGE_STAGED_SOURCE=1 exec bash "$src/scripts/gpu/run.sh" "$what"
+    OUT=$(realpath "$OUT") WARPCAGE_STAGED_SOURCE=1 exec bash "$src/scripts/gpu/run.sh" $what
 fi
 [ -s "$STASH/part.00" ] || { echo "no $STASH/part.00: run 'bash scripts/gpu/run.sh stash' with .device/gpu-a first" >&2; exit 2; }
 [ -s .device/gpu-b/part.01 ] && [ -s .device/gpu-b/manifest ] || { echo "carry .device/gpu-b (scripts/gpu/stage.sh)" >&2; exit 2; }
@@ -92,8 +95,8 @@ python3 -c "import warp as wp; wp.init(); wp.get_device('$DEVICE')" || { echo "W
 gpu=$(nvidia-smi --query-gpu=name,driver_version --format=csv,noheader 2>/dev/null | head -1)
 have_pymeshlab=0; python3 -c "import pymeshlab" 2>/dev/null && have_pymeshlab=1
 
-tests=0 large=0 decimate=0
-if [ "$what" = all ] || [ "$what" = tests ]; then
+tests=0 large=0 deform=0 decimate=0
+if wants tests; then
     xdist=()
     [ "$WORKERS" -gt 0 ] && python3 -c "import xdist" 2>/dev/null && xdist=(-n "$WORKERS")
     echo "tests on $DEVICE (${xdist[*]:-one process}) ..."
@@ -115,7 +118,7 @@ if [ "$what" = all ] || [ "$what" = tests ]; then
     cat "$OUT/cuda-tests.txt"
 fi
 
-if [ "$what" = all ] || [ "$what" = large ]; then
+if wants large; then
     if [ $have_pymeshlab = 1 ]; then
         echo "large models on $DEVICE ..."
         mkdir -p "$OUT/large"
@@ -127,7 +130,14 @@ if [ "$what" = all ] || [ "$what" = large ]; then
         echo "large models skipped: pymeshlab does not import here" | tee "$OUT/large.log"
     fi
 fi
-if [ "$what" = decimate ]; then
+if wants deform; then
+    echo "binding benchmark on $DEVICE ..."
+    mkdir -p "$OUT/deform"
+    timeout "${DEFORM_TIMEOUT:-240}" python3 scripts/deform_benchmark.py --device "$DEVICE" --out "$OUT/deform" > "$OUT/deform.log" 2>&1
+    deform=$?
+    tail -12 "$OUT/deform.log"
+fi
+if wants decimate; then
     if [ $have_pymeshlab = 1 ]; then
         echo "decimation benchmark on $DEVICE ..."
         mkdir -p "$OUT/decimate"
@@ -139,5 +149,5 @@ if [ "$what" = decimate ]; then
         echo "decimation benchmark skipped: pymeshlab does not import here" | tee "$OUT/decimate.log"
     fi
 fi
-echo "tests: exit $tests; large: exit $large; decimate: exit $decimate (details under $OUT)"
-[ $tests -eq 0 ] && [ $large -eq 0 ] && [ $decimate -eq 0 ]
+echo "tests: exit $tests; large: exit $large; deform: exit $deform; decimate: exit $decimate (details under $OUT)"
+[ $tests -eq 0 ] && [ $large -eq 0 ] && [ $deform -eq 0 ] && [ $decimate -eq 0 ]

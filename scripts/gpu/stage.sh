@@ -14,8 +14,8 @@
 # The payload is xz streams one after another: Warp (without its CPU compiler, tests and examples;
 # the GPU run is CUDA only), pymeshlab reduced to what quadric edge collapse, the hull, the audit's self-intersection
 # selection and the tests' Hausdorff distance load (four of its ~60 plugins, the libraries they load, and the system
-# libraries they need that a bare machine may lack), the test models, and the wheels of trimesh
-# and fast-simplification.
+# libraries they need that a bare machine may lack), the test models, and the wheels of trimesh,
+# fast-simplification and psutil.
 # Then, on the GPU machine, two copies back to back (see docs/performance.md, "Running on a GPU"):
 #   1. carry .device/gpu-a:   bash scripts/gpu/run.sh stash
 #   2. carry .device/gpu-b:   bash scripts/gpu/run.sh
@@ -116,11 +116,11 @@ PY
     xz_tar $tmp/out "$pml_stream.tmp" && mv "$pml_stream.tmp" "$pml_stream" && rm -rf $tmp
 fi
 
-# 3. the test models, trimesh and fast-simplification
+# 3. the test models, trimesh, fast-simplification and psutil
 [ -f "$MODELS/manifest.json" ] || { echo "no models at $MODELS (set WARPCAGE_MODELS)" >&2; exit 2; }
 rm -rf $D/stage/extra && mkdir -p $D/stage/extra/models $D/stage/extra/wheels
 cp "$MODELS"/* $D/stage/extra/models/ 2>/dev/null || true
-for name in trimesh fast-simplification; do  # the versions installed here (fast-simplification: optional)
+for name in trimesh fast-simplification psutil; do  # the versions installed here (fast-simplification: optional; psutil: the binding benchmark)
     version=$($PYTHON -c "from importlib.metadata import version; print(version('$name'))" 2>/dev/null) || continue
     file=${name//-/_}
     ls $D/stage/whl/$file-$version-*.whl >/dev/null 2>&1 || download "$name==$version"
