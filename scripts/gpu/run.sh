@@ -9,6 +9,7 @@
 #          (cleaned there), then the clean-up alone per model, device against host (the JSON's cleanup rows;
 #          written after the cases' rows, so a run cut by LARGE_TIMEOUT keeps those). INPUT=numpy: numpy input.
 #   deform: scripts/deform_benchmark.py on $DEVICE: MVC and Green binding of 100k and 1M points to a cage of igea.
+#   profile (not part of all): scripts/profile_cage.py on $DEVICE for each PROFILE_CASES entry (model:vertices[:sync]).
 #   decimate (not part of all): scripts/decimate_benchmark.py on $DEVICE, if pymeshlab imports: pymeshlab's
 #          decimation against the Warp decimator, alone and in generate_cage end to end.
 # It runs the commit that stage.sh packed (gpu-b/source.tar.gz), unpacked in $HOME, not the copied tree.
@@ -17,9 +18,10 @@
 #   tests.log        pytest's output;  cuda-tests.txt  its summary line, the device, the commit, the date
 #   large.log        large_models.py's output;  large/cuda.json, large/cuda.md  its records
 #   deform.log       deform_benchmark.py's output;  deform/results.json, deform/results.md  its records
+#   profile/         profile-MODEL-VERTICES[-sync].txt, one per case
 #   decimate.log     decimate_benchmark.py's output;  decimate/cuda.json, decimate/cuda.md  its records
 # Environment: DEVICE (cuda:0), INPUT (warp), DECIMATORS (pymeshlab; pymeshlab,warp: the large cases with each),
-# NO_CLEANUP (set: no clean-up rows), TESTS (the test paths, default tests: the whole suite), WORKERS (8; 0: no xdist), TESTS_TIMEOUT (300 s), LARGE_TIMEOUT (220 s), DEFORM_TIMEOUT (240 s), DECIMATE_TIMEOUT (400 s; each
+# NO_CLEANUP (set: no clean-up rows), PROFILE_CASES, PROFILE_TIMEOUT (120 s a case), TESTS (the test paths, default tests: the whole suite), WORKERS (8; 0: no xdist), TESTS_TIMEOUT (300 s), LARGE_TIMEOUT (220 s), DEFORM_TIMEOUT (240 s), DECIMATE_TIMEOUT (400 s; each
 # pytest is interrupted as by Ctrl-C and still writes its summary), COMMIT (where the tree
 # has no .git).
 set -u -o pipefail
@@ -136,6 +138,15 @@ if wants deform; then
     timeout "${DEFORM_TIMEOUT:-240}" python3 scripts/deform_benchmark.py --device "$DEVICE" --out "$OUT/deform" > "$OUT/deform.log" 2>&1
     deform=$?
     tail -12 "$OUT/deform.log"
+fi
+if wants profile; then
+    mkdir -p "$OUT/profile"
+    for case in ${PROFILE_CASES:-igea_x16:10002 igea_x16:10002:sync igea_x4:10002}; do
+        IFS=: read -r model vertices sync <<< "$case"
+        echo "profile $model $vertices ${sync:-} ..."
+        timeout "${PROFILE_TIMEOUT:-120}" python3 scripts/profile_cage.py --model "$model" --vertices "$vertices" \
+            --device "$DEVICE" ${sync:+--sync} --out "$OUT/profile" 2>&1 | grep -E '^([a-z0-9_]+ \(|stages)' || true
+    done
 fi
 if wants decimate; then
     if [ $have_pymeshlab = 1 ]; then
