@@ -119,3 +119,62 @@ def trace_inward(
     if d > wp.float64(2.0) * clearance:
         p = fallback[i]
     out_targets[i] = p
+
+
+@wp.func
+def _triple(a: wp.vec3d, b: wp.vec3d, c: wp.vec3d) -> wp.float64:
+    return wp.dot(a, wp.cross(b, c))
+
+
+@wp.func
+def _in_box(p: wp.vec3d, low: wp.vec3d, high: wp.vec3d) -> bool:
+    return (p[0] >= low[0] and p[1] >= low[1] and p[2] >= low[2]
+            and p[0] <= high[0] and p[1] <= high[1] and p[2] <= high[2])
+
+
+@wp.kernel
+def tets_hold_no_vertex(
+    model: MeshView,
+    a: wp.array(dtype=wp.vec3d),
+    b: wp.array(dtype=wp.vec3d),
+    c: wp.array(dtype=wp.vec3d),
+    apex: wp.array(dtype=wp.vec3d),
+    out_clear: wp.array(dtype=wp.int32),
+):
+    """1 where no vertex of the model lies strictly inside the tetrahedron ``a[i] b[i] c[i]
+    apex[i]`` (the space a split face's new vertex sweeps on its way to ``apex``), else 0; a flat
+    tetrahedron holds nothing. The model's faces whose boxes meet the tetrahedron's (its BVH) give
+    the vertices to test; each is tested in float64 by its barycentric coordinates (Cramer's rule)."""
+    i = wp.tid()
+    out_clear[i] = 1
+    d = apex[i]
+    e0 = a[i] - d
+    e1 = b[i] - d
+    e2 = c[i] - d
+    det = _triple(e0, e1, e2)
+    if det == wp.float64(0.0):
+        return
+    low = wp.min(wp.min(a[i], b[i]), wp.min(c[i], d))
+    high = wp.max(wp.max(a[i], b[i]), wp.max(c[i], d))
+    pad = model.pad
+    query = wp.mesh_query_aabb(
+        model.id,
+        wp.vec3(float(low[0]) - pad, float(low[1]) - pad, float(low[2]) - pad),
+        wp.vec3(float(high[0]) + pad, float(high[1]) + pad, float(high[2]) + pad),
+    )
+    zero = wp.float64(0.0)
+    one = wp.float64(1.0)
+    face = int(0)
+    while wp.mesh_query_next(query, face):
+        t = model.tris[face]
+        for k in range(3):
+            p = model.points[t[k]]
+            if not _in_box(p, low, high):
+                continue
+            q = p - d
+            w0 = _triple(q, e1, e2) / det
+            w1 = _triple(e0, q, e2) / det
+            w2 = _triple(e0, e1, q) / det
+            if w0 > zero and w1 > zero and w2 > zero and w0 + w1 + w2 < one:
+                out_clear[i] = 0
+                return

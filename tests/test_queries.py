@@ -9,7 +9,8 @@ import warp as wp
 
 from warpcage import transfers
 from warpcage.device import device_cage, device_mesh, moved_cage
-from warpcage.queries import cage_self_hits, faces_hitting, nearest_on, segments_hitting, self_hits
+from warpcage.queries import (cage_self_hits, faces_hitting, nearest_on, segments_hitting, self_hits,
+                              tets_holding_no_vertex)
 
 from synthetic import icosphere
 
@@ -140,3 +141,29 @@ def test_queries_run_on_the_mesh_device_not_the_current_one(device):
         got = cage_self_hits(cage), faces_hitting(model, V, F), nearest_on(model, V, with_sign=False)[0]
     for a, b in zip(expected, got):
         np.testing.assert_array_equal(a, b)
+
+
+def _holds_a_vertex(tet: np.ndarray, V: np.ndarray) -> bool:
+    """Brute force over every vertex: one strictly inside the tetrahedron ``tet`` (4, 3)."""
+    T = (tet[:3] - tet[3]).T
+    if np.linalg.det(T) == 0.0:
+        return False
+    w = np.linalg.solve(T, (V - tet[3]).T).T
+    return bool(np.any(np.all(w > 0.0, axis=1) & (w.sum(axis=1) < 1.0)))
+
+
+def test_tetrahedra_holding_model_vertices_against_brute_force():
+    """Tetrahedra from triangles off a bumpy sphere to apexes in and out of it, some around model
+    vertices and some between them, and a flat one: the BVH query answers as a test of every vertex."""
+    V, F = icosphere(3)
+    rng = np.random.default_rng(7)
+    V = V * (1.0 + 0.05 * rng.standard_normal((len(V), 1)))
+    model = device_mesh(V, F)
+    centres = V[rng.choice(len(V), 60)] * 1.02
+    corners = centres[:, None, :] + 0.15 * rng.standard_normal((60, 3, 3))
+    apex = centres * rng.uniform(0.6, 1.1, (60, 1))
+    apex[0] = corners[0].mean(axis=0)  # flat: holds nothing
+    expected = np.array([not _holds_a_vertex(np.vstack([corners[i], apex[i]]), V) for i in range(60)])
+    assert 10 <= expected.sum() <= 50  # both answers are tested
+    np.testing.assert_array_equal(tets_holding_no_vertex(model, corners, apex), expected)
+    assert len(tets_holding_no_vertex(model, corners[:0], apex[:0])) == 0

@@ -8,6 +8,8 @@ import sys
 
 from warpcage.data import bundled_model
 
+from conftest import TEST_DEVICE
+
 
 def _python(code: str) -> subprocess.CompletedProcess:
     # from a folder of its own: the checkout's warpcage/ (without its kernels/, which install beside
@@ -39,7 +41,7 @@ def test_public_names_load_on_use():
 def test_the_api_is_quiet():
     done = _python("import warpcage\n"
                    f"V, F = warpcage.load_mesh({bundled_model()!r})\n"
-                   "result = warpcage.generate_cage(V, F, vertices=60, device='cpu')\n"
+                   f"result = warpcage.generate_cage(V, F, vertices=60, device={TEST_DEVICE!r})\n"
                    "assert result.report.final_cage")
     assert done.returncode == 0, done.stderr
     assert done.stdout == "" and done.stderr == "", (done.stdout, done.stderr)

@@ -50,8 +50,7 @@ def test_valid_cage_exits_0(capsys, spot_cage):
 
 
 def _hull(model, path, remesh: bool):
-    """The model's convex hull, scaled up about its centroid, made (and remeshed) and written as
-    OBJ by pymeshlab."""
+    """The model's convex hull, scaled up about its centroid, made (and remeshed) by pymeshlab."""
     import pymeshlab
 
     ms = pymeshlab.MeshSet()
@@ -60,7 +59,8 @@ def _hull(model, path, remesh: bool):
     ms.compute_matrix_from_scaling_or_normalization(axisx=1.1, axisy=1.1, axisz=1.1, scalecenter="barycenter")
     if remesh:
         ms.meshing_isotropic_explicit_remeshing(iterations=6, targetlen=pymeshlab.PercentageValue(4.0))
-    ms.save_current_mesh(str(path))
+    hull = ms.current_mesh()
+    save_mesh(path, hull.vertex_matrix(), hull.face_matrix())
 
 
 def test_cage_from_another_tool(capsys, spot_cage, tmp_path):

@@ -27,7 +27,7 @@ import warp as wp
 from .device import DeviceMesh, device_cage
 from .geometry import bbox_diagonal, smallest_angles
 from .kernels.quality import MIN_ANGLE_DEGREES
-from .queries import nearest_face_points, segments_hitting
+from .queries import nearest_face_points, segments_hitting, tets_holding_no_vertex
 from .tighten import ENVELOPE_AIM, furthest_clear_steps, move_together, stars_of
 from .topology import vertex_face_csr
 
@@ -160,7 +160,9 @@ def _split_and_pull(cage, model: DeviceMesh, model_V, picks, face, nearest, aim:
     go = furthest > 0
     start = V2[movable]
     position = start + (targets - start) * (furthest / DEEPEN_STEPS)[:, None]
-    go[go] = _sweeps_nothing(corners[shaped][go], position[go], model_V)
+    # no model vertex may lie in the space the move sweeps: a small part of the model there would be
+    # left outside the cage with no face crossing it
+    go[go] = tets_holding_no_vertex(model, corners[shaped][go], position[go])
     _, trial = move_together(trial, model, movable[go], position[go], csr)
     moved = np.zeros(s, dtype=bool)
     moved[np.flatnonzero(shaped)] = np.any(trial.V[new[shaped]] != points[shaped], axis=1)
@@ -178,35 +180,6 @@ def _barycentric(corners: np.ndarray, points: np.ndarray) -> np.ndarray:
     v = (d11 * d20 - d01 * d21) / det
     w = (d00 * d21 - d01 * d20) / det
     return np.stack([1.0 - v - w, v, w], axis=1)
-
-
-def _sweeps_nothing(corners: np.ndarray, apex: np.ndarray, model_V: np.ndarray) -> np.ndarray:
-    """``(s,)`` bool: whether no model vertex lies in the tetrahedron of each split face
-    ``corners`` (s, 3, 3) and its new vertex's place ``apex`` (s, 3), the space the move sweeps
-    (a small part of the model there would be left outside the cage with no face crossing it)."""
-    clear = np.ones(len(apex), dtype=bool)
-    if len(apex) == 0:
-        return clear
-    low = np.minimum(corners.min(axis=1), apex).min(axis=0)
-    high = np.maximum(corners.max(axis=1), apex).max(axis=0)
-    model_V = model_V[np.all((model_V >= low) & (model_V <= high), axis=1)]
-    model_V = model_V[np.argsort(model_V[:, 0], kind="stable")]  # each tetrahedron looks in its slab of x
-    xs = model_V[:, 0]
-    for i in range(len(apex)):
-        tet = np.vstack([corners[i], apex[i][None]])
-        low, high = tet.min(axis=0), tet.max(axis=0)
-        slab = model_V[np.searchsorted(xs, low[0], "left"):np.searchsorted(xs, high[0], "right")]
-        near = slab[np.all((slab >= low) & (slab <= high), axis=1)]
-        if len(near) == 0:
-            continue
-        T = (tet[:3] - tet[3]).T
-        try:
-            weights = np.linalg.solve(T, (near - tet[3]).T).T
-        except np.linalg.LinAlgError:
-            continue
-        inside = np.all(weights > 0.0, axis=1) & (weights.sum(axis=1) < 1.0)
-        clear[i] = not inside.any()
-    return clear
 
 
 def _take_back(V: np.ndarray, F: np.ndarray, split: np.ndarray, thirds: np.ndarray, moved: np.ndarray,

@@ -36,7 +36,7 @@ from .kernels.envelope import (component_boxes, component_roots, faces_in_compon
                                first_corners, unsigned_distance)
 from .kernels.winding import winding_numbers
 from .launch import launch_rows
-from .geometry import bbox_diagonal, total_area
+from .geometry import total_area
 from .mesh import is_closed
 from .queries import component_labels, connected_components, exact_winding, nearest_on
 from .transfers import download, upload
@@ -263,7 +263,8 @@ def outer_sheets_on_device(points: wp.array, tris: wp.array,
     return points, tris, int(k - keep.sum())
 
 
-def envelope(model: DeviceMesh, model_V: np.ndarray, model_F: np.ndarray, target_vertices: int, widen: float = 1.0):
+def envelope(model: DeviceMesh, model_V: np.ndarray, model_F: np.ndarray, target_vertices: int, widen: float = 1.0,
+             area: float | None = None):
     """A closed, outward, manifold shell around the model, at a clearance set by the cage size.
 
     Parameters
@@ -274,6 +275,7 @@ def envelope(model: DeviceMesh, model_V: np.ndarray, model_F: np.ndarray, target
     target_vertices : int, size of the cage that will be made from the envelope
     widen : float, clearance as a multiple of the usual one (a wider shell closes the small
         tunnels and gaps of raw scans and thin CAD plates, which a small cage cannot follow)
+    area : float, optional; the model's area where known (the clean-up measures it), else summed here
 
     Returns
     -------
@@ -284,8 +286,8 @@ def envelope(model: DeviceMesh, model_V: np.ndarray, model_F: np.ndarray, target
         each way); the start checks the decimated shell for manifold vertices too
     """
     low, high = model_V.min(axis=0), model_V.max(axis=0)
-    diag = bbox_diagonal(model_V)
-    area = total_area(model_V, model_F)
+    diag = float(np.linalg.norm(high - low))
+    area = total_area(model_V, model_F) if area is None else float(area)
     # a flat sheet is enclosed by a shell of twice its area; a solid by about its own
     scale = envelope_scale(max(area, 1e-12 * diag * diag), high - low, target_vertices, widen)
     margin = scale.clearance + 2.0 * scale.cell

@@ -206,7 +206,8 @@ def generate_cage(
             facts = model_facts(m.V, m.F, closed=m.cleanup.closed, volume=m.cleanup.volume)
             m.report.input["components"] = facts.components
             wp.synchronize_device(o.device)  # CUDA builds the BVH asynchronously: charge it to this stage
-        run = Run(m.V, m.F, model, facts, m.given, o, watch, progress or (lambda message: None), clearance=m.clearance)
+        run = Run(m.V, m.F, model, facts, m.given, o, watch, progress or (lambda message: None), clearance=m.clearance,
+                  area=m.cleanup.area)
         planned = _plan(run, m.cleanup)
         m.report.plan = planned.as_dict()
         kept = _try_starts(run, planned.starts if o.fallback else planned.starts[:1], m.report)
@@ -300,6 +301,7 @@ class Run:
     say: object
     shells: dict = field(default_factory=dict)  # the envelope's shells, kept for its later tries
     clearance: float | None = None  # the clearance asked for, in the unit frame
+    area: float | None = None  # the model's area, in the unit frame (the clean-up measures it)
 
     def __post_init__(self):
         o = self.options
@@ -599,7 +601,7 @@ def _start(run: Run, attempt: Attempt) -> tuple[np.ndarray, np.ndarray, StartRec
     elif start == "envelope":
         say("building the envelope of the model" + (f" (try {attempt.tries + 1})" if attempt.tries else ""))
         V, F, record = envelope_start(run.model, run.model_V, run.model_F, vertices, faces, attempt.tries,
-                                      run.shells, decimator=o.decimator)
+                                      run.shells, decimator=o.decimator, area=run.area)
     else:
         say("shrink-wrapping the convex hull")
         limit = HULL_SECONDS if o.time_limit is None else max(o.time_limit - run.watch.total(), 0.0)

@@ -17,9 +17,10 @@ import warp as wp
 from .device import DeviceMesh, all_indices, device_mesh, int_array, vec3d_array, vec3i_array
 from .kernels.components import hook_faces, jump_pointers
 from .kernels.intersect import faces_vs_mesh, segments_vs_mesh
+from .kernels.tighten import tets_hold_no_vertex
 from .kernels.winding import nearest_points, winding_numbers
 from .launch import MIN_COSTLY_ROWS_PER_CHUNK, launch_rows
-from .transfers import download, empty_together, upload
+from .transfers import download, empty_together, upload, upload_together
 
 
 def faces_hitting(target: DeviceMesh, V, F, which=None, skip_shared: bool = False,
@@ -54,6 +55,21 @@ def segments_hitting(target: DeviceMesh, V, segments: np.ndarray) -> np.ndarray:
               inputs=[target.view, vec3d_array(V, device), upload(segments, wp.vec2i, device)],
               outputs=[out], device=device)
     return download(out).astype(np.int64)
+
+
+def tets_holding_no_vertex(target: DeviceMesh, corners: np.ndarray, apex: np.ndarray) -> np.ndarray:
+    """``(s,)`` bool: whether no vertex of ``target`` lies strictly inside the tetrahedron of each
+    triangle ``corners`` (s, 3, 3) and the point ``apex`` (s, 3); a flat one holds none. Its faces'
+    BVH finds the vertices to test, so the cost follows the tetrahedra, not the model's size."""
+    if len(apex) == 0:
+        return np.ones(0, dtype=bool)
+    device = target.device
+    corners = np.asarray(corners, dtype=np.float64)
+    out = wp.empty(len(apex), dtype=wp.int32, device=device)
+    a, b, c, d = upload_together([(x, wp.vec3d) for x in (corners[:, 0], corners[:, 1], corners[:, 2], apex)], device)
+    launch_rows(tets_hold_no_vertex, len(apex), [target.view, a, b, c, d], [out],
+                rows=("a", "b", "c", "apex", "out_clear"), device=device, min_rows=MIN_COSTLY_ROWS_PER_CHUNK)
+    return download(out) > 0
 
 
 def nearest_on(target: DeviceMesh, points, with_sign: bool | str, normals: bool = True):

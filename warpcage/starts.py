@@ -206,21 +206,21 @@ def paper_start(model_V, model_F, vertices, faces, decimator: str = "pymeshlab")
 ENVELOPE_TRIES = ((1.0, None), (1.0, True), (2.0, None))  # (clearance factor, decimate for shape) per try
 
 
-def envelope_start(model, model_V, model_F, vertices, faces, attempt: int = 0,
-                   shells: dict | None = None, decimator: str = "pymeshlab") -> tuple[np.ndarray, np.ndarray, dict]:
+def envelope_start(model, model_V, model_F, vertices, faces, attempt: int = 0, shells: dict | None = None,
+                   decimator: str = "pymeshlab", area: float | None = None) -> tuple[np.ndarray, np.ndarray, dict]:
     """The envelope of the model, decimated to the target, as the ``attempt``-th try of
     ``ENVELOPE_TRIES`` has it: the usual shell, decimated for fidelity (or for shape, where that
     crosses itself less or leaves fewer slivers), its slivers repaired; the same shell decimated
     for shape; a shell at twice the clearance. ``shells`` (a dict kept by the caller for one run)
     keeps each shell and its pre-reduction for the tries after, which use the same clearance.
     ``decimator`` is the quadric edge collapse (:func:`warpcage.decimate.decimate`), named in
-    ``record["decimator"]``. Returns ``(V, F, record)``."""
+    ``record["decimator"]``; ``area`` the model's area where known. Returns ``(V, F, record)``."""
     widen, for_shape = ENVELOPE_TRIES[min(attempt, len(ENVELOPE_TRIES) - 1)]
     size = cage_size(vertices, faces)
     shells = {} if shells is None else shells
     if widen not in shells:
         tic = time.perf_counter()
-        shell_V, shell_F, shell = envelope(model, model_V, model_F, size, widen)
+        shell_V, shell_F, shell = envelope(model, model_V, model_F, size, widen, area=area)
         shell["seconds"] = time.perf_counter() - tic
         target = target_faces(shell_F, vertices, faces) if shell["closed"] else None
         pre = {}
