@@ -8,7 +8,7 @@ function that launched it, at the cost of the overlap.
 
     python scripts/profile_cage.py --model igea_x16 --vertices 10002 --device cuda:0 [--sync] [--out DIR]
 
-Writes ``DIR/profile-MODEL-VERTICES[-sync].txt`` (the report's stages, then pstats by cumulative and
+Writes ``DIR/profile-MODEL-VERTICES[-sync][-DECIMATOR].txt`` (the report's stages, then pstats by cumulative and
 by own time), and prints it.
 """
 
@@ -69,6 +69,9 @@ def main() -> None:
           f" sync {args.sync}: {seconds:.2f} s under the profiler, valid {result.valid}, {len(result.F)} faces",
           file=text)
     print(f"stages (s): {stages}", file=text)
+    start = report.initial_cage
+    print(f"start: {report.strategy}, decimator {start.get('decimator')}, {start.get('faces')} faces; attempts "
+          f"{[a.get('strategy') for a in report.attempts]}", file=text)
     for order in ("cumulative", "tottime"):
         print(f"\n== by {order}", file=text)
         pstats.Stats(profiler, stream=text).sort_stats(order).print_stats(args.lines)
@@ -76,7 +79,9 @@ def main() -> None:
     if args.out:
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
-        (out / f"profile-{args.model}-{args.vertices}{'-sync' if args.sync else ''}.txt").write_text(text.getvalue())
+        name = f"profile-{args.model}-{args.vertices}{'-sync' if args.sync else ''}"
+        name += "" if args.decimator == "auto" else f"-{args.decimator}"
+        (out / f"{name}.txt").write_text(text.getvalue())
 
 
 if __name__ == "__main__":

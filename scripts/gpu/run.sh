@@ -9,7 +9,7 @@
 #          (cleaned there), then the clean-up alone per model, device against host (the JSON's cleanup rows;
 #          written after the cases' rows, so a run cut by LARGE_TIMEOUT keeps those). INPUT=numpy: numpy input.
 #   deform: scripts/deform_benchmark.py on $DEVICE: MVC and Green binding of 100k and 1M points to a cage of igea.
-#   profile (not part of all): scripts/profile_cage.py on $DEVICE for each PROFILE_CASES entry (model:vertices[:sync]).
+#   profile (not part of all): scripts/profile_cage.py on $DEVICE for each PROFILE_CASES entry (model:vertices[:sync[:decimator]]).
 #   decimate (not part of all): scripts/decimate_benchmark.py on $DEVICE, if pymeshlab imports: pymeshlab's
 #          decimation against the Warp decimator, alone and in generate_cage end to end.
 # It runs the commit that stage.sh packed (gpu-b/source.tar.gz), unpacked in $HOME, not the copied tree.
@@ -142,10 +142,10 @@ fi
 if wants profile; then
     mkdir -p "$OUT/profile"
     for case in ${PROFILE_CASES:-igea_x16:10002 igea_x16:10002:sync igea_x4:10002}; do
-        IFS=: read -r model vertices sync <<< "$case"
-        echo "profile $model $vertices ${sync:-} ..."
+        IFS=: read -r model vertices sync decimator <<< "$case"
+        echo "profile $model $vertices ${sync:-} ${decimator:-auto} ..."
         timeout "${PROFILE_TIMEOUT:-120}" python3 scripts/profile_cage.py --model "$model" --vertices "$vertices" \
-            --device "$DEVICE" ${sync:+--sync} --out "$OUT/profile" 2>&1 | grep -E '^([a-z0-9_]+ \(|stages)' || true
+            --device "$DEVICE" ${sync:+--sync} --decimator "${decimator:-auto}" --out "$OUT/profile" 2>&1 | grep -E '^([a-z0-9_]+ \(|stages|start:)' || true
     done
 fi
 if wants decimate; then
