@@ -33,25 +33,32 @@ FREEZE_GROWTH = 0.5  # ... while they are fewer faces than this part of its goal
 DECIMATORS = ("pymeshlab", "warp")  # the quadric edge collapses decimate() can run ...
 DECIMATOR_NAMES = ("auto", *DECIMATORS)  # ... and the values of the ``decimator`` option
 # ``decimator="auto"`` (the default): the Warp decimator on a CUDA device for a collapse of at least AUTO_WARP_FACES
-# faces, else pymeshlab. On an H100 the Warp one takes the envelope's shells of a 1.1M- and a 4.3M-face model
-# (pre-reduced to 80k-160k faces) to 10000 and 20000 vertices in 0.6-0.8 s against pymeshlab's 0.8-3.2 s, cages as
-# tight (docs/benchmarks/gpu/large-7b3294d-h100.md); smaller collapses are unmeasured on a GPU and cost little either
-# way. On the CPU it takes 3.2 times pymeshlab's time at 1.04 times its Hausdorff distance
+# faces, else pymeshlab. On an H100 the Warp one takes a bumpy 81920-face sphere to 40000 and 20000 faces in 0.18 and
+# 0.21 s against pymeshlab's 0.45 and 0.60 s, the envelope's 40000-face shell of a 1.1M-face model to 20000 in
+# 0.34 s of decimation against 0.53 s, and the shells of a 4.3M-face model (pre-reduced to 80k-160k faces) in 0.6 s
+# against 0.8-2.7 s, cages as tight (docs/benchmarks/gpu/); smaller collapses are unmeasured on a GPU and cost little
+# either way. On the CPU it takes 3.2 times pymeshlab's time at 1.04 times its Hausdorff distance
 # (docs/benchmarks/decimate/cpu.md).
-AUTO_WARP_FACES = 50_000
+AUTO_WARP_FACES = 30_000
 TARGET_SLACK = 0.02  # a warp decimation that stops further than this above the target is finished by pymeshlab
 
 
-def euler_characteristic(F: np.ndarray) -> int:
-    """V - E + F over the vertices that faces reference."""
-    return len(np.unique(F)) - len(unique_edges(F)) + len(F)
+def euler_characteristic(F: np.ndarray, closed: bool = False) -> int:
+    """V - E + F over the vertices that faces reference; ``closed`` (every edge in two faces, as
+    the caller knows) counts the edges as ``3F / 2`` instead of finding them."""
+    F = np.asarray(F)
+    referenced = int(np.count_nonzero(np.bincount(F.reshape(-1)))) if F.size else 0
+    edges = 3 * len(F) // 2 if closed else len(unique_edges(F))
+    return referenced - edges + len(F)
 
 
-def target_faces(F: np.ndarray, vertices: int | None = None, faces: int | None = None) -> int:
+def target_faces(F: np.ndarray, vertices: int | None = None, faces: int | None = None,
+                 chi: int | None = None) -> int:
     """Face count to decimate to, from a vertex or a face target.
 
     On a closed mesh ``F = 2 (V - chi)``, so a vertex target maps to faces through the Euler
-    characteristic ``chi`` of the input (which decimation with topology preservation keeps).
+    characteristic ``chi`` of the input (which decimation with topology preservation keeps; given,
+    where the caller has it, or counted here).
     """
     if (vertices is None) == (faces is None):
         raise InputError("give exactly one cage size: vertices or faces")
@@ -61,7 +68,7 @@ def target_faces(F: np.ndarray, vertices: int | None = None, faces: int | None =
         return int(faces)
     if int(vertices) < 4:
         raise InputError(f"a cage needs at least 4 vertices; asked for {vertices}")
-    return max(4, 2 * (int(vertices) - euler_characteristic(F)))
+    return max(4, 2 * (int(vertices) - (euler_characteristic(F) if chi is None else int(chi))))
 
 
 def decimator_for(name: str, device, faces: int) -> str:

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .decimate import decimate, prereduced, target_faces
+from .decimate import decimate, euler_characteristic, prereduced, target_faces
 from .device import DeviceMesh
 from .envelope import cage_edge_length, envelope
 from .geometry import smallest_angles
@@ -206,6 +206,21 @@ def paper_start(model_V, model_F, vertices, faces, decimator: str = "pymeshlab")
 ENVELOPE_TRIES = ((1.0, None), (1.0, True), (2.0, None))  # (clearance factor, decimate for shape) per try
 
 
+@dataclass
+class Shell:
+    """An envelope's shell as the start keeps it for the tries at its clearance: the shell ``(V, F)``
+    and its ``record``, the face ``target`` its first try decimated to (None: not closed), its
+    Euler characteristic ``chi``, and its pre-reduction ``reduced`` with that one's record ``pre``."""
+
+    V: np.ndarray
+    F: np.ndarray
+    record: dict
+    target: int | None
+    chi: int | None
+    reduced: tuple
+    pre: dict
+
+
 def envelope_start(model, model_V, model_F, vertices, faces, attempt: int = 0, shells: dict | None = None,
                    decimator: str = "pymeshlab", area: float | None = None) -> tuple[np.ndarray, np.ndarray, dict]:
     """The envelope of the model, decimated to the target, as the ``attempt``-th try of
@@ -220,41 +235,42 @@ def envelope_start(model, model_V, model_F, vertices, faces, attempt: int = 0, s
     shells = {} if shells is None else shells
     if widen not in shells:
         tic = time.perf_counter()
-        shell_V, shell_F, shell = envelope(model, model_V, model_F, size, widen, area=area)
-        shell["seconds"] = time.perf_counter() - tic
-        target = target_faces(shell_F, vertices, faces) if shell["closed"] else None
+        shell_V, shell_F, made = envelope(model, model_V, model_F, size, widen, area=area)
+        made["seconds"] = time.perf_counter() - tic
+        chi = euler_characteristic(shell_F, closed=True) if made["closed"] else None
+        first = target_faces(shell_F, vertices, faces, chi=chi) if made["closed"] else None
         pre = {}
-        reduced = prereduced(shell_V, shell_F, target, record=pre) if shell["closed"] else (shell_V, shell_F)
-        shells[widen] = [shell_V, shell_F, shell, target, reduced, pre]
+        reduced = prereduced(shell_V, shell_F, first, record=pre) if made["closed"] else (shell_V, shell_F)
+        shells[widen] = Shell(shell_V, shell_F, made, first, chi, reduced, pre)
+        record = {"envelope": made}
     else:  # made by an earlier try: no time spent on it now
-        shell = {**shells[widen][2], "seconds": 0.0, "made_by_an_earlier_try": True}
-    shell_V, shell_F, _, first_target, _, _ = shells[widen]
-    # a later try may ask for fewer faces (a resized start): the pre-reduction, to a multiple of the first target, holds
-    target = first_target if first_target is None else min(first_target, target_faces(shell_F, vertices, faces))
-    record = {"source": "quadric edge collapse of the envelope", "envelope": shell,
-              "clearance": shell["clearance"]}
-    if not shell["closed"]:
+        record = {"envelope": {**shells[widen].record, "seconds": 0.0, "made_by_an_earlier_try": True}}
+    shell = shells[widen]
+    record.update(source="quadric edge collapse of the envelope", clearance=shell.record["clearance"])
+    if shell.target is None:  # not closed
         record["usable"] = False
-        return shell_V, shell_F, record
+        return shell.V, shell.F, record
+    # a later try may ask for fewer faces (a resized start): the pre-reduction, to a multiple of the first target, holds
+    target = min(shell.target, target_faces(shell.F, vertices, faces, chi=shell.chi))
     record["target_faces"] = target
     if for_shape is None:
-        V, F, record["decimated_for_shape"] = _least_flawed(shells[widen], target, decimator, record)
+        V, F, record["decimated_for_shape"] = _least_flawed(shell, target, decimator, record)
     else:
-        V, F = decimate(*shells[widen][4], target, shapely=True, decimator=decimator, record=record)
+        V, F = decimate(*shell.reduced, target, shapely=True, decimator=decimator, record=record)
         record["decimated_for_shape"] = True
     record["usable"] = is_closed_manifold(F, len(V))
     return V, F, record
 
 
-def _least_flawed(kept: list, target: int, decimator: str, record: dict) -> tuple[np.ndarray, np.ndarray, bool]:
-    """The shell of ``kept`` (an entry of ``envelope_start``'s ``shells``) decimated for fidelity;
-    for shape where that has fewer flaws (thin CAD plates and thin shells); from the pre-reduction
+def _least_flawed(shell: Shell, target: int, decimator: str, record: dict) -> tuple[np.ndarray, np.ndarray, bool]:
+    """The ``shell`` decimated for fidelity; for shape where that has fewer flaws (thin CAD plates
+    and thin shells); from the pre-reduction
     by halvings where the one redone around its pinches leaves faces crossing others (pymeshlab's
     collapse of the kept faces in a narrow gap can fold the gap's two sides into each other), and
     then the later tries at this clearance start from that one too. Returns ``(V, F, for_shape)``;
     ``record["decimator"]`` names the collapse of the one returned (``decimator``, where it could;
     None where the shell was not above the target)."""
-    shell_V, shell_F, _, _, reduced, pre = kept
+    reduced = shell.reduced
     made = {}
     flaws, V, F = _flaws(*decimate(*reduced, target, decimator=decimator, record=made))
     for_shape, used = False, made.get("decimator")
@@ -263,12 +279,12 @@ def _least_flawed(kept: list, target: int, decimator: str, record: dict) -> tupl
                                                             record=made))
         if shaped_flaws < flaws and is_closed_manifold(shaped_F, len(shaped_V)):
             flaws, V, F, for_shape, used = shaped_flaws, shaped_V, shaped_F, True, made.get("decimator")
-    if flaws[0] and pre.get("kept_faces"):
-        plain = prereduced(shell_V, shell_F, target, around_pinches=False)
+    if flaws[0] and shell.pre.get("kept_faces"):
+        plain = prereduced(shell.V, shell.F, target, around_pinches=False)
         plain_flaws, plain_V, plain_F = _flaws(*decimate(*plain, target, decimator=decimator, record=made))
         if plain_flaws < flaws and is_closed_manifold(plain_F, len(plain_V)):
             V, F, for_shape, used = plain_V, plain_F, False, made.get("decimator")
-            kept[4] = plain
+            shell.reduced = plain
     record["decimator"] = used
     return V, F, for_shape
 
