@@ -25,7 +25,7 @@ import warp as wp
 
 from .kernels.arrays import bounds, index_range, to_float32, to_float64
 from .kernels.meshes import MeshView
-from .locks import native_libraries_first
+from .locks import cuda_device_lock, native_libraries_first
 from .mesh import InputError, numeric_array
 from .geometry import face_normals
 from .topology import HalfEdges
@@ -264,16 +264,23 @@ def kernels_compiled(device) -> bool | None:
 def use_device(device):
     """``with use_device("cuda:0"):`` makes ``device`` Warp's current device, as ``wp.ScopedDevice``
     does, but safely from several threads at once (:class:`_Lease`), with every kernel module loaded
-    on it (:func:`load_kernels`); the entry points use it."""
+    on it (:func:`load_kernels`); the entry points use it. On a CUDA device it holds the device's
+    lock (:func:`warpcage.locks.cuda_device_lock`): calls from several threads take turns there."""
     device = wp.get_device(device)
     load_kernels(device)
+    if not device.is_cuda:
+        with _leased(device):
+            yield device
+        return
+    with cuda_device_lock(device.alias), _leased(device), device.context_guard:  # the context: per thread in CUDA
+        yield device
+
+
+@contextmanager
+def _leased(device):
     previous = _lease.enter(device)
     try:
-        if device.is_cuda:  # the device's context current on this thread (per thread in CUDA)
-            with device.context_guard:
-                yield device
-        else:
-            yield device
+        yield
     finally:
         _lease.leave(previous)
 

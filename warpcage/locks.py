@@ -8,6 +8,12 @@ to run concurrently except what is locked here, for the reason given:
   two threads inside its filters crash the process (seen in quadric edge collapse). Every
   ``pymeshlab.MeshSet`` of the package (decimation, the hull, the audit) is made and used under it.
 - :data:`FAST_SIMPLIFICATION`: fast-simplification's collapse keeps its mesh in global C++ vectors.
+- :func:`cuda_device_lock`, one per CUDA device, held by :func:`warpcage.device.use_device` for a
+  whole call on that device: Warp's radix sort (every BVH build, every sort on the device) keeps its
+  temporary buffer in a process-wide table keyed by stream, without a lock, and every thread uses
+  the device's one stream; two threads sorting at once free each other's buffer (an illegal memory
+  access, seen with two threads' first ``generate_cage`` on an H100). Calls on one GPU from several
+  threads therefore take turns; on the CPU they run at once.
 
 One hazard is not a lock: where pymeshlab's libraries and Warp's are loaded on a thread that then
 ends, the heap is found corrupt afterwards (``malloc_consolidate(): unaligned fastbin chunk``,
@@ -32,6 +38,15 @@ import threading
 
 PYMESHLAB = threading.RLock()  # re-entrant: the hull's remeshing calls the convex hull under it
 FAST_SIMPLIFICATION = threading.Lock()
+_CUDA_DEVICES: dict[str, threading.RLock] = {}
+_CUDA_DEVICES_GUARD = threading.Lock()
+
+
+def cuda_device_lock(name: str) -> threading.RLock:
+    """The lock of the CUDA device ``name`` (``"cuda:0"``; see above), re-entrant: a call may
+    make another inside it."""
+    with _CUDA_DEVICES_GUARD:
+        return _CUDA_DEVICES.setdefault(name, threading.RLock())
 
 _loaded = threading.Event()
 _loading = threading.Lock()

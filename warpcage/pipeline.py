@@ -16,7 +16,7 @@ import warp as wp
 from .deadline import out_of_time_status, spent, time_stop, unverified
 from .device import as_numpy_F, as_numpy_V, device_mesh, use_device, vec3d_array, vec3i_array
 from .flips import remove_slivers
-from .geometry import bbox_diagonal, smallest_angles, unit_frame
+from .geometry import bbox_diagonal, smallest_angles, total_area, unit_frame
 from .kernels.quality import MIN_ANGLE_DEGREES
 from .device_cleanup import clean_device_mesh, device_arrays, to_unit_frame
 from .mesh import InputError, check_arrays, clean_mesh, closed_cage, mesh_arrays
@@ -260,11 +260,14 @@ def _load(V, F, given_options: dict) -> Loaded:
                          f"({MAX_CLEARANCE * scale:.6g} for this model); got {o.clearance}")
     if points is not None:  # cleaned on the device: its unit-frame copy made there, bit for bit the same
         points = to_unit_frame(points, centre, scale)
+    unit_V = (model_V - centre) / scale
     cleanup.volume, cleanup.area = cleanup.volume / scale ** 3, cleanup.area / scale ** 2
+    if not np.isfinite(cleanup.area):  # squared lengths overflow in the model's frame above about 1e77
+        cleanup.area = total_area(unit_V, model_F)
     if given is not None:
         given = ((given[0] - centre) / scale, given[1])
     clearance = None if o.clearance is None else o.clearance.fraction(scale)
-    return Loaded(o, report, (model_V - centre) / scale, model_F, points, tris, cleanup, given, model_V, centre,
+    return Loaded(o, report, unit_V, model_F, points, tris, cleanup, given, model_V, centre,
                   scale, isinstance(V, wp.array), clearance)
 
 
