@@ -82,3 +82,38 @@ def nearest_points(
         out_normal[i] = wp.vec3d(wp.float64(0.0), wp.float64(0.0), wp.float64(0.0))
         out_face[i] = -1
 
+
+
+@wp.func
+def nearest_distance(mesh: MeshView, p64: wp.vec3d) -> wp.float64:
+    """Distance from ``p64`` to its closest point on ``mesh``, as :func:`nearest_points` finds that
+    point; 0 where nothing is found (an empty mesh)."""
+    p = wp.vec3(float(p64[0]), float(p64[1]), float(p64[2]))
+    query = wp.mesh_query_point_no_sign(mesh.id, p, 1.0e30)
+    if not query.result:
+        return wp.float64(0.0)
+    q = wp.mesh_eval_position(mesh.id, query.face, query.u, query.v)
+    return wp.length(p64 - wp.vec3d(wp.float64(q[0]), wp.float64(q[1]), wp.float64(q[2])))
+
+
+@wp.kernel
+def nearest_distances(mesh: MeshView, points: wp.array(dtype=wp.vec3d), out_distance: wp.array(dtype=wp.float64)):
+    """:func:`nearest_distance` of each point."""
+    i = wp.tid()
+    out_distance[i] = nearest_distance(mesh, points[i])
+
+
+@wp.kernel
+def beyond_distance(
+    mesh: MeshView,
+    points: wp.array(dtype=wp.vec3d),
+    distance: wp.float64,
+    out_beyond: wp.array(dtype=wp.int32),
+):
+    """1 where :func:`nearest_distance` of the point is more than ``distance``, else 0: one flag a
+    point to download where few are far."""
+    i = wp.tid()
+    beyond = int(0)
+    if nearest_distance(mesh, points[i]) > distance:
+        beyond = 1
+    out_beyond[i] = beyond

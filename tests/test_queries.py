@@ -9,8 +9,8 @@ import warp as wp
 
 from warpcage import transfers
 from warpcage.device import device_cage, device_mesh, moved_cage
-from warpcage.queries import (cage_self_hits, faces_hitting, nearest_on, segments_hitting, self_hits,
-                              tets_holding_no_vertex)
+from warpcage.queries import (cage_self_hits, distances_to, faces_hitting, nearest_face_points, nearest_on,
+                              points_beyond, segments_hitting, self_hits, tets_holding_no_vertex)
 
 from synthetic import icosphere
 
@@ -167,3 +167,19 @@ def test_tetrahedra_holding_model_vertices_against_brute_force():
     assert 10 <= expected.sum() <= 50  # both answers are tested
     np.testing.assert_array_equal(tets_holding_no_vertex(model, corners, apex), expected)
     assert len(tets_holding_no_vertex(model, corners[:0], apex[:0])) == 0
+
+
+def test_points_beyond_a_distance_as_their_nearest_points_say():
+    """The distances of points to a mesh, and the flags of those far from it, are those its nearest
+    points give, on either side of it."""
+    V, F = icosphere(2)
+    mesh = device_mesh(V, F)
+    rng = np.random.default_rng(3)
+    points = rng.normal(size=(500, 3)) * rng.uniform(0.2, 2.0, (500, 1))
+    _, nearest = nearest_face_points(mesh, points)
+    distance = np.linalg.norm(points - nearest, axis=1)
+    expected = distance > 0.3
+    assert 100 < expected.sum() < 400
+    np.testing.assert_array_equal(points_beyond(mesh, points, 0.3), expected)
+    np.testing.assert_allclose(distances_to(mesh, points), distance, rtol=1e-12, atol=1e-15)
+    assert len(points_beyond(mesh, points[:0], 0.3)) == 0

@@ -27,7 +27,7 @@ import warp as wp
 from .device import DeviceMesh, device_cage
 from .geometry import bbox_diagonal, smallest_angles
 from .kernels.quality import MIN_ANGLE_DEGREES
-from .queries import nearest_face_points, segments_hitting, tets_holding_no_vertex
+from .queries import nearest_face_points, points_beyond, segments_hitting, tets_holding_no_vertex
 from .tighten import ENVELOPE_AIM, furthest_clear_steps, move_together, stars_of
 from .topology import vertex_face_csr
 
@@ -66,13 +66,13 @@ def deepen_envelope(V, F, model: DeviceMesh, model_V: np.ndarray, distance: floa
     model_V = np.asarray(model_V, dtype=np.float64)
     aim = ENVELOPE_AIM * float(distance)
     record = {"far": [], "splits": [], "kept": 0, "faces_before": int(len(cF))}
-    far = np.arange(len(model_V))
-    face = np.zeros(len(model_V), dtype=np.int64)
-    nearest = model_V.copy()
-    for round_ in range(rounds):
-        # a split only takes space from inside the cage, so no model point comes further from it:
-        # after the first round only the points that were far are measured again
-        face[far], nearest[far] = nearest_face_points(cage, model.points if round_ == 0 else model_V[far])
+    # a split only takes space from inside the cage, so no model point comes further from it: only the
+    # points far from it at first are measured after (face and nearest are read at those alone)
+    far = np.flatnonzero(points_beyond(cage, model.points, DEEPEN_FAR * distance))
+    face = np.empty(len(model_V), dtype=np.int64)
+    nearest = np.empty_like(model_V)
+    for _ in range(rounds):
+        face[far], nearest[far] = nearest_face_points(cage, model_V[far])
         far = far[np.linalg.norm(model_V[far] - nearest[far], axis=1) > DEEPEN_FAR * distance]
         far = far[_way_out_clear(model, model_V[far], nearest[far], aim)]
         record["far"].append(int(len(far)))

@@ -123,4 +123,5 @@ def unit_frame(V: np.ndarray, size: float = 1.0) -> tuple[np.ndarray, float]:
     centre : (3,) float array
     scale : float
     """
-    return V.min(axis=0), bbox_diagonal(V) / size
+    low = V.min(axis=0)
+    return low, float(np.linalg.norm(V.max(axis=0) - low)) / size  # bbox_diagonal(V), with one pass fewer

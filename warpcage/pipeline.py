@@ -16,7 +16,7 @@ import warp as wp
 from .deadline import out_of_time_status, spent, time_stop, unverified
 from .device import as_numpy_F, as_numpy_V, device_mesh, use_device, vec3d_array, vec3i_array
 from .flips import remove_slivers
-from .geometry import bbox_diagonal, smallest_angles, total_area, unit_frame
+from .geometry import smallest_angles, total_area, unit_frame
 from .kernels.quality import MIN_ANGLE_DEGREES
 from .device_cleanup import clean_device_mesh, device_arrays, to_unit_frame
 from .mesh import InputError, check_arrays, clean_mesh, closed_cage, mesh_arrays
@@ -252,9 +252,8 @@ def _load(V, F, given_options: dict) -> Loaded:
     points, tris, model_V, model_F, cleanup = _clean(V, F, o.device)
     given = None if o.initial_cage is None else closed_cage(as_numpy_V(o.initial_cage[0]),
                                                              as_numpy_F(o.initial_cage[1]))
-    report.input = {"vertices": len(model_V), "faces": len(model_F), "bbox_diagonal": bbox_diagonal(model_V),
-                    **cleanup.as_dict()}
-    centre, scale = unit_frame(model_V)
+    centre, scale = unit_frame(model_V)  # scale: the bounding box's diagonal
+    report.input = {"vertices": len(model_V), "faces": len(model_F), "bbox_diagonal": scale, **cleanup.as_dict()}
     if o.clearance is not None and not o.clearance.percent and o.clearance.value > MAX_CLEARANCE * scale:
         raise InputError(f"clearance must be at most {100 * MAX_CLEARANCE:g}% of the bounding-box diagonal "
                          f"({MAX_CLEARANCE * scale:.6g} for this model); got {o.clearance}")
@@ -308,7 +307,7 @@ class Run:
 
     def __post_init__(self):
         o = self.options
-        self.diag = bbox_diagonal(self.model_V)
+        self.diag = self.facts.diagonal
         self.resolve = ResolveOptions(max_steps=o.max_steps, max_iterations=o.max_iterations, max_growth=o.max_growth)
 
     @property

@@ -18,7 +18,7 @@ from .device import DeviceMesh, all_indices, device_mesh, int_array, vec3d_array
 from .kernels.components import hook_faces, jump_pointers
 from .kernels.intersect import faces_vs_mesh, segments_vs_mesh
 from .kernels.tighten import tets_hold_no_vertex
-from .kernels.winding import nearest_points, winding_numbers
+from .kernels.winding import beyond_distance, nearest_distances, nearest_points, winding_numbers
 from .launch import MIN_COSTLY_ROWS_PER_CHUNK, launch_rows
 from .transfers import download, empty_together, upload, upload_together
 
@@ -97,6 +97,31 @@ def nearest_face_points(target: DeviceMesh, points) -> tuple[np.ndarray, np.ndar
         return np.zeros(0, dtype=np.int64), np.zeros((0, 3))
     _, (nearest, _), _, face = _nearest(target, points, 0)
     return download(face).astype(np.int64), download(nearest).reshape(-1, 3)
+
+
+def points_beyond(target: DeviceMesh, points, distance: float) -> np.ndarray:
+    """``(k,)`` bool: whether the nearest point of ``target`` to each of ``points`` (numpy or device)
+    is further than ``distance``; one flag a point comes back, not its nearest point (a large
+    model's vertices against a cage, where few are far)."""
+    if len(points) == 0:
+        return np.zeros(0, dtype=bool)
+    device = target.device
+    out = wp.empty(len(points), dtype=wp.int32, device=device)
+    launch_rows(beyond_distance, len(points), [target.view, vec3d_array(points, device), float(distance)], [out],
+                rows=("points", "out_beyond"), device=device)
+    return download(out) > 0
+
+
+def distances_to(target: DeviceMesh, points) -> np.ndarray:
+    """``(k,)`` distances from ``points`` (numpy or device) to ``target``: the lengths
+    :func:`nearest_on` would give, with one float a point downloaded instead of three."""
+    if len(points) == 0:
+        return np.zeros(0)
+    device = target.device
+    out = wp.empty(len(points), dtype=wp.float64, device=device)
+    launch_rows(nearest_distances, len(points), [target.view, vec3d_array(points, device)], [out],
+                rows=("points", "out_distance"), device=device)
+    return download(out)
 
 
 def _nearest(target: DeviceMesh, points, with_sign: int):

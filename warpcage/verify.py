@@ -26,7 +26,7 @@ from .geometry import bbox_diagonal, signed_volume
 from .kernels.quality import MIN_ANGLE_DEGREES
 from .mesh import is_closed
 from .quality import cage_quality
-from .queries import cage_self_hits, connected_components, exact_winding, faces_hitting, nearest_on
+from .queries import cage_self_hits, connected_components, distances_to, exact_winding, faces_hitting, nearest_on
 from .topology import edge_counts, vertex_fan_count
 
 EXACT_WINDING_BUDGET = 8_000_000  # point-triangle pairs for an exact count, or exact checks, on an invalid cage
@@ -39,12 +39,14 @@ class ModelFacts:
     """What verification needs of the model beyond its BVH, computed once per model.
 
     ``closed``: every edge in two faces, once each way; ``labels`` ``(n,)``: component label per
-    vertex (:func:`connected_components`); ``volume``: signed volume, 0 for an open model.
+    vertex (:func:`connected_components`); ``volume``: signed volume, 0 for an open model;
+    ``diagonal``: the length of its bounding box's diagonal.
     """
 
     closed: bool
     labels: np.ndarray
     volume: float
+    diagonal: float
 
     @property
     def components(self) -> int:
@@ -58,7 +60,8 @@ def model_facts(model_V: np.ndarray, model_F: np.ndarray, closed: bool | None = 
     closed = is_closed(model_F) if closed is None else bool(closed)
     if volume is None:
         volume = signed_volume(model_V, model_F) if closed else 0.0
-    return ModelFacts(closed, connected_components(model_F, len(model_V)), float(volume) if closed else 0.0)
+    return ModelFacts(closed, connected_components(model_F, len(model_V)), float(volume) if closed else 0.0,
+                      bbox_diagonal(model_V))
 
 
 # The counts a valid cage has at 0 (and it is ``outward``), with the words the one-line summaries
@@ -138,7 +141,8 @@ def verify_cage(V: np.ndarray, F: np.ndarray, model_V: np.ndarray, model_F: np.n
     volume = signed_volume(V, F)
     counts["outward"] = bool(closed and volume > 0.0)
     cage = device_mesh(V, F, winding=True, device=model.device)  # up once, on the model's device; every query reads it
-    diag = bbox_diagonal(model_V)
+    facts = model_facts(model_V, model_F) if facts is None else facts
+    diag = facts.diagonal
     quality = cage_quality(V, F, diag, points=cage.points, tris=cage.tris)
     for key in ("degenerate_faces", "sliver_faces", "duplicate_vertices"):
         counts[key] = quality[key]
@@ -152,25 +156,23 @@ def verify_cage(V: np.ndarray, F: np.ndarray, model_V: np.ndarray, model_F: np.n
     details["self_intersecting_faces"] = np.flatnonzero(self_hits >= 0)
 
     # one BVH query per model vertex gives its distance to the cage and, when needed, its fast sign
-    facts = model_facts(model_V, model_F) if facts is None else facts
     if closed and counts["cage_model_intersections"] == 0:
-        nearest = nearest_on(cage, model.points, with_sign=False, normals=False)[0]
+        to_cage = distances_to(cage, model.points)
         outside, method = _outside_by_component(V, F, model_V, facts.labels)
     elif len(model_V) * len(F) <= EXACT_WINDING_BUDGET:  # already invalid, and small: count exactly
-        nearest = nearest_on(cage, model.points, with_sign=False, normals=False)[0]
+        to_cage = distances_to(cage, model.points)
         outside, method = exact_winding(model_V, V, F) < 0.5, "exact"
     elif closed:  # already invalid: a fast count for the report, confirmed within the budget
         nearest, _, fast_inside = nearest_on(cage, model.points, with_sign="normal", normals=False)
+        to_cage = np.linalg.norm(nearest - model_V, axis=1)
         outside, method = _model_vertices_outside(V, F, model_V, fast_inside)
     else:  # an open cage has no inside to count against
-        nearest, outside, method = nearest_on(cage, model.points, with_sign=False, normals=False)[0], None, \
-            "not counted: the cage is not closed"
+        to_cage, outside, method = distances_to(cage, model.points), None, "not counted: the cage is not closed"
     counts["model_vertices_outside"] = -1 if outside is None else int(outside.sum())
     details["outside_vertices"] = np.zeros(0, dtype=np.int64) if outside is None else np.flatnonzero(outside)
     details["winding_method"] = method
 
-    to_cage = np.linalg.norm(nearest - model_V, axis=1)
-    to_model = np.linalg.norm(nearest_on(model, cage.points, with_sign=False, normals=False)[0] - V, axis=1)
+    to_model = distances_to(model, cage.points)
     model_volume = facts.volume  # an open model has none
     distances = {
         "model_to_cage_max": float(to_cage.max() / diag),
@@ -209,12 +211,15 @@ def _outside_by_component(V, F, model_V, labels) -> tuple[np.ndarray, str]:
     ``COMPONENT_SAMPLE`` vertices more is checked as well, as a guard on the argument.
     """
     n = len(model_V)
-    _, representatives = np.unique(labels, return_index=True)  # isolated vertices are their own component
+    # a label is its component's least vertex (connected_components), so each component's is its own
+    # label: isolated vertices are their own component
+    representatives = np.flatnonzero(labels == np.arange(n))
     sample = np.linspace(0, n - 1, min(COMPONENT_SAMPLE, n)).astype(np.int64)
     confirm = np.unique(np.concatenate([representatives, sample]))
     confirm_outside = exact_winding(model_V[confirm], V, F) < 0.5
-    outside = np.isin(labels, labels[confirm[confirm_outside]])
-    return outside, "exact per component"
+    component_outside = np.zeros(n, dtype=bool)
+    component_outside[labels[confirm[confirm_outside]]] = True
+    return component_outside[labels], "exact per component"
 
 
 def _model_vertices_outside(V, F, model_V, fast_inside: np.ndarray) -> tuple[np.ndarray, str]:
