@@ -275,14 +275,17 @@ def vertex_fan_count(F: np.ndarray, num_vertices: int) -> np.ndarray:
     label_by_corner = np.empty_like(label)
     label_by_corner[corner_id] = label
     step = order
-    # pointer doubling: each corner ends with the smallest corner id of its cycle
+    # pointer doubling: each corner ends with the smallest corner id of its cycle. After t rounds a
+    # label is the least of the 2^t corners from it on; where a round changes none, the windows from
+    # every corner of a cycle agree, so each is the cycle's least (a fan of k faces takes log2 k rounds)
     for _ in range(int(np.ceil(np.log2(max(m * 3, 2)))) + 1):
-        label_by_corner = np.minimum(label_by_corner, label_by_corner[step])
-        step = step[step]
-    vertex_of_corner = F.reshape(-1)
-    keys, base = pair_keys(np.stack([vertex_of_corner, label_by_corner], 1))
-    cycles = np.unique(keys) // base
-    return np.bincount(cycles, minlength=num_vertices)
+        lower = np.minimum(label_by_corner, label_by_corner[step])
+        if np.array_equal(lower, label_by_corner):
+            break
+        label_by_corner, step = lower, step[step]
+    # one cycle (fan) per corner that is its cycle's least; a cycle stays at one vertex
+    roots = label_by_corner == np.arange(3 * m)
+    return np.bincount(F.reshape(-1)[roots], minlength=num_vertices)
 
 
 def is_closed_oriented(F: np.ndarray) -> bool:
