@@ -97,10 +97,20 @@ def nearest_distance(mesh: MeshView, p64: wp.vec3d) -> wp.float64:
 
 
 @wp.kernel
-def nearest_distances(mesh: MeshView, points: wp.array(dtype=wp.vec3d), out_distance: wp.array(dtype=wp.float64)):
-    """:func:`nearest_distance` of each point."""
+def nearest_distances(
+    mesh: MeshView,
+    points: wp.array(dtype=wp.vec3d),
+    out_distance: wp.array(dtype=wp.float64),
+    out_face: wp.array(dtype=wp.int32),
+):
+    """:func:`nearest_distance` of each point, and the face of its closest point (-1: none)."""
     i = wp.tid()
-    out_distance[i] = nearest_distance(mesh, points[i])
+    p64 = points[i]
+    out_distance[i] = nearest_distance(mesh, p64)
+    query = wp.mesh_query_point_no_sign(mesh.id, wp.vec3(float(p64[0]), float(p64[1]), float(p64[2])), 1.0e30)
+    out_face[i] = -1
+    if query.result:
+        out_face[i] = query.face
 
 
 @wp.kernel

@@ -66,3 +66,17 @@ def test_vertex_normals_of_a_sphere_point_outwards():
     assert np.min((normals * theirs).sum(axis=1)) > 0.9999
     lonely = geometry.vertex_normals(np.concatenate([V, [[5.0, 0, 0]]]), F)  # a vertex in no face: zero
     np.testing.assert_array_equal(lonely[-1], 0.0)
+
+
+def test_point_triangle_distances_against_trimesh():
+    """Every Voronoi region of random triangles, and a degenerate (collinear) one, against
+    trimesh's closest points."""
+    trimesh = pytest.importorskip("trimesh")
+    rng = np.random.default_rng(0)
+    A, B, C = rng.normal(size=(3, 5000, 3))
+    P = 2.0 * rng.normal(size=(5000, 3))
+    expected = np.linalg.norm(trimesh.triangles.closest_point(np.stack([A, B, C], axis=1), P) - P, axis=1)
+    np.testing.assert_allclose(geometry.point_triangle_distances(P, A, B, C), expected, rtol=1e-12, atol=1e-12)
+    line = np.zeros((3, 3)), np.tile([1.0, 0, 0], (3, 1)), np.tile([2.0, 0, 0], (3, 1))
+    np.testing.assert_allclose(geometry.point_triangle_distances(np.array([[0.5, 1, 0], [3, 0, 0], [-1, 0, 0]]), *line),
+                               [1.0, 1.0, 1.0])

@@ -9,8 +9,8 @@ import warp as wp
 
 from warpcage import transfers
 from warpcage.device import device_cage, device_mesh, moved_cage
-from warpcage.queries import (cage_self_hits, distances_to, faces_hitting, nearest_face_points, nearest_on,
-                              points_beyond, segments_hitting, self_hits, tets_holding_no_vertex)
+from warpcage.queries import (cage_self_hits, distances_to, faces_hitting, nearest_face_points, nearest_faces,
+                              nearest_on, points_beyond, segments_hitting, self_hits, tets_holding_no_vertex)
 
 from synthetic import icosphere
 
@@ -182,4 +182,7 @@ def test_points_beyond_a_distance_as_their_nearest_points_say():
     assert 100 < expected.sum() < 400
     np.testing.assert_array_equal(points_beyond(mesh, points, 0.3), expected)
     np.testing.assert_allclose(distances_to(mesh, points), distance, rtol=1e-12, atol=1e-15)
+    face, _ = nearest_face_points(mesh, points)
+    np.testing.assert_array_equal(nearest_faces(mesh, points, faces=True)[0], face)
+    assert nearest_faces(mesh, points)[0] is None
     assert len(points_beyond(mesh, points[:0], 0.3)) == 0

@@ -1,6 +1,7 @@
 """Triangle primitives on the host, vectorised with numpy: face cross products, normals and areas,
-the smallest angle of a triangle, the bounding-box diagonal, the signed volume, and the unit
-scaling that tools with absolute tolerances (pymeshlab, fast-simplification) are given a mesh in.
+the smallest angle of a triangle, the distance from a point to a triangle, the bounding-box
+diagonal, the signed volume, and the unit scaling that tools with absolute tolerances (pymeshlab,
+fast-simplification) are given a mesh in.
 
 Every host module takes these from here. Their device counterparts are ``@wp.func``s in the
 kernels: the sliver test :func:`warpcage.kernels.quality.is_sliver` says of a triangle what
@@ -97,6 +98,34 @@ def smallest_angles(V: np.ndarray, F: np.ndarray) -> np.ndarray:
     twice_area = np.linalg.norm(face_cross(V, F), axis=1)
     sine = np.clip(twice_area / np.maximum(lengths[:, 1] * lengths[:, 2], 1e-300), 0.0, 1.0)
     return np.degrees(np.arcsin(sine))
+
+
+def point_triangle_distances(P: np.ndarray, A: np.ndarray, B: np.ndarray, C: np.ndarray) -> np.ndarray:
+    """Distance from each point ``P[i]`` to the triangle ``A[i] B[i] C[i]`` (all ``(k, 3)``): to its
+    closest point, found by the triangle's Voronoi regions (Ericson, *Real-Time Collision
+    Detection*, 5.1.5)."""
+    ab, ac, ap, bp, cp = B - A, C - A, P - A, P - B, P - C
+    d1, d2 = (ab * ap).sum(1), (ac * ap).sum(1)
+    d3, d4 = (ab * bp).sum(1), (ac * bp).sum(1)
+    d5, d6 = (ab * cp).sum(1), (ac * cp).sum(1)
+    va, vb, vc = d3 * d6 - d5 * d4, d5 * d2 - d1 * d6, d1 * d4 - d3 * d2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        total = va + vb + vc
+        closest = A + ab * (vb / total)[:, None] + ac * (vc / total)[:, None]  # inside the face
+        on_bc = (va <= 0) & (d4 - d3 >= 0) & (d5 - d6 >= 0)
+        t = (d4 - d3) / ((d4 - d3) + (d5 - d6))
+        closest[on_bc] = (B + (C - B) * t[:, None])[on_bc]
+        on_ac = (vb <= 0) & (d2 >= 0) & (d6 <= 0)
+        closest[on_ac] = (A + ac * (d2 / (d2 - d6))[:, None])[on_ac]
+        at_c = (d6 >= 0) & (d5 <= d6)
+        closest[at_c] = C[at_c]
+        on_ab = (vc <= 0) & (d1 >= 0) & (d3 <= 0)
+        closest[on_ab] = (A + ab * (d1 / (d1 - d3))[:, None])[on_ab]
+        at_b = (d3 >= 0) & (d4 <= d3)
+        closest[at_b] = B[at_b]
+        at_a = (d1 <= 0) & (d2 <= 0)
+        closest[at_a] = A[at_a]
+    return np.linalg.norm(P - closest, axis=1)
 
 
 def bbox_diagonal(V: np.ndarray) -> float:

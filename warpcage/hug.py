@@ -16,7 +16,9 @@ user's clearance where that is larger:
    (:func:`warpcage.deepen.deepen_envelope`, with the hug's aim), a few per round, ``HUG_DEEPEN_ROUNDS``
    rounds at most;
 3. one more round of the pull, for the vertices around the splits;
-4. with a clearance asked for, the vertices nearer the model than it, and the corners of the faces
+4. without a clearance, the edges over the furthest model points turned to the other diagonal of
+   their two faces where that lies nearer them (:func:`warpcage.hug_flips.flip_nearer`);
+5. with a clearance asked for, the vertices nearer the model than it, and the corners of the faces
    nearer than it to a model vertex, are pushed out along their normals (:func:`keep_clearance`):
    steps 2-3 leave a cage just clear of the model, nearer than any margin.
 
@@ -36,6 +38,7 @@ import warp as wp
 from .deepen import deepen_envelope
 from .device import DeviceCage, DeviceMesh, device_cage
 from .geometry import vertex_normals
+from .hug_flips import flip_nearer
 from .offset import WEIGHT_PRESETS
 from .queries import nearest_face_points, nearest_on
 from .tighten import ENVELOPE_AIM, move_together, pull_together
@@ -90,8 +93,8 @@ def hug_cage(V, F, model: DeviceMesh, model_V: np.ndarray, paper_distance: float
     -------
     V : (n', 3) float64 array, or ``wp.array`` of ``wp.vec3d`` when ``V`` was one
     F : (m', 3) int64 array, or ``wp.array`` of ``wp.vec3i``
-    record : dict: ``aim``, ``clearance``, ``moved`` (moves made), ``splits`` (the splits kept) and
-        ``faces_before`` / ``faces_after``
+    record : dict: ``aim``, ``clearance``, ``moved`` (moves made), ``splits`` (the splits kept),
+        ``flips`` (the edge flips made) and ``faces_before`` / ``faces_after``
     """
     aim = hug_aim(paper_distance, clearance, weights)
     touch = None if clearance is None else float(clearance)
@@ -107,8 +110,11 @@ def hug_cage(V, F, model: DeviceMesh, model_V: np.ndarray, paper_distance: float
         cage, more = pull_together(device_cage(cV, cF, model.device), model, aim, np.arange(len(cV)),
                                    rounds=HUG_LAST_ROUNDS, steps=HUG_STEPS, touch=touch)
         moved += more
+    flips = 0
+    if clearance is None:  # the flips' tests are for meeting the model, not for keeping a margin from it
+        cage, flips = flip_nearer(cage, model, model_V)
     record = {"aim": aim, "clearance": clearance, "moved": int(moved), "splits": int(deepened["kept"]),
-              "faces_before": int(faces_before), "faces_after": int(len(cage.F))}
+              "flips": int(flips), "faces_before": int(faces_before), "faces_after": int(len(cage.F))}
     if clearance is not None:
         cage, record["pushed_out"] = keep_clearance(cage, model, model_V, float(clearance))
     if isinstance(V, wp.array):

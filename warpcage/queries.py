@@ -115,13 +115,20 @@ def points_beyond(target: DeviceMesh, points, distance: float) -> np.ndarray:
 def distances_to(target: DeviceMesh, points) -> np.ndarray:
     """``(k,)`` distances from ``points`` (numpy or device) to ``target``: the lengths
     :func:`nearest_on` would give, with one float a point downloaded instead of three."""
+    return nearest_faces(target, points)[1]
+
+
+def nearest_faces(target: DeviceMesh, points, faces: bool = False) -> tuple[np.ndarray | None, np.ndarray]:
+    """For ``points`` (numpy or device, ``k``): the face of ``target`` nearest each (``(k,)`` int64,
+    downloaded where ``faces``, else None) and the ``(k,)`` distance to it."""
     if len(points) == 0:
-        return np.zeros(0)
+        return (np.zeros(0, dtype=np.int64) if faces else None), np.zeros(0)
     device = target.device
-    out = wp.empty(len(points), dtype=wp.float64, device=device)
-    launch_rows(nearest_distances, len(points), [target.view, vec3d_array(points, device)], [out],
-                rows=("points", "out_distance"), device=device)
-    return download(out)
+    distance = wp.empty(len(points), dtype=wp.float64, device=device)
+    face = wp.empty(len(points), dtype=wp.int32, device=device)
+    launch_rows(nearest_distances, len(points), [target.view, vec3d_array(points, device)], [distance, face],
+                rows=("points", "out_distance", "out_face"), device=device)
+    return (download(face).astype(np.int64) if faces else None), download(distance)
 
 
 def _nearest(target: DeviceMesh, points, with_sign: int):
