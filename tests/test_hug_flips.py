@@ -78,3 +78,13 @@ def test_flips_of_a_convex_cage_dip_towards_the_model_and_never_into_it():
         assert not np.any(cage_self_hits(device_mesh(out.V, out.F, device=TEST_DEVICE)) >= 0)
         assert distances_to(out, model.points).max() <= distances_to(cage, model.points).max()
     assert made[1.1] > made[1.02]
+
+
+def test_a_hierarchy_makes_no_flips():
+    """A level around a finer level is a cage of that level: its flips would keep the finer level's
+    vertices from coming further, not the model's; and flips on the first level left the coarse
+    levels looser. So no level of a hierarchy flips, though a cage of the first level's size does."""
+    V, F = warpcage.load_mesh(bundled_model())
+    levels = warpcage.generate_cage(V, F, faces=[400, 150], device=TEST_DEVICE).levels
+    assert [level.report.tighten["hug"]["flips"] for level in levels] == [0, 0]
+    assert warpcage.generate_cage(V, F, faces=400, device=TEST_DEVICE).report.tighten["hug"]["flips"] > 0

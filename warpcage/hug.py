@@ -72,7 +72,7 @@ def hug_aim(paper_distance: float, clearance: float | None, weights=WEIGHT_PRESE
 
 
 def hug_cage(V, F, model: DeviceMesh, model_V: np.ndarray, paper_distance: float, clearance: float | None = None,
-             max_faces: int | None = None, weights=WEIGHT_PRESETS["tight"]):
+             max_faces: int | None = None, weights=WEIGHT_PRESETS["tight"], flips: bool = True):
     """Shrink the valid cage ``(V, F)`` onto the model (see the module's text).
 
     Parameters
@@ -88,6 +88,7 @@ def hug_cage(V, F, model: DeviceMesh, model_V: np.ndarray, paper_distance: float
         ``MIN_SPLIT_GROWTH`` more than the cage has, whichever is more: a cage that step 3 grew
         past the budget still gets the splits over its furthest model points.
     weights : the run's face-point weights (:func:`hug_share`)
+    flips : bool; step 4 of the module's text (made only where no clearance is asked for)
 
     Returns
     -------
@@ -110,11 +111,11 @@ def hug_cage(V, F, model: DeviceMesh, model_V: np.ndarray, paper_distance: float
         cage, more = pull_together(device_cage(cV, cF, model.device), model, aim, np.arange(len(cV)),
                                    rounds=HUG_LAST_ROUNDS, steps=HUG_STEPS, touch=touch)
         moved += more
-    flips = 0
-    if clearance is None:  # the flips' tests are for meeting the model, not for keeping a margin from it
-        cage, flips = flip_nearer(cage, model, model_V)
+    flipped = 0
+    if flips and clearance is None:  # the flips' tests are for meeting the model, not for keeping a margin from it
+        cage, flipped = flip_nearer(cage, model, model_V)
     record = {"aim": aim, "clearance": clearance, "moved": int(moved), "splits": int(deepened["kept"]),
-              "flips": int(flips), "faces_before": int(faces_before), "faces_after": int(len(cage.F))}
+              "flips": int(flipped), "faces_before": int(faces_before), "faces_after": int(len(cage.F))}
     if clearance is not None:
         cage, record["pushed_out"] = keep_clearance(cage, model, model_V, float(clearance))
     if isinstance(V, wp.array):

@@ -53,10 +53,10 @@ def flip_nearer(cage: DeviceCage, model: DeviceMesh, model_V: np.ndarray,
         flips = _candidates(V, F, model_V, face, distance)
         if len(flips) == 0:
             break
-        F2, kept = _made_together(V, F, model, flips)
+        flipped, kept = _made_together(cage, model, flips)
         if len(kept) == 0:
             break
-        cage, made = device_cage(V, F2, model.device), made + len(kept)
+        cage, made = flipped, made + len(kept)
     return cage, made
 
 
@@ -115,9 +115,10 @@ def _new_worst(V, first, second, f, g, face, model_V, num_faces) -> np.ndarray:
     return worst
 
 
-def _made_together(V, F, model: DeviceMesh, flips: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``F`` with the ``flips`` made that pass the exact tests together (the others undone), and
-    the indices of those kept."""
+def _made_together(cage: DeviceCage, model: DeviceMesh, flips: np.ndarray) -> tuple[DeviceCage, np.ndarray]:
+    """The cage with the ``flips`` made that pass the exact tests together (the others undone), and
+    the indices of those kept (none: ``cage`` itself)."""
+    V, F = cage.V, cage.F
     a, b, c, d, f, g = flips.T
     F2 = F.copy()
     F2[f], F2[g] = np.stack([a, d, c], axis=1), np.stack([b, c, d], axis=1)
@@ -131,10 +132,10 @@ def _made_together(V, F, model: DeviceMesh, flips: np.ndarray) -> tuple[np.ndarr
         bad = bad_face[:len(which)] | bad_face[len(which):]
         bad |= ~tets_holding_no_vertex(model, V[np.stack([a[which], b[which], c[which]], axis=1)], V[d[which]])
         if not bad.any():
-            return F2, which
+            return trial, which
         undo = which[bad]
         F2[f[undo]], F2[g[undo]] = F[f[undo]], F[g[undo]]
         kept[undo] = False
         if not kept.any():
             break
-    return F, np.zeros(0, dtype=np.int64)
+    return cage, np.zeros(0, dtype=np.int64)

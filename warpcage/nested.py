@@ -137,8 +137,8 @@ def nested_cages(generate, V, F, options: dict) -> NestedCages:
     Parameters
     ----------
     generate : callable
-        The one-cage pipeline, :func:`warpcage.generate_cage` (which calls this function for a list
-        of sizes, and passes itself: this module does not import the pipeline).
+        The one-cage pipeline, :func:`warpcage.generate_cage` as it makes a level (it calls this
+        function for a list of sizes and passes that: this module does not import the pipeline).
     V, F : arrays
         The model, as :func:`warpcage.generate_cage` takes it.
     options : dict

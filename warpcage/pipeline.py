@@ -194,7 +194,21 @@ def generate_cage(
     if isinstance(vertices, (list, tuple)) or isinstance(faces, (list, tuple)):  # one run per level
         from .nested import nested_cages
 
-        return nested_cages(generate_cage, V, F, given_options)
+        return nested_cages(_level_cage, V, F, given_options)
+    return _one_cage(V, F, given_options)
+
+
+def _level_cage(V, F, **options) -> CageResult:
+    """:func:`generate_cage` of one level of a hierarchy, without step 5's edge flips: around a
+    finer level they keep that level's vertices from coming further, not the model's; with them on
+    the first level, the coarse levels of the six hierarchies of ``scripts/nested_benchmark.py`` stood
+    at or below Nested Cages' distance on 1 of 10 against 5 of 10 without."""
+    return _one_cage(V, F, options, flips=False)
+
+
+def _one_cage(V, F, given_options: dict, flips: bool = True) -> CageResult:
+    """One cage of one size: the stages of :func:`generate_cage`'s text (``flips``: step 5's edge flips)."""
+    progress = given_options.get("progress")
     watch = Stopwatch()
     with watch.stage("load"):
         m = _load(V, F, given_options)
@@ -207,7 +221,7 @@ def generate_cage(
             m.report.input["components"] = facts.components
             wp.synchronize_device(o.device)  # CUDA builds the BVH asynchronously: charge it to this stage
         run = Run(m.V, m.F, model, facts, m.given, o, watch, progress or (lambda message: None), clearance=m.clearance,
-                  area=m.cleanup.area)
+                  area=m.cleanup.area, flips=flips)
         planned = _plan(run, m.cleanup)
         m.report.plan = planned.as_dict()
         kept = _try_starts(run, planned.starts if o.fallback else planned.starts[:1], m.report)
@@ -304,6 +318,7 @@ class Run:
     shells: dict = field(default_factory=dict)  # the envelope's shells, kept for its later tries
     clearance: float | None = None  # the clearance asked for, in the unit frame
     area: float | None = None  # the model's area, in the unit frame (the clean-up measures it)
+    flips: bool = True  # step 5's edge flips (not around a hierarchy's finer level)
 
     def __post_init__(self):
         o = self.options
@@ -555,7 +570,7 @@ def _tighten(run: Run, attempt: Attempt, V, F):
             target = None if target is None else target / attempt.resize
             V, F, hugged = hug_cage(V, F, run.model, run.model_V, initial["paper_distance"] * run.diag, run.clearance,
                                     max_faces=None if target is None else int(FACE_SLACK * target),
-                                    weights=run.options.weights)
+                                    weights=run.options.weights, flips=run.flips)
         tightened["hug"] = {**hugged, "aim": hugged["aim"] / run.diag,
                             "clearance": None if run.clearance is None else run.clearance / run.diag}
         run.say(f"shrank the cage onto the model: {hugged['moved']} moves, {hugged['splits']} faces split")
