@@ -8,6 +8,7 @@ furthest clear candidate at once and then re-tests the faces whose corners moved
 import warp as wp
 
 from .intersect import first_face_met
+from .winding import nearest_face_distance
 from .meshes import MeshView
 from .quality import is_sliver
 
@@ -83,12 +84,8 @@ def furthest_clear(
 @wp.func
 def _distance_to(mesh: MeshView, p: wp.vec3d) -> wp.float64:
     """Distance from ``p`` to ``mesh`` (its float32 BVH; the difference taken in float64)."""
-    p32 = wp.vec3(float(p[0]), float(p[1]), float(p[2]))
-    query = wp.mesh_query_point_no_sign(mesh.id, p32, 1.0e30)
-    if not query.result:
-        return wp.float64(1.0e30)
-    q = wp.mesh_eval_position(mesh.id, query.face, query.u, query.v)
-    return wp.length(p - wp.vec3d(wp.float64(q[0]), wp.float64(q[1]), wp.float64(q[2])))
+    _, distance = nearest_face_distance(mesh, p)
+    return distance
 
 
 @wp.kernel

@@ -85,15 +85,16 @@ def nearest_points(
 
 
 @wp.func
-def nearest_distance(mesh: MeshView, p64: wp.vec3d) -> wp.float64:
-    """Distance from ``p64`` to its closest point on ``mesh``, as :func:`nearest_points` finds that
-    point; 0 where nothing is found (an empty mesh)."""
+def nearest_face_distance(mesh: MeshView, p64: wp.vec3d):
+    """The face of the closest point to ``p64`` on ``mesh`` (its float32 BVH, as :func:`nearest_points`
+    finds it) and the distance to that point, taken in float64; ``-1, 1e30`` where nothing is found
+    (an empty mesh)."""
     p = wp.vec3(float(p64[0]), float(p64[1]), float(p64[2]))
     query = wp.mesh_query_point_no_sign(mesh.id, p, 1.0e30)
     if not query.result:
-        return wp.float64(0.0)
+        return int(-1), wp.float64(1.0e30)
     q = wp.mesh_eval_position(mesh.id, query.face, query.u, query.v)
-    return wp.length(p64 - wp.vec3d(wp.float64(q[0]), wp.float64(q[1]), wp.float64(q[2])))
+    return query.face, wp.length(p64 - wp.vec3d(wp.float64(q[0]), wp.float64(q[1]), wp.float64(q[2])))
 
 
 @wp.kernel
@@ -103,14 +104,11 @@ def nearest_distances(
     out_distance: wp.array(dtype=wp.float64),
     out_face: wp.array(dtype=wp.int32),
 ):
-    """:func:`nearest_distance` of each point, and the face of its closest point (-1: none)."""
+    """:func:`nearest_face_distance` of each point."""
     i = wp.tid()
-    p64 = points[i]
-    out_distance[i] = nearest_distance(mesh, p64)
-    query = wp.mesh_query_point_no_sign(mesh.id, wp.vec3(float(p64[0]), float(p64[1]), float(p64[2])), 1.0e30)
-    out_face[i] = -1
-    if query.result:
-        out_face[i] = query.face
+    face, distance = nearest_face_distance(mesh, points[i])
+    out_face[i] = face
+    out_distance[i] = distance
 
 
 @wp.kernel
@@ -120,10 +118,11 @@ def beyond_distance(
     distance: wp.float64,
     out_beyond: wp.array(dtype=wp.int32),
 ):
-    """1 where :func:`nearest_distance` of the point is more than ``distance``, else 0: one flag a
-    point to download where few are far."""
+    """1 where the point's :func:`nearest_face_distance` is more than ``distance`` and a face was
+    found, else 0: one flag a point to download where few are far."""
     i = wp.tid()
+    face, d = nearest_face_distance(mesh, points[i])
     beyond = int(0)
-    if nearest_distance(mesh, points[i]) > distance:
+    if face >= 0 and d > distance:
         beyond = 1
     out_beyond[i] = beyond

@@ -120,7 +120,8 @@ def distances_to(target: DeviceMesh, points) -> np.ndarray:
 
 def nearest_faces(target: DeviceMesh, points, faces: bool = False) -> tuple[np.ndarray | None, np.ndarray]:
     """For ``points`` (numpy or device, ``k``): the face of ``target`` nearest each (``(k,)`` int64,
-    downloaded where ``faces``, else None) and the ``(k,)`` distance to it."""
+    downloaded where ``faces``, else None) and the ``(k,)`` distance to it (1e30 where ``target``
+    has no face)."""
     if len(points) == 0:
         return (np.zeros(0, dtype=np.int64) if faces else None), np.zeros(0)
     device = target.device
