@@ -21,7 +21,10 @@ flip then brings those points nearer and keeps the face count. Per round:
 On the Table-1 stand-ins (2-core CPU) this took the genus-8 truss at 1500 faces from 1.16% to
 1.12% of the diagonal and the CAD part at 2500 faces from 0.54% to 0.52%; of ten shared models at
 their usual sizes it brought the furthest point nearer on one (three_holes, 0.74% to 0.66%) and the
-mean distance down 1-5% on nine, at about 20 ms a round for a 3000-face cage.
+mean distance down 1-5% on nine, at about 20 ms a round for a 3000-face cage. Over the sweep's 51
+inputs (``docs/benchmarks/tightness/sweep.md``) it lowered the largest distance on 10 and raised it
+on none, for about 6% of the time. The pipeline makes no flips in a hierarchy
+(:func:`warpcage.pipeline._level_cage` says why).
 """
 
 from __future__ import annotations
