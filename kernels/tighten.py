@@ -7,7 +7,7 @@ furthest clear candidate at once and then re-tests the faces whose corners moved
 
 import warp as wp
 
-from .intersect import first_face_met
+from .intersect import _box_high, _box_low, first_face_met
 from .winding import nearest_face_distance
 from .meshes import MeshView
 from .quality import is_sliver
@@ -153,12 +153,7 @@ def tets_hold_no_vertex(
         return
     low = wp.min(wp.min(a[i], b[i]), wp.min(c[i], d))
     high = wp.max(wp.max(a[i], b[i]), wp.max(c[i], d))
-    pad = model.pad
-    query = wp.mesh_query_aabb(
-        model.id,
-        wp.vec3(float(low[0]) - pad, float(low[1]) - pad, float(low[2]) - pad),
-        wp.vec3(float(high[0]) + pad, float(high[1]) + pad, float(high[2]) + pad),
-    )
+    query = wp.mesh_query_aabb(model.id, _box_low(low, low, low, model.pad), _box_high(high, high, high, model.pad))
     zero = wp.float64(0.0)
     one = wp.float64(1.0)
     face = int(0)

@@ -35,7 +35,8 @@ from .device import DeviceCage, DeviceMesh, device_cage
 from .geometry import point_triangle_distances, smallest_angles, unit_normals
 from .kernels.quality import MIN_ANGLE_DEGREES
 from .queries import cage_self_hits, faces_hitting, nearest_faces, tets_holding_no_vertex
-from .topology import paired_edges
+from .tighten import stars_of
+from .topology import paired_edges, unique_edges
 
 FLIP_SHARE = 0.5  # model vertices further than this share of the largest distance mark the edges to try
 FLIP_GAIN = 0.99  # a flip is made where its faces' largest distance falls below this share of the old one
@@ -76,7 +77,7 @@ def _candidates(V, F, model_V, face, distance) -> np.ndarray:
     f, g, a, b = f[edge], g[edge], a[edge], b[edge]
     c, d = F[f].sum(axis=1) - a - b, F[g].sum(axis=1) - a - b
     first, second = np.stack([a, d, c], axis=1), np.stack([b, c, d], axis=1)
-    existing = np.sort(F[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
+    existing = unique_edges(F)
     n = len(V)
     new_edge = np.minimum(c, d) * n + np.maximum(c, d)
     ok = (c != d) & ~np.isin(new_edge, existing[:, 0] * n + existing[:, 1])
@@ -101,20 +102,17 @@ def _candidates(V, F, model_V, face, distance) -> np.ndarray:
 def _new_worst(V, first, second, f, g, face, model_V, num_faces) -> np.ndarray:
     """Per candidate, the largest distance of the model vertices nearest its faces ``f`` or ``g``
     to its new faces ``first`` and ``second`` (the nearer of the two)."""
-    order = np.argsort(face, kind="stable")
-    starts = np.searchsorted(face[order], np.arange(num_faces + 1))
-    counts_f, counts_g = starts[f + 1] - starts[f], starts[g + 1] - starts[g]
-    counts = counts_f + counts_g
-    owner = np.repeat(np.arange(len(f)), counts)
-    offsets = np.concatenate([[0], np.cumsum(counts)])[:-1]
-    rank = np.arange(counts.sum()) - np.repeat(offsets, counts)  # position among the candidate's points
-    in_g = rank >= counts_f[owner]
-    at = np.where(in_g, starts[g][owner] + rank - counts_f[owner], starts[f][owner] + rank)
-    P = model_V[order[at]]
-    near = np.minimum(point_triangle_distances(P, *(V[first[owner, k]] for k in range(3))),
-                      point_triangle_distances(P, *(V[second[owner, k]] for k in range(3))))
+    # the model vertices nearest each cage face, in a row: points[offsets[k]:offsets[k + 1]] for face k
+    points = np.argsort(face, kind="stable")
+    offsets = np.searchsorted(face[points], np.arange(num_faces + 1))
     worst = np.zeros(len(f))
-    np.maximum.at(worst, owner, near)
+    for old in (f, g):
+        starts, members = stars_of(offsets, points, old)
+        owner = np.repeat(np.arange(len(old)), np.diff(starts))
+        P = model_V[members]
+        near = np.minimum(point_triangle_distances(P, *(V[first[owner, k]] for k in range(3))),
+                          point_triangle_distances(P, *(V[second[owner, k]] for k in range(3))))
+        np.maximum.at(worst, owner, near)
     return worst
 
 
