@@ -29,7 +29,7 @@ from .geometry import bbox_diagonal, smallest_angles
 from .kernels.quality import MIN_ANGLE_DEGREES
 from .queries import nearest_face_points, points_beyond, segments_hitting, tets_holding_no_vertex
 from .tighten import ENVELOPE_AIM, furthest_clear_steps, move_together, stars_of
-from .topology import vertex_face_csr
+from .topology import HalfEdges, apply_fans, concat_fans, edge_split_fans, face_split_fans, vertex_face_csr
 
 DEEPEN_FAR = 3.0  # a model vertex further than this many paper's distances from the cage is deepened to
 DEEPEN_ROUNDS = 3
@@ -74,15 +74,17 @@ def deepen_envelope(V, F, model: DeviceMesh, model_V: np.ndarray, distance: floa
     for _ in range(rounds):
         face[far], nearest[far] = nearest_face_points(cage, model_V[far])
         far = far[np.linalg.norm(model_V[far] - nearest[far], axis=1) > DEEPEN_FAR * distance]
-        far = far[_way_out_clear(model, model_V[far], nearest[far], aim)]
-        record["far"].append(int(len(far)))
+        reachable = far[_way_out_clear(model, model_V[far], nearest[far], aim)]  # tested again each round
+        record["far"].append(int(len(reachable)))
         limit = max(1, int(DEEPEN_SHARE * len(cF)))
         if max_faces is not None:
             limit = min(limit, (max_faces - len(cF)) // 2)  # two faces more per split
-        picks = _picks(cF, face, model_V, nearest, far, limit) if limit > 0 else far[:0]
+        picks, fans = _picks(cV, cF, face, model_V, nearest, reachable, limit) if limit > 0 else (far[:0], None)
         if len(picks) == 0:
             break
-        cV, cF, kept = _split_and_pull(cage, model, model_V, picks, face, nearest, aim, touch)
+        cV, cF, moved = _split_and_pull(cage, model, model_V, picks, fans, aim, touch)
+        kept = int(moved.sum())
+        far = np.setdiff1d(far, picks[~moved])  # a split taken back would be taken back again
         record["splits"].append(int(len(picks)))
         record["kept"] += kept
         if kept == 0:  # the cage is as it was
@@ -109,64 +111,106 @@ def _way_out_clear(model: DeviceMesh, points: np.ndarray, nearest: np.ndarray, a
     return segments_hitting(model, ends, pairs) < 0
 
 
-def _picks(cF: np.ndarray, face: np.ndarray, model_V, nearest, far: np.ndarray, limit: int) -> np.ndarray:
-    """Model vertices among ``far`` whose nearest faces will be split: the furthest first, one per
-    face, none of whose face shares a corner with an earlier pick's, ``limit`` at most."""
-    if len(far) == 0:
-        return far
+def _picks(cV: np.ndarray, cF: np.ndarray, face: np.ndarray, model_V, nearest, far: np.ndarray, limit: int):
+    """Model vertices among ``far`` to split the cage over, and their splits (:func:`_split_fans`):
+    the furthest first, one per nearest face, none whose split touches a corner of an earlier
+    pick's, ``limit`` at most. Returns ``(picks, fans)``, fan ``i`` the split of ``picks[i]``."""
     far = far[np.argsort(-np.linalg.norm(model_V[far] - nearest[far], axis=1), kind="stable")]
     _, first = np.unique(face[far], return_index=True)
     far = far[np.sort(first)]  # the furthest model vertex of each face, in order of distance
-    taken = np.zeros(int(cF.max()) + 1, dtype=bool)
-    picks = []
-    for i in far:
-        corners = cF[face[i]]
-        if taken[corners].any():
+    fans, corners = _split_fans(cV, cF, face[far], nearest[far])
+    taken = np.zeros(len(cV), dtype=bool)
+    chosen = []
+    for i in np.flatnonzero(corners[:, 0] >= 0):
+        need = corners[i][corners[i] >= 0]
+        if taken[need].any():
             continue
-        taken[corners] = True
-        picks.append(i)
-        if len(picks) >= limit:
+        taken[need] = True
+        chosen.append(i)
+        if len(chosen) >= limit:
             break
-    return np.asarray(picks, dtype=np.int64)
+    chosen = np.asarray(chosen, dtype=np.int64)
+    return far[chosen], fans.subset(chosen)
 
 
-def _split_and_pull(cage, model: DeviceMesh, model_V, picks, face, nearest, aim: float, touch: float | None):
-    """Split the picks' faces, move the new vertices in, and take back the splits that did not
-    move. Returns ``(V, F, kept)``."""
+def _split_fans(cV: np.ndarray, cF: np.ndarray, faces: np.ndarray, points: np.ndarray):
+    """How to split the cage under each of ``points`` (k, 3), nearest the cage faces ``faces``.
+
+    The face is split in three at the point (its barycentric coordinates kept at least
+    ``SPLIT_MARGIN``); where that makes a triangle with an angle under ``SPLIT_MIN_ANGLE`` (the
+    point near an edge, or a thin face), the edge nearest the point is split instead, with the
+    face across it, at the point of the edge nearest it (``SPLIT_MARGIN`` from its ends); where
+    that is no better shaped, there is no split. Returns ``(fans, corners)``: one fan per point
+    (:mod:`warpcage.topology`'s, its apex starting at the split point), and the ``(k, 4)`` vertices
+    each split touches (-1 padded; all -1 for no split)."""
+    n, k = len(cV), len(faces)
+    corners = cV[cF[faces]]  # (k, 3, 3)
+    weights = _barycentric(corners, points)
+    inside = np.maximum(weights, SPLIT_MARGIN)
+    inside /= inside.sum(axis=1, keepdims=True)
+    thirds = face_split_fans(cV, cF, faces)
+    thirds.start = np.einsum("sk,skd->sd", inside, corners)
+    by_face = _shaped(cV, thirds)
+    smallest = np.argmin(weights, axis=1)  # the edge opposite it, from corner + 1 to corner + 2
+    a, b = cF[faces, (smallest + 1) % 3], cF[faces, (smallest + 2) % 3]
+    halves = edge_split_fans(cV, cF, HalfEdges(cF, n), np.stack([a, b], axis=1))
+    edge = cV[b] - cV[a]
+    along = np.einsum("sd,sd->s", points - cV[a], edge) / np.maximum(np.einsum("sd,sd->s", edge, edge), 1e-300)
+    halves.start = cV[a] + np.clip(along, SPLIT_MARGIN, 1.0 - SPLIT_MARGIN)[:, None] * edge
+    by_edge = ~by_face & _shaped(cV, halves)
+    across = halves.pairs.reshape(k, 4, 2)[:, 1, 1]  # the corner of the face across the edge
+    touched = np.full((k, 4), -1, dtype=np.int64)
+    touched[by_face | by_edge, :3] = cF[faces[by_face | by_edge]]
+    touched[by_edge, 3] = across[by_edge]
+    fans = concat_fans(thirds.subset(np.flatnonzero(by_face)), halves.subset(np.flatnonzero(~by_face)))
+    order = np.concatenate([np.flatnonzero(by_face), np.flatnonzero(~by_face)])
+    return fans.subset(np.argsort(order, kind="stable")), touched
+
+
+def _split_and_pull(cage, model: DeviceMesh, model_V, picks, fans, aim: float, touch: float | None):
+    """Make the picks' splits ``fans``, move the new vertices in towards their model vertices, and
+    take back the splits that did not move. Returns ``(V, F, moved)``, ``moved`` (s,) bool per
+    pick: its split kept."""
     cV, cF = cage.V, cage.F
-    split = face[picks]
-    corners = cV[cF[split]]  # (s, 3, 3)
-    weights = _barycentric(corners, nearest[picks])
-    weights = np.maximum(weights, SPLIT_MARGIN)
-    weights /= weights.sum(axis=1, keepdims=True)
-    points = np.einsum("sk,skd->sd", weights, corners)
-    n, s = len(cV), len(picks)
-    new = np.arange(n, n + s)
-    a, b, c = cF[split, 0], cF[split, 1], cF[split, 2]
-    thirds = np.stack([np.stack([a, b, new], 1), np.stack([b, c, new], 1), np.stack([c, a, new], 1)], 1)  # (s, 3, 3)
-    V2 = np.vstack([cV, points])
-    shaped = smallest_angles(V2, thirds.reshape(-1, 3)).reshape(s, 3).min(axis=1) >= SPLIT_MIN_ANGLE
-    way = points - model_V[picks]
+    n = len(cV)
+    V2, F2, _ = apply_fans(cV, cF, fans, fans.start)
+    new = n + np.arange(len(fans))
+    way = fans.start - model_V[picks]
     targets = model_V[picks] + aim * way / np.linalg.norm(way, axis=1, keepdims=True)
-    keep_faces = np.ones(len(cF), dtype=bool)
-    keep_faces[split[shaped]] = False
-    F2 = np.vstack([cF[keep_faces], thirds[shaped].reshape(-1, 3)])
     trial = device_cage(V2, F2, model.device)
-    movable, targets = new[shaped], targets[shaped]
     csr = vertex_face_csr(F2, len(V2))
-    offsets, star = stars_of(*csr, movable)
-    furthest = furthest_clear_steps(trial, model, movable, offsets, star, targets, DEEPEN_STEPS, bbox_diagonal(V2),
+    offsets, star = stars_of(*csr, new)
+    furthest = furthest_clear_steps(trial, model, new, offsets, star, targets, DEEPEN_STEPS, bbox_diagonal(V2),
                                     touch)
     go = furthest > 0
-    start = V2[movable]
-    position = start + (targets - start) * (furthest / DEEPEN_STEPS)[:, None]
-    # no model vertex may lie in the space the move sweeps: a small part of the model there would be
-    # left outside the cage with no face crossing it
-    go[go] = tets_holding_no_vertex(model, corners[shaped][go], position[go])
-    _, trial = move_together(trial, model, movable[go], position[go], csr)
-    moved = np.zeros(s, dtype=bool)
-    moved[np.flatnonzero(shaped)] = np.any(trial.V[new[shaped]] != points[shaped], axis=1)
-    return _take_back(trial.V, cF, split, thirds, moved, n)
+    position = fans.start + (targets - fans.start) * (furthest / DEEPEN_STEPS)[:, None]
+    # no model vertex may lie in the space the move sweeps (a tetrahedron per face replaced): a
+    # small part of the model there would be left outside the cage with no face crossing it
+    go[go] = _sweeps_no_vertex(model, cV, cF, fans.subset(np.flatnonzero(go)), position[go])
+    _, trial = move_together(trial, model, new[go], position[go], csr)
+    moved = np.any(trial.V[new] != fans.start, axis=1)
+    V3, F3, _ = apply_fans(cV, cF, fans.subset(np.flatnonzero(moved)), trial.V[new[moved]])
+    return V3, F3.astype(np.int64), moved
+
+
+def _shaped(V: np.ndarray, fans) -> np.ndarray:
+    """``(s,)`` bool: whether every triangle of each fan, its apex at ``fans.start``, has its smallest
+    angle at least ``SPLIT_MIN_ANGLE``."""
+    if len(fans) == 0:
+        return np.zeros(0, dtype=bool)
+    apex = np.repeat(fans.start, np.diff(fans.pair_offsets), axis=0)
+    corners = np.stack([V[fans.pairs[:, 0]], V[fans.pairs[:, 1]], apex], axis=1).reshape(-1, 3)
+    angle = smallest_angles(corners, np.arange(len(corners)).reshape(-1, 3))
+    return np.minimum.reduceat(angle, fans.pair_offsets[:-1]) >= SPLIT_MIN_ANGLE
+
+
+def _sweeps_no_vertex(model: DeviceMesh, V: np.ndarray, F: np.ndarray, fans, apex: np.ndarray) -> np.ndarray:
+    """``(s,)`` bool: whether no model vertex lies inside the tetrahedra of each fan's replaced faces
+    and its apex's new position (:func:`warpcage.queries.tets_holding_no_vertex`)."""
+    if len(fans) == 0:
+        return np.zeros(0, dtype=bool)
+    clear = tets_holding_no_vertex(model, V[F[fans.replaced]], np.repeat(apex, np.diff(fans.replaced_offsets), axis=0))
+    return np.logical_and.reduceat(clear, fans.replaced_offsets[:-1])
 
 
 def _barycentric(corners: np.ndarray, points: np.ndarray) -> np.ndarray:
@@ -180,17 +224,3 @@ def _barycentric(corners: np.ndarray, points: np.ndarray) -> np.ndarray:
     v = (d11 * d20 - d01 * d21) / det
     w = (d00 * d21 - d01 * d20) / det
     return np.stack([1.0 - v - w, v, w], axis=1)
-
-
-def _take_back(V: np.ndarray, F: np.ndarray, split: np.ndarray, thirds: np.ndarray, moved: np.ndarray,
-               n: int) -> tuple[np.ndarray, np.ndarray, int]:
-    """The cage with the splits that moved (``moved``, per split) and the others taken back: the
-    old faces ``F`` without the moved splits' faces ``split``, their three faces ``thirds``, and the
-    new vertices that moved (numbered after the ``n`` old ones)."""
-    keep_faces = np.ones(len(F), dtype=bool)
-    keep_faces[split[moved]] = False
-    renumber = np.arange(n + len(split))
-    renumber[n + np.flatnonzero(moved)] = n + np.arange(int(moved.sum()))
-    F2 = np.vstack([F[keep_faces], renumber[thirds[moved].reshape(-1, 3)]]).astype(np.int64)
-    V2 = np.vstack([V[:n], V[n:][moved]])
-    return V2, F2, int(moved.sum())
