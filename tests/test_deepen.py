@@ -98,3 +98,35 @@ def test_nearest_faces_hold_the_nearest_points():
     sampled = np.linalg.norm(points[:, None] - samples[None], axis=2).min(axis=1)
     found = np.linalg.norm(points - nearest, axis=1)
     assert np.all(found <= sampled + 1e-5)
+
+
+def _pillow():
+    """A flat tetrahedron: the long edge ``a b`` (vertices 0, 1) between the faces ``a c b`` and
+    ``b d a``, whose angles at ``a`` and ``b`` are 10 degrees."""
+    V = np.array([[-1.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.15, 0.08], [0.0, -0.15, 0.08]])
+    F = np.array([[0, 2, 1], [1, 3, 0], [0, 3, 2], [1, 2, 3]])
+    normals = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
+    assert np.all((normals * (V[F].mean(axis=1) - V.mean(axis=0))).sum(axis=1) > 0)  # outward
+    return V, F
+
+
+def test_a_point_by_an_edge_splits_the_edge_and_one_under_the_middle_the_face():
+    """Under the middle of the face ``a c b``: a face split, touching its three corners. Under the
+    middle of the edge ``a b``: the face split there would have a 1.6-degree angle, so the edge and
+    the face across it are split into four, touching ``d`` too; made, the cage stays closed and
+    oriented, and no new triangle is thinner than ``SPLIT_MIN_ANGLE``."""
+    from warpcage.deepen import SPLIT_MIN_ANGLE, _split_fans
+    from warpcage.geometry import smallest_angles
+    from warpcage.topology import apply_fans, is_closed_oriented
+
+    V, F = _pillow()
+    points = np.array([V[F[0]].mean(axis=0) - [0.0, 0.0, 0.02], [0.0, 0.01, 0.0]])
+    fans, touched = _split_fans(V, F, np.array([0, 0]), points)
+    assert fans.kind.tolist() == [2, 1]
+    assert sorted(touched[0].tolist()) == [-1, 0, 1, 2]
+    assert sorted(touched[1].tolist()) == [0, 1, 2, 3]
+    np.testing.assert_allclose(fans.start[1], [0.0, 0.0, 0.0])  # on the edge, nearest the point
+    for one in range(2):
+        out_V, out_F, created = apply_fans(V, F, fans.subset([one]), fans.start[[one]])
+        assert is_closed_oriented(out_F) and len(out_F) == len(F) + 2
+        assert smallest_angles(out_V, out_F[created]).min() >= SPLIT_MIN_ANGLE
