@@ -113,10 +113,14 @@ def collapse_needles(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarr
     touched = np.zeros(len(V), dtype=bool)
     collapses = 0
     half = HalfEdges(F, len(V))
-    neighbours = [set() for _ in range(len(V))]
-    for a, b in unique_edges(F).tolist():
-        neighbours[a].add(b)
-        neighbours[b].add(a)
+    edges = unique_edges(F)
+    ends = np.concatenate([edges, edges[:, ::-1]])
+    ends = ends[np.argsort(ends[:, 0], kind="stable")]
+    starts = np.searchsorted(ends[:, 0], np.arange(len(V) + 1))
+
+    def ring_of(v: int) -> set:
+        return set(ends[starts[v]:starts[v + 1], 1].tolist())
+
     for f in needles:
         tri = F[f]
         lengths = [np.linalg.norm(V[tri[(j + 1) % 3]] - V[tri[j]]) for j in range(3)]
@@ -124,9 +128,10 @@ def collapse_needles(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarr
         p, q = int(tri[k]), int(tri[(k + 1) % 3])
         if touched[[p, q]].any():  # (a needle's corners untouched, its edges are as measured above)
             continue
-        if len(neighbours[p] & neighbours[q]) != 2:  # the link condition of an interior edge
+        ring_p, ring_q = ring_of(p), ring_of(q)
+        if len(ring_p & ring_q) != 2:  # the link condition of an interior edge
             continue
-        ring = neighbours[p] | neighbours[q]
+        ring = ring_p | ring_q
         if touched[list(ring)].any():
             continue
         V[p] = 0.5 * (V[p] + V[q])
