@@ -23,7 +23,7 @@ from .topology import edge_counts, is_closed_manifold, is_closed_oriented, uniqu
 
 PREREDUCE_FACTOR = 4  # a pre-reduction stops at this many times the target's faces (3 saves 5% on held-out
 # envelope cages, but a thin CAD hook's shell then pinches and its decimation costs 4 times as much)
-PREREDUCE_ABOVE = 5  # ... and runs only on meshes with more than this many times the target's faces
+PREREDUCE_ABOVE = 2.5  # ... and runs only on meshes with more than this many times the target's faces
 PREREDUCE_GUARDED = 20_000  # faces left to pymeshlab at most, down to twice the target: its guarded collapses cost
 PREREDUCE_SIZE = 100.0  # bounding-box diagonal of the copy that is pre-reduced
 # fast-simplification's ``agg`` (its default): lower keeps more but may stop short of the goal
