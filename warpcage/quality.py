@@ -19,12 +19,15 @@ DUPLICATE_TOLERANCE = 1e-9  # vertices closer than this (of the diagonal) share 
 def _shifted_cells(V: np.ndarray, tolerance: float):
     """Integer cells of ``V`` (n, 3) on the 8 grids of cell ``2 * tolerance`` shifted by 0 or 1
     cell-half along each axis: two points closer than ``tolerance`` per coordinate share a cell
-    of at least one of them. Yields ``(n,)`` keys (the cell's three integers as bytes), one array
-    per grid."""
+    of at least one of them. Yields ``(n,)`` uint64 keys, one array per grid: each cell's three
+    integers hashed into one (sorting them is many times faster than sorting the triples). Two
+    cells that hash alike would count as one, which only ever finds a point too many on top of
+    another (the chance is about ``n**2 / 2**64``)."""
     cell = 2.0 * tolerance
+    primes = np.array([0x9E3779B97F4A7C15, 0xC2B2AE3D27D4EB4F, 0x165667B19E3779F9], dtype=np.uint64)
     for shift in np.ndindex(2, 2, 2):
-        keys = np.ascontiguousarray(np.floor(V / cell + 0.5 * np.asarray(shift)).astype(np.int64))
-        yield keys.view(np.dtype((np.void, 24))).reshape(-1)  # one exact key per row
+        cells = np.floor(V / cell + 0.5 * np.asarray(shift)).astype(np.int64).view(np.uint64)
+        yield (cells * primes).sum(axis=1, dtype=np.uint64)  # wraps around, as a hash should
 
 
 def duplicate_positions(V: np.ndarray, tolerance: float) -> int:
