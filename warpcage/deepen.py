@@ -6,17 +6,22 @@ gap narrower than twice that clearance, and its decimation spans them with large
 concavity, nothing goes into it, and the model's points at its bottom are the cage's furthest.
 
 Here, per round, every model vertex further than ``DEEPEN_FAR`` times the paper's distance from
-the cage, whose way out to the cage is clear of the model, marks the cage face nearest it; the
-marked faces that share no corner, the furthest first, are split in three at the point nearest
-their model vertex (kept ``SPLIT_MARGIN`` inside the face), and each new vertex goes straight
-towards its model vertex, to the envelope's aim above it, as far as the tighten step's checks
-allow (:func:`warpcage.tighten.furthest_clear_steps`, :func:`warpcage.tighten.move_together`). A
-split whose vertex cannot move, or whose move would sweep over a model vertex, is taken back: its
-three faces lie in the old face's plane. The cage grows by two faces per split kept, at most
-``DEEPEN_SHARE`` of its faces' worth of splits per round.
+the cage, whose way out to the cage is clear of the model (tested again each round), marks the
+cage face nearest it. The furthest first, one per face, and none touching a vertex an earlier
+one's split touches, each gets a split (:func:`_split_fans`): its face in three at the point
+nearest the model vertex (kept ``SPLIT_MARGIN`` inside the face), or, where that would make a
+triangle under ``SPLIT_MIN_ANGLE`` (the point near an edge, or a thin face), the edge nearest the
+point and the face across it into four. Each new vertex goes straight towards its model vertex, to
+the envelope's aim above it, as far as the tighten step's checks allow
+(:func:`warpcage.tighten.furthest_clear_steps`, :func:`warpcage.tighten.move_together`). A split
+whose vertex cannot move, or whose move would sweep over a model vertex, is taken back (its faces
+lie in the old faces' planes), and is not tried again. The cage grows by two faces per split kept,
+at most ``DEEPEN_SHARE`` of its faces' worth of splits per round.
 
 On 11 public meshes outside this repository that take the envelope start at 1000 faces, the median
 max model-to-cage distance went from 2.14% to 1.46% of the diagonal (``docs/performance.md``).
+The edge splits, and not trying a failed split again, took the sweep's median (with step 5) from
+1.21% to 0.97%, and the CAD part at 2500 faces from 0.52% to 0.40% (``docs/benchmarks/tightness``).
 """
 
 from __future__ import annotations
