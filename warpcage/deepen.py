@@ -20,8 +20,9 @@ at most ``DEEPEN_SHARE`` of its faces' worth of splits per round.
 
 On 11 public meshes outside this repository that take the envelope start at 1000 faces, the median
 max model-to-cage distance went from 2.14% to 1.46% of the diagonal (``docs/performance.md``).
-The edge splits, and not trying a failed split again, took the sweep's median (with step 5) from
-1.21% to 0.97%, and the CAD part at 2500 faces from 0.52% to 0.40% (``docs/benchmarks/tightness``).
+The edge splits, and not trying a failed split again, took the sweep's median (51 inputs, with step 5)
+from 1.21% to 1.15% (at or below Nested Cages on 13 of the 14 it cages, from 11), and the CAD part
+at 2500 faces from 0.52% to 0.40% (``docs/benchmarks/tightness``).
 """
 
 from __future__ import annotations
