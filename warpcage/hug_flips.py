@@ -68,8 +68,10 @@ def _candidates(V, F, model_V, face, distance) -> np.ndarray:
     """The flips to make together: ``(k, 6)`` rows ``a, b, c, d, f, g`` (the edge, the faces'
     third corners, the faces ``(a, b, c)`` and ``(b, a, d)``), furthest first, no two sharing a face."""
     far = distance > FLIP_SHARE * distance.max()
+    # the largest distance of the far model vertices nearest each face: for an edge with a far vertex
+    # on either side, the larger of its two faces' is the largest of all the vertices nearest them
     worst = np.zeros(len(F))
-    np.maximum.at(worst, face, distance)  # the largest distance of the model vertices nearest each face
+    np.maximum.at(worst, face[far], distance[far])
     marked = np.zeros(len(F), dtype=bool)
     marked[face[far]] = True
     f, g, a, b = paired_edges(F, len(V))
@@ -102,8 +104,11 @@ def _candidates(V, F, model_V, face, distance) -> np.ndarray:
 def _new_worst(V, first, second, f, g, face, model_V, num_faces) -> np.ndarray:
     """Per candidate, the largest distance of the model vertices nearest its faces ``f`` or ``g``
     to its new faces ``first`` and ``second`` (the nearer of the two)."""
-    # the model vertices nearest each cage face, in a row: points[offsets[k]:offsets[k + 1]] for face k
-    points = np.argsort(face, kind="stable")
+    # the model vertices nearest each candidate's faces, in a row: points[offsets[k]:offsets[k + 1]] for face k
+    on = np.zeros(num_faces, dtype=bool)
+    on[f] = on[g] = True
+    points = np.flatnonzero(on[face])
+    points = points[np.argsort(face[points], kind="stable")]
     offsets = np.searchsorted(face[points], np.arange(num_faces + 1))
     worst = np.zeros(len(f))
     for old in (f, g):
