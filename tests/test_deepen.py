@@ -117,11 +117,11 @@ def test_a_point_by_an_edge_splits_the_edge_and_one_under_the_middle_the_face():
     oriented, and no new triangle is thinner than ``SPLIT_MIN_ANGLE``."""
     from warpcage.deepen import SPLIT_MIN_ANGLE, _split_fans
     from warpcage.geometry import smallest_angles
-    from warpcage.topology import apply_fans, is_closed_oriented
+    from warpcage.topology import HalfEdges, apply_fans, is_closed_oriented
 
     V, F = _pillow()
     points = np.array([V[F[0]].mean(axis=0) - [0.0, 0.0, 0.02], [0.0, 0.01, 0.0]])
-    fans, touched = _split_fans(V, F, np.array([0, 0]), points)
+    fans, touched = _split_fans(V, F, np.array([0, 0]), points, HalfEdges(F, len(V)))
     assert fans.kind.tolist() == [2, 1]
     assert sorted(touched[0].tolist()) == [-1, 0, 1, 2]
     assert sorted(touched[1].tolist()) == [0, 1, 2, 3]

@@ -35,7 +35,8 @@ from .geometry import bbox_diagonal, smallest_angles
 from .kernels.quality import MIN_ANGLE_DEGREES
 from .queries import nearest_face_points, points_beyond, segments_hitting, tets_holding_no_vertex
 from .tighten import ENVELOPE_AIM, furthest_clear_steps, move_together, stars_of
-from .topology import HalfEdges, apply_fans, concat_fans, edge_split_fans, face_split_fans, vertex_face_csr
+from .topology import (HalfEdges, apply_fans, concat_fans, edge_split_fans, empty_fans, face_split_fans,
+                       vertex_face_csr)
 
 DEEPEN_FAR = 3.0  # a model vertex further than this many paper's distances from the cage is deepened to
 DEEPEN_ROUNDS = 3
@@ -43,6 +44,7 @@ DEEPEN_SHARE = 0.01  # splits per round, at most, per cage face
 DEEPEN_STEPS = 8  # positions tried on the way from the split to the aim
 SPLIT_MARGIN = 0.2  # the split point's barycentric coordinates are at least this
 SPLIT_MIN_ANGLE = 2.0 * MIN_ANGLE_DEGREES  # a split whose faces have a smaller angle is not made
+PICK_CHUNK = 4  # candidates whose splits are worked out at a time, per split a round may make
 
 
 def deepen_envelope(V, F, model: DeviceMesh, model_V: np.ndarray, distance: float, touch: float | None = None,
@@ -120,26 +122,41 @@ def _way_out_clear(model: DeviceMesh, points: np.ndarray, nearest: np.ndarray, a
 def _picks(cV: np.ndarray, cF: np.ndarray, face: np.ndarray, model_V, nearest, far: np.ndarray, limit: int):
     """Model vertices among ``far`` to split the cage over, and their splits (:func:`_split_fans`):
     the furthest first, one per nearest face, none whose split touches a corner of an earlier
-    pick's, ``limit`` at most. Returns ``(picks, fans)``, fan ``i`` the split of ``picks[i]``."""
+    pick's, ``limit`` at most. Returns ``(picks, fans)``, fan ``i`` the split of ``picks[i]``.
+
+    The splits are worked out ``PICK_CHUNK`` times ``limit`` candidates at a time, as far down the
+    order as the picks need (a large model has many more far vertices than a round splits)."""
     far = far[np.argsort(-np.linalg.norm(model_V[far] - nearest[far], axis=1), kind="stable")]
     _, first = np.unique(face[far], return_index=True)
     far = far[np.sort(first)]  # the furthest model vertex of each face, in order of distance
-    fans, corners = _split_fans(cV, cF, face[far], nearest[far])
+    half = HalfEdges(cF, len(cV))
     taken = np.zeros(len(cV), dtype=bool)
-    chosen = []
-    for i in np.flatnonzero(corners[:, 0] >= 0):
-        need = corners[i][corners[i] >= 0]
-        if taken[need].any():
-            continue
-        taken[need] = True
-        chosen.append(i)
-        if len(chosen) >= limit:
+    picks, made, count = [], [], 0
+    step = max(PICK_CHUNK * limit, 64)
+    for begin in range(0, len(far), step):
+        part = far[begin:begin + step]
+        fans, corners = _split_fans(cV, cF, face[part], nearest[part], half)
+        chosen = []
+        for i in np.flatnonzero(corners[:, 0] >= 0):
+            need = corners[i][corners[i] >= 0]
+            if taken[need].any():
+                continue
+            taken[need] = True
+            chosen.append(i)
+            if count + len(chosen) >= limit:
+                break
+        chosen = np.asarray(chosen, dtype=np.int64)
+        picks.append(part[chosen])
+        made.append(fans.subset(chosen))
+        count += len(chosen)
+        if count >= limit:
             break
-    chosen = np.asarray(chosen, dtype=np.int64)
-    return far[chosen], fans.subset(chosen)
+    if not made:
+        return far[:0], empty_fans()
+    return np.concatenate(picks), concat_fans(*made)
 
 
-def _split_fans(cV: np.ndarray, cF: np.ndarray, faces: np.ndarray, points: np.ndarray):
+def _split_fans(cV: np.ndarray, cF: np.ndarray, faces: np.ndarray, points: np.ndarray, half: HalfEdges):
     """How to split the cage under each of ``points`` (k, 3), nearest the cage faces ``faces``.
 
     The face is split in three at the point (its barycentric coordinates kept at least
@@ -149,7 +166,7 @@ def _split_fans(cV: np.ndarray, cF: np.ndarray, faces: np.ndarray, points: np.nd
     that is no better shaped, there is no split. Returns ``(fans, corners)``: one fan per point
     (:mod:`warpcage.topology`'s, its apex starting at the split point), and the ``(k, 4)`` vertices
     each split touches (-1 padded; all -1 for no split)."""
-    n, k = len(cV), len(faces)
+    k = len(faces)
     corners = cV[cF[faces]]  # (k, 3, 3)
     weights = _barycentric(corners, points)
     inside = np.maximum(weights, SPLIT_MARGIN)
@@ -159,7 +176,7 @@ def _split_fans(cV: np.ndarray, cF: np.ndarray, faces: np.ndarray, points: np.nd
     by_face = _shaped(cV, thirds)
     smallest = np.argmin(weights, axis=1)  # the edge opposite it, from corner + 1 to corner + 2
     a, b = cF[faces, (smallest + 1) % 3], cF[faces, (smallest + 2) % 3]
-    halves = edge_split_fans(cV, cF, HalfEdges(cF, n), np.stack([a, b], axis=1))
+    halves = edge_split_fans(cV, cF, half, np.stack([a, b], axis=1))
     edge = cV[b] - cV[a]
     along = np.einsum("sd,sd->s", points - cV[a], edge) / np.maximum(np.einsum("sd,sd->s", edge, edge), 1e-300)
     halves.start = cV[a] + np.clip(along, SPLIT_MARGIN, 1.0 - SPLIT_MARGIN)[:, None] * edge
