@@ -202,7 +202,8 @@ def _level_cage(V, F, **options) -> CageResult:
     """:func:`generate_cage` of one level of a hierarchy, without step 5's edge flips: around a
     finer level they keep that level's vertices from coming further, not the model's; with them on
     the first level, the coarse levels of the six hierarchies of ``scripts/nested_benchmark.py`` stood
-    at or below Nested Cages' distance on 1 of 10 against 5 of 10 without."""
+    at or below Nested Cages' distance on 1 of 10 against 5 of 10 without (before the deepening's
+    edge splits)."""
     return _one_cage(V, F, options, flips=False)
 
 
