@@ -271,14 +271,19 @@ def test_the_paper_retry_shows_in_the_levels_attempts():
 
     from warpcage.nested import _paper_alone
 
-    def run(strategy, valid, distance):
+    def run(strategy, valid, distance, faces=100):
         report = SimpleNamespace(attempts=[{"strategy": strategy, "valid": valid}],
-                                 distances={"model_to_cage_max": distance})
+                                 distances={"model_to_cage_max": distance}, final_cage={"faces": faces})
         return SimpleNamespace(valid=valid, report=report)
 
-    for distance, kept in ((0.01, True), (0.05, False)):
-        level = run("envelope", True, 0.03)
-        chosen, retry = _paper_alone(lambda *a, d=distance, **k: run("paper", True, d), (None, None), level, {})
+    # tighter and within the size: kept; looser: not; tighter but 30% over the 100 faces asked where
+    # the level was within 10%: not; as far over as the level itself: kept
+    for distance, faces, level_faces, kept in ((0.01, 100, 100, True), (0.05, 100, 100, False),
+                                               (0.01, 130, 106, False), (0.01, 130, 130, True)):
+        level = run("envelope", True, 0.03, level_faces)
+        chosen, retry = _paper_alone(lambda *a, d=distance, n=faces, **k: run("paper", True, d, n), (None, None),
+                                     level, {"faces": 100, "vertices": None})
         assert retry["kept"] is kept
+        assert retry["size_ratio"] == faces / 100
         assert chosen.report.attempts == [{"strategy": "envelope", "valid": True},
                                           {"strategy": "paper", "valid": True, "paper_alone": True}]

@@ -23,6 +23,7 @@ import numpy as np
 
 from .device import as_numpy_F, as_numpy_V, device_mesh
 from .geometry import bbox_diagonal, signed_volume
+from .hug import FACE_SLACK
 from .mesh import InputError, atomic_write, clean_mesh, mesh_arrays
 from .options import check_options
 from .queries import nearest_on
@@ -198,21 +199,32 @@ def _paper_alone(generate, inner, level, options: dict):
     can still be tried; a level's input is a small, smooth cage, where more iterations are cheap
     and often finish, and the decimated level stands closer to it than the envelope's cage (spot
     at 2000, 600, 200 faces: 7.2% of the diagonal against 8.8% at level 3). The tighter valid cage
-    of the two is kept.
+    of the two is kept, unless the retry's is further over the size asked than ``FACE_SLACK`` and
+    than ``auto``'s (spot with scan noise at 1000, 300, 100 faces: 130 faces at level 3, where
+    ``auto``'s start made 106).
 
-    Returns the level kept and a record of the retry: ``valid``, ``kept`` and ``distance`` (its
-    largest distance from the level inside, a fraction of that level's diagonal). The kept level's
+    Returns the level kept and a record of the retry: ``valid``, ``kept``, ``distance`` (its
+    largest distance from the level inside, a fraction of that level's diagonal) and
+    ``size_ratio`` (its size over the size asked). The kept level's
     ``report.attempts`` holds the attempts of both runs in the order they ran, the retry's with
     ``paper_alone: True``.
     """
     again = generate(*inner, **{**options, "strategy": "paper", "fallback": False})
     distance, before = (r.report.distances["model_to_cage_max"] for r in (again, level))
-    kept = again.valid and (not level.valid or distance < before)
+    fits = _size_ratio(again, options) <= max(FACE_SLACK, _size_ratio(level, options))
+    kept = again.valid and (not level.valid or (distance < before and fits))
     chosen = again if kept else level
     # the level's report lists both runs' attempts, the retry's marked, whichever was kept
     chosen.report.attempts = [*level.report.attempts,
                               *({**attempt, "paper_alone": True} for attempt in again.report.attempts)]
-    return chosen, {"valid": again.valid, "kept": bool(kept), "distance": distance}
+    return chosen, {"valid": again.valid, "kept": bool(kept), "distance": distance,
+                    "size_ratio": _size_ratio(again, options)}
+
+
+def _size_ratio(level, options: dict) -> float:
+    """A level's size over the size asked for it, in the kind asked (faces or vertices)."""
+    kind = "faces" if options.get("faces") is not None else "vertices"
+    return level.report.final_cage.get(kind, 0) / options[kind]
 
 
 def _check_smaller(size: int, V: np.ndarray, F: np.ndarray, kind: str, what: str) -> None:
