@@ -174,19 +174,21 @@ def _split_fans(cV: np.ndarray, cF: np.ndarray, faces: np.ndarray, points: np.nd
     thirds = face_split_fans(cV, cF, faces)
     thirds.start = np.einsum("sk,skd->sd", inside, corners)
     by_face = _shaped(cV, thirds)
-    smallest = np.argmin(weights, axis=1)  # the edge opposite it, from corner + 1 to corner + 2
-    a, b = cF[faces, (smallest + 1) % 3], cF[faces, (smallest + 2) % 3]
+    rest = np.flatnonzero(~by_face)  # the edge opposite the smallest coordinate, corner + 1 to corner + 2
+    smallest = np.argmin(weights[rest], axis=1)
+    a, b = cF[faces[rest], (smallest + 1) % 3], cF[faces[rest], (smallest + 2) % 3]
     halves = edge_split_fans(cV, cF, half, np.stack([a, b], axis=1))
     edge = cV[b] - cV[a]
-    along = np.einsum("sd,sd->s", points - cV[a], edge) / np.maximum(np.einsum("sd,sd->s", edge, edge), 1e-300)
+    along = np.einsum("sd,sd->s", points[rest] - cV[a], edge) / np.maximum(np.einsum("sd,sd->s", edge, edge), 1e-300)
     halves.start = cV[a] + np.clip(along, SPLIT_MARGIN, 1.0 - SPLIT_MARGIN)[:, None] * edge
-    by_edge = ~by_face & _shaped(cV, halves)
-    across = halves.pairs.reshape(k, 4, 2)[:, 1, 1]  # the corner of the face across the edge
+    by_edge = _shaped(cV, halves)
+    across = halves.pairs.reshape(len(rest), 4, 2)[:, 1, 1]  # the corner of the face across the edge
     touched = np.full((k, 4), -1, dtype=np.int64)
-    touched[by_face | by_edge, :3] = cF[faces[by_face | by_edge]]
-    touched[by_edge, 3] = across[by_edge]
-    fans = concat_fans(thirds.subset(np.flatnonzero(by_face)), halves.subset(np.flatnonzero(~by_face)))
-    order = np.concatenate([np.flatnonzero(by_face), np.flatnonzero(~by_face)])
+    touched[by_face, :3] = cF[faces[by_face]]
+    touched[rest[by_edge], :3] = cF[faces[rest[by_edge]]]
+    touched[rest[by_edge], 3] = across[by_edge]
+    fans = concat_fans(thirds.subset(np.flatnonzero(by_face)), halves)
+    order = np.concatenate([np.flatnonzero(by_face), rest])
     return fans.subset(np.argsort(order, kind="stable")), touched
 
 

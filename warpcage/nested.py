@@ -211,18 +211,19 @@ def _paper_alone(generate, inner, level, options: dict):
     """
     again = generate(*inner, **{**options, "strategy": "paper", "fallback": False})
     distance, before = (r.report.distances["model_to_cage_max"] for r in (again, level))
-    fits = _size_ratio(again, options) <= max(FACE_SLACK, _size_ratio(level, options))
+    ratio = _size_ratio(again, options)
+    fits = ratio <= max(FACE_SLACK, _size_ratio(level, options))
     kept = again.valid and (not level.valid or (distance < before and fits))
     chosen = again if kept else level
     # the level's report lists both runs' attempts, the retry's marked, whichever was kept
     chosen.report.attempts = [*level.report.attempts,
                               *({**attempt, "paper_alone": True} for attempt in again.report.attempts)]
-    return chosen, {"valid": again.valid, "kept": bool(kept), "distance": distance,
-                    "size_ratio": _size_ratio(again, options)}
+    return chosen, {"valid": again.valid, "kept": bool(kept), "distance": distance, "size_ratio": ratio}
 
 
 def _size_ratio(level, options: dict) -> float:
-    """A level's size over the size asked for it, in the kind asked (faces or vertices)."""
+    """A level's size over the size asked for it, in the kind asked (faces or vertices), from its
+    report (the pipeline's ``_size_ratio`` measures an attempt inside a run the same way)."""
     kind = "faces" if options.get("faces") is not None else "vertices"
     return level.report.final_cage.get(kind, 0) / options[kind]
 
